@@ -31,14 +31,26 @@ def main(argv=None) -> None:
     args = ap.parse_args(argv)
 
     plant = Plant()
+    ref = Plant(plant.arm, plant.contact, use_kernel=False)
     s = static_equilibrium(plant.arm, [0.55, -0.55])
     x = np.r_[s.theta, s.delta, 0.1, -0.2, np.zeros(plant.arm.n_delta)]
     tau = s.tau
-    t_d = _median_time(lambda: plant.derivative(x, tau), 2000, args.repeat)
-    t_1s = _median_time(lambda: plant.simulate(x, tau, 1.0, 1e-3), 1, args.repeat)
-    print(f"state derivative            : {t_d * 1e6:8.2f} us")
-    print(f"1 s simulated, RK4 at 1 ms   : {t_1s * 1e3:8.2f} ms  "
-          f"(real-time factor {1.0 / t_1s:.1f})")
+    print(f"backend: {plant.backend}")
+    t_d = _median_time(lambda: ref.derivative(x, tau), 2000, args.repeat)
+    print(f"state derivative, numpy reference        : {t_d * 1e6:9.2f} us")
+    if plant.backend == "c":
+        # 10,000 RK4 steps in one call: 40,000 derivatives, no Python in the loop
+        t_c = _median_time(lambda: plant.advance(x, tau, 1e-4, 10_000), 1, args.repeat)
+        print(f"state derivative, compiled kernel        : {t_c / 4e4 * 1e6:9.2f} us")
+    for name, p in (("compiled", plant), ("numpy", ref)):
+        if name == "compiled" and plant.backend != "c":
+            continue
+        t_1 = _median_time(lambda: p.advance(x, tau, 1e-3, 1000), 1, args.repeat)
+        t_s = _median_time(lambda: p.simulate(x, tau, 1.0, 1e-3), 1, args.repeat)
+        print(f"1 s, RK4 at 1 ms, {name:8s} one call     : {t_1 * 1e3:9.2f} ms  "
+              f"(real-time factor {1.0 / t_1:.0f})")
+        print(f"1 s, RK4 at 1 ms, {name:8s} 1000 calls   : {t_s * 1e3:9.2f} ms  "
+              f"(real-time factor {1.0 / t_s:.0f})")
 
 
 if __name__ == "__main__":

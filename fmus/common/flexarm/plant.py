@@ -3,13 +3,19 @@
 State x = [q; dq], shape (2 n,), n = 2 + m_1 + m_2 (12 for the paper's arm):
 q = [theta (2) rad, delta (m) m], dq their rates.  Input tau (2,) [N m] joint torques,
 held constant over a step.
+
+:meth:`Plant.derivative` and :meth:`Plant.rk4_step` are the numpy reference;
+:meth:`Plant.advance` integrates whole steps, in the compiled kernel when it is
+available (see ``flexarm._ckernel``), with identical results to round-off.
 """
 from __future__ import annotations
 
+import ctypes
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import _ckernel
 from .contact import contact_energy, contact_force
 from .model import FlexibleArm
 from .params import ArmParams, ContactParams
@@ -23,6 +29,18 @@ class Plant:
 
     arm: FlexibleArm = field(default_factory=lambda: FlexibleArm(ArmParams()))
     contact: ContactParams = field(default_factory=ContactParams)
+    use_kernel: bool = True
+
+    def __post_init__(self) -> None:
+        lib = _ckernel.load_kernel() if self.use_kernel else None
+        object.__setattr__(self, "_lib", lib)
+        object.__setattr__(self, "_struct",
+                           _ckernel.pack_model(self.arm, self.contact) if lib else None)
+
+    @property
+    def backend(self) -> str:
+        """'c' when the compiled kernel integrates, else 'numpy'."""
+        return "c" if self._lib is not None else "numpy"
 
     @property
     def n_x(self) -> int:
@@ -48,6 +66,35 @@ class Plant:
         k4 = self.derivative(x + h * k3, tau)
         return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
+    def advance(self, x, tau, h: float, n_steps: int = 1) -> np.ndarray:
+        """n_steps RK4 steps of length h [s] from x (2n,) with tau (2,) held.
+
+        Returns the new state (a new array).  Raises FloatingPointError when the state
+        stops being finite (a diverging simulation) or B loses positive definiteness.
+        """
+        y = np.array(x, dtype=float)
+        tau = np.ascontiguousarray(tau, dtype=float)
+        if self._lib is not None:
+            dptr = ctypes.POINTER(ctypes.c_double)
+            err = self._lib.flexarm_rk4(ctypes.byref(self._struct), y.ctypes.data_as(dptr),
+                                        tau.ctypes.data_as(dptr), float(h), int(n_steps))
+        else:
+            err = 0
+            for _ in range(n_steps):
+                try:
+                    z = self.rk4_step(y, tau, h)
+                except np.linalg.LinAlgError:
+                    err = 2
+                    break
+                if not np.all(np.isfinite(z)):
+                    err = 1
+                    break
+                y = z
+        if err:
+            why = "non-finite state" if err == 1 else "inertia matrix not positive definite"
+            raise FloatingPointError(f"plant integration diverged: {why}")
+        return y
+
     def simulate(self, x0, tau, t_end: float, h: float = 1e-3) -> np.ndarray:
         """Fixed-step RK4 from x0 over [0, t_end] with constant tau.
 
@@ -57,7 +104,7 @@ class Plant:
         xs = np.empty((N + 1, self.n_x))
         xs[0] = x0
         for k in range(N):
-            xs[k + 1] = self.rk4_step(xs[k], tau, h)
+            xs[k + 1] = self.advance(xs[k], tau, h)
         return xs
 
     def outputs(self, x):

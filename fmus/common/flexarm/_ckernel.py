@@ -1,0 +1,139 @@
+"""Loader of the compiled plant kernel (``_kernel.c``), with a pure-Python fallback.
+
+The kernel is a plain C shared library (no Python API), found in this order:
+
+1. ``_lib/flexarm_kernel-<platform>-<hash>.so`` beside this file: shipped prebuilt in
+   the FMUs by ``build_fmus.py``;
+2. the user cache (``$FLEXARM_CACHE`` or ``~/.cache/flexarm``), compiled there on first
+   use with the C compiler ``$CC`` (default ``cc``) when one is available.
+
+``<hash>`` is a digest of the C source, so a stale library is never loaded.  Set
+``FLEXARM_KERNEL=python`` to force the numpy reference path.  When no library can be
+had the plant runs on the numpy path (same results, about 50x slower) and a warning
+says why.
+"""
+from __future__ import annotations
+
+import ctypes
+import functools
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["load_kernel", "library_name", "compile_kernel", "ModelStruct", "pack_model"]
+
+_HERE = Path(__file__).resolve().parent
+_SOURCE = _HERE / "_kernel.c"
+MAXM = 6
+MAXN = 2 + 2 * MAXM
+
+
+class ModelStruct(ctypes.Structure):
+    """Mirror of ``model_t`` in _kernel.c."""
+    _fields_ = [
+        ("m1", ctypes.c_int), ("m2", ctypes.c_int), ("n", ctypes.c_int),
+        ("l1", ctypes.c_double), ("l2", ctypes.c_double), ("g0", ctypes.c_double),
+        ("M2", ctypes.c_double), ("md1", ctypes.c_double), ("md2", ctypes.c_double),
+        ("v1", ctypes.c_double * MAXM), ("v2", ctypes.c_double * MAXM),
+        ("Z1", ctypes.c_double * (MAXM * MAXM)), ("Z2", ctypes.c_double * (MAXM * MAXM)),
+        ("phi1e", ctypes.c_double * MAXM), ("dphi1e", ctypes.c_double * MAXM),
+        ("phi2e", ctypes.c_double * MAXM),
+        ("a2", ctypes.c_double * MAXN), ("B0", ctypes.c_double * (MAXN * MAXN)),
+        ("K", ctypes.c_double * (2 * MAXM)), ("D", ctypes.c_double * (2 * MAXM)),
+        ("k_e", ctypes.c_double), ("nx", ctypes.c_double), ("ny", ctypes.c_double),
+        ("pox", ctypes.c_double), ("poy", ctypes.c_double),
+    ]
+
+
+def pack_model(arm, contact) -> ModelStruct:
+    """Fill a :class:`ModelStruct` from a FlexibleArm and ContactParams."""
+    s = ModelStruct()
+    m1, m2 = arm.params.n_modes
+    s.m1, s.m2, s.n = m1, m2, arm.n_q
+    for name in ("l1", "l2", "M2", "md1", "md2"):
+        setattr(s, name, float(getattr(arm, name)))
+    s.g0 = float(arm.params.g0)
+
+    def put(field, arr):
+        arr = np.ascontiguousarray(arr, dtype=float).ravel()
+        getattr(s, field)[:arr.size] = arr.tolist()
+
+    put("v1", arm.v1); put("v2", arm.v2); put("Z1", arm.Z1); put("Z2", arm.Z2)
+    put("phi1e", arm.phi1e); put("dphi1e", arm.dphi1e); put("phi2e", arm.phi2e)
+    put("a2", arm.a2); put("B0", arm.B0); put("K", arm.K); put("D", arm.D)
+    s.k_e = float(contact.k_e)
+    s.nx, s.ny = (float(v) for v in contact.n)
+    s.pox, s.poy = (float(v) for v in contact.p_o)
+    return s
+
+
+def _source_hash() -> str:
+    return hashlib.sha256(_SOURCE.read_bytes()).hexdigest()[:16]
+
+
+def library_name() -> str:
+    """File name of the kernel for this platform and source."""
+    tag = f"{sys.platform}-{platform.machine()}".lower()
+    ext = {"win32": ".dll", "darwin": ".dylib"}.get(sys.platform, ".so")
+    return f"flexarm_kernel-{tag}-{_source_hash()}{ext}"
+
+
+def compile_kernel(out_dir: Path) -> Path:
+    """Compile _kernel.c into out_dir; returns the library path.
+
+    Raises RuntimeError with the compiler's message when compilation fails.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    target = out_dir / library_name()
+    cc = os.environ.get("CC", "cc")
+    if shutil.which(cc) is None:
+        raise RuntimeError(f"no C compiler '{cc}' on PATH")
+    fd, tmp = tempfile.mkstemp(dir=out_dir, suffix=".tmp")
+    os.close(fd)
+    cmd = [cc, "-O2", "-std=c99", "-shared", "-fPIC", str(_SOURCE), "-o", tmp, "-lm"]
+    res = subprocess.run(cmd, capture_output=True, text=True)
+    if res.returncode != 0:
+        os.unlink(tmp)
+        raise RuntimeError(f"{' '.join(cmd)} failed: {res.stderr.strip()}")
+    os.replace(tmp, target)                       # atomic: safe with parallel workers
+    return target
+
+
+def _bind(path: Path):
+    lib = ctypes.CDLL(str(path))
+    dptr = ctypes.POINTER(ctypes.c_double)
+    mptr = ctypes.POINTER(ModelStruct)
+    lib.flexarm_derivative.argtypes = [mptr, dptr, dptr, dptr]
+    lib.flexarm_derivative.restype = ctypes.c_int
+    lib.flexarm_rk4.argtypes = [mptr, dptr, dptr, ctypes.c_double, ctypes.c_int]
+    lib.flexarm_rk4.restype = ctypes.c_int
+    return lib
+
+
+@functools.lru_cache(maxsize=None)
+def load_kernel():
+    """The bound C library, or None when the numpy path must be used."""
+    if os.environ.get("FLEXARM_KERNEL", "").lower() == "python":
+        return None
+    shipped = _HERE / "_lib" / library_name()
+    if shipped.exists():
+        return _bind(shipped)
+    cache = Path(os.environ.get("FLEXARM_CACHE", Path.home() / ".cache" / "flexarm"))
+    cached = cache / library_name()
+    try:
+        if not cached.exists():
+            compile_kernel(cache)
+        return _bind(cached)
+    except (OSError, RuntimeError) as exc:
+        warnings.warn(f"flexarm: compiled kernel unavailable ({exc}); using the numpy "
+                      "path, about 50x slower", RuntimeWarning, stacklevel=2)
+        return None

@@ -1,0 +1,174 @@
+/* Compiled plant kernel: state derivative (eqns 5, 23) and fixed-step RK4.
+ *
+ * A line-by-line transcription of FlexibleArm.terms() and Plant.derivative() in
+ * model.py / plant.py, which remain the reference: tests/test_kernel.py holds the two
+ * equal to round-off.  The constants come precomputed from Python (flexarm._ckernel).
+ * Plain C99, no Python API: loaded with ctypes, independent of the Python version.
+ */
+#include <math.h>
+#include <string.h>
+
+#define MAXM 6
+#define MAXN (2 + 2 * MAXM)
+
+typedef struct {
+    int m1, m2, n;
+    double l1, l2, g0, M2, md1, md2;
+    double v1[MAXM], v2[MAXM], Z1[MAXM * MAXM], Z2[MAXM * MAXM];
+    double phi1e[MAXM], dphi1e[MAXM], phi2e[MAXM];
+    double a2[MAXN], B0[MAXN * MAXN], K[2 * MAXM], D[2 * MAXM];
+    double k_e, nx, ny, pox, poy;
+} model_t;
+
+static double dot(const double *a, const double *b, int m) {
+    double s = 0.0;
+    for (int i = 0; i < m; i++) s += a[i] * b[i];
+    return s;
+}
+
+static void matvec(const double *A, const double *x, double *y, int m) {
+    for (int i = 0; i < m; i++) y[i] = dot(A + i * m, x, m);
+}
+
+/* Writes dx (2n) for state x (2n), torques tau (2); f (2) receives the contact force.
+ * Returns 0, or 2 if B is not positive definite. */
+static int derivative(const model_t *M, const double *x, const double *tau,
+                      double *dx, double *f) {
+    const int m1 = M->m1, m2 = M->m2, n = M->n;
+    const double *q = x, *dq = x + n;
+    const double *d1 = q + 2, *d2 = q + 2 + m1, *dd1 = dq + 2, *dd2 = dq + 2 + m1;
+    const double l1 = M->l1, l2 = M->l2, g0 = M->g0, M2 = M->M2, md2 = M->md2;
+    double B[MAXN * MAXN], c[MAXN], g[MAXN], J[2 * MAXN], rhs[MAXN];
+    double Pt[2 * MAXN], Z1d1[MAXM], Z2d2[MAXM], Z1dd1[MAXM], Z2dd2[MAXM];
+    int i, j, k;
+
+    const double u1 = dot(M->phi1e, d1, m1);
+    const double beta = q[1] + dot(M->dphi1e, d1, m1);
+    const double u2 = dot(M->phi2e, d2, m2);
+    const double a1 = q[0], a2 = a1 + beta;
+    const double c1 = cos(a1), s1 = sin(a1), c2 = cos(a2), s2 = sin(a2);
+    const double cb = cos(beta), sb = sin(beta);
+    const double w1 = dq[0], w2 = dot(M->a2, dq, n);
+    const double du1 = dot(M->phi1e, dd1, m1), du2 = dot(M->phi2e, dd2, m2);
+    matvec(M->Z1, d1, Z1d1, m1);
+    matvec(M->Z2, d2, Z2d2, m2);
+    matvec(M->Z1, dd1, Z1dd1, m1);
+    matvec(M->Z2, dd2, Z2dd2, m2);
+    const double vd1 = dot(M->v1, d1, m1), vd2 = dot(M->v2, d2, m2);
+
+    /* dp_2/dq in link-2 axes: column 0 = ra, columns of delta_1 = rb phi1e */
+    const double ra0 = -cb * u1 + sb * l1, ra1 = sb * u1 + cb * l1, rb0 = sb, rb1 = cb;
+    memset(Pt, 0, sizeof(double) * 2 * n);
+    Pt[0] = ra0; Pt[n] = ra1;
+    for (k = 0; k < m1; k++) { Pt[2 + k] = rb0 * M->phi1e[k]; Pt[n + 2 + k] = rb1 * M->phi1e[k]; }
+    const double hp0 = -w1 * w1 * l1 - 2.0 * w1 * du1, hp1 = -w1 * w1 * u1;
+    const double ht0 = cb * hp0 + sb * hp1, ht1 = -sb * hp0 + cb * hp1;
+    const double Sms0 = -vd2, Sms1 = md2;
+
+    /* B */
+    double Ptv[MAXN], V2[MAXN];
+    memset(V2, 0, sizeof(double) * n);
+    for (k = 0; k < m2; k++) V2[2 + m1 + k] = M->v2[k];
+    for (j = 0; j < n; j++) Ptv[j] = Pt[j] * Sms0 + Pt[n + j] * Sms1;
+    const double d2Zd2 = dot(d2, Z2d2, m2);
+    for (i = 0; i < n; i++)
+        for (j = 0; j < n; j++)
+            B[i * n + j] = M->B0[i * n + j]
+                + M2 * (Pt[i] * Pt[j] + Pt[n + i] * Pt[n + j])
+                + Ptv[i] * M->a2[j] + M->a2[i] * Ptv[j]
+                + Pt[n + i] * V2[j] + V2[i] * Pt[n + j]
+                + d2Zd2 * M->a2[i] * M->a2[j];
+    B[0] += dot(d1, Z1d1, m1);
+
+    /* c */
+    const double fP0 = M2 * ht0 - w2 * w2 * md2 - 2.0 * w2 * dot(M->v2, dd2, m2);
+    const double fP1 = M2 * ht1 - w2 * w2 * vd2;
+    const double ca = Sms0 * ht0 + Sms1 * ht1 + 2.0 * w2 * dot(d2, Z2dd2, m2);
+    for (j = 0; j < n; j++) c[j] = Pt[j] * fP0 + Pt[n + j] * fP1 + ca * M->a2[j];
+    c[0] += 2.0 * w1 * dot(d1, Z1dd1, m1);
+    for (k = 0; k < m1; k++) c[2 + k] -= w1 * w1 * Z1d1[k];
+    for (k = 0; k < m2; k++) c[2 + m1 + k] += M->v2[k] * ht1 - w2 * w2 * Z2d2[k];
+
+    /* g */
+    const double ga = g0 * (c2 * md2 - s2 * vd2);
+    for (j = 0; j < n; j++) g[j] = ga * M->a2[j] + g0 * c2 * V2[j];
+    g[0] += g0 * (c1 * M->md1 - s1 * vd1) + g0 * M2 * (c1 * l1 - s1 * u1);
+    for (k = 0; k < m1; k++) g[2 + k] += g0 * c1 * M->v1[k] + g0 * M2 * c1 * M->phi1e[k];
+
+    /* tip position and Jacobian */
+    const double px = c1 * l1 - s1 * u1 + c2 * l2 - s2 * u2;
+    const double py = s1 * l1 + c1 * u1 + s2 * l2 + c2 * u2;
+    const double ea0 = -c2 * u2 - s2 * l2, ea1 = -s2 * u2 + c2 * l2;   /* R2 [-u2; l2] */
+    for (j = 0; j < n; j++) {
+        J[j] = c2 * Pt[j] - s2 * Pt[n + j] + ea0 * M->a2[j];
+        J[n + j] = s2 * Pt[j] + c2 * Pt[n + j] + ea1 * M->a2[j];
+    }
+    for (k = 0; k < m2; k++) { J[2 + m1 + k] += -s2 * M->phi2e[k]; J[n + 2 + m1 + k] += c2 * M->phi2e[k]; }
+
+    /* contact, eqn 23 (unilateral) */
+    const double pen = M->nx * (px - M->pox) + M->ny * (py - M->poy);
+    f[0] = f[1] = 0.0;
+    if (pen > 0.0) { f[0] = M->k_e * pen * M->nx; f[1] = M->k_e * pen * M->ny; }
+
+    for (j = 0; j < n; j++) rhs[j] = -c[j] - g[j] - J[j] * f[0] - J[n + j] * f[1];
+    for (k = 0; k < n - 2; k++) rhs[2 + k] -= M->K[k] * q[2 + k] + M->D[k] * dq[2 + k];
+    rhs[0] += tau[0];
+    rhs[1] += tau[1];
+
+    /* Cholesky solve B ddq = rhs */
+    for (j = 0; j < n; j++) {
+        double s = B[j * n + j];
+        for (k = 0; k < j; k++) s -= B[j * n + k] * B[j * n + k];
+        if (!(s > 0.0)) return 2;
+        const double Ljj = sqrt(s);
+        B[j * n + j] = Ljj;
+        for (i = j + 1; i < n; i++) {
+            double t = B[i * n + j];
+            for (k = 0; k < j; k++) t -= B[i * n + k] * B[j * n + k];
+            B[i * n + j] = t / Ljj;
+        }
+    }
+    for (i = 0; i < n; i++) {
+        double t = rhs[i];
+        for (k = 0; k < i; k++) t -= B[i * n + k] * rhs[k];
+        rhs[i] = t / B[i * n + i];
+    }
+    for (i = n - 1; i >= 0; i--) {
+        double t = rhs[i];
+        for (k = i + 1; k < n; k++) t -= B[k * n + i] * rhs[k];
+        rhs[i] = t / B[i * n + i];
+    }
+    memcpy(dx, dq, sizeof(double) * n);
+    memcpy(dx + n, rhs, sizeof(double) * n);
+    return 0;
+}
+
+/* Public: one derivative; returns 0, 1 (non-finite result) or 2 (B not SPD). */
+int flexarm_derivative(const model_t *M, const double *x, const double *tau, double *dx) {
+    double f[2];
+    int err = derivative(M, x, tau, dx, f);
+    if (err) return err;
+    for (int i = 0; i < 2 * M->n; i++) if (!isfinite(dx[i])) return 1;
+    return 0;
+}
+
+/* Public: nsteps classical RK4 steps of length h from x (2n), tau held; the result
+ * overwrites x.  Returns 0, or 1 / 2 as above (x then holds the last finite state). */
+int flexarm_rk4(const model_t *M, double *x, const double *tau, double h, int nsteps) {
+    const int N = 2 * M->n;
+    double k1[2 * MAXN], k2[2 * MAXN], k3[2 * MAXN], k4[2 * MAXN], y[2 * MAXN], f[2];
+    for (int s = 0; s < nsteps; s++) {
+        int err = derivative(M, x, tau, k1, f);
+        for (int i = 0; i < N && !err; i++) y[i] = x[i] + 0.5 * h * k1[i];
+        if (!err) err = derivative(M, y, tau, k2, f);
+        for (int i = 0; i < N && !err; i++) y[i] = x[i] + 0.5 * h * k2[i];
+        if (!err) err = derivative(M, y, tau, k3, f);
+        for (int i = 0; i < N && !err; i++) y[i] = x[i] + h * k3[i];
+        if (!err) err = derivative(M, y, tau, k4, f);
+        if (err) return err;
+        for (int i = 0; i < N; i++) y[i] = x[i] + (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+        for (int i = 0; i < N; i++) if (!isfinite(y[i])) return 1;
+        memcpy(x, y, sizeof(double) * N);
+    }
+    return 0;
+}
