@@ -1,0 +1,205 @@
+"""In-process sampled closed loop: controller at T_s, plant RK4 at h_int, and its
+linearization as a one-sample map (the stability judge of the controller design).
+
+The loop, at each sample t_k = k T_s: the controller reads the plant state (theta,
+dtheta, delta, ddelta) and the contact force f, its torques are held while the plant
+integrates T_s / h_int RK4 steps.  This is the reference that the FMU co-simulation
+must reproduce.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from scipy.optimize import root
+
+from .contact import contact_force
+from .control import CompositeController, ControllerState
+from .plant import Plant
+from .statics import static_equilibrium
+
+__all__ = ["ClosedLoopResult", "simulate_closed_loop", "initial_plant_state",
+           "SampledLoop", "contact_equilibrium"]
+
+
+class ClosedLoopResult(NamedTuple):
+    """Samples at t_k, k = 0..N: t (N+1,); x (N+1, 2n) plant state; f, p (N+1, 2);
+    tau, u_s, u_f, p_d, f_d (N+1, 2) controller outputs computed at t_k.
+    ``error`` is None, or the message of the failure that ended the run early."""
+    t: np.ndarray
+    x: np.ndarray
+    f: np.ndarray
+    p: np.ndarray
+    tau: np.ndarray
+    u_s: np.ndarray
+    u_f: np.ndarray
+    p_d: np.ndarray
+    f_d: np.ndarray
+    error: str | None
+
+
+def initial_plant_state(plant: Plant, p_start=(0.55, -0.55)) -> np.ndarray:
+    """Static equilibrium under gravity with the tip at p_start, at rest: x (2n,)."""
+    s = static_equilibrium(plant.arm, p_start)
+    return np.concatenate([s.theta, s.delta, np.zeros(plant.arm.n_q)])
+
+
+def _substeps(T_s: float, h_int: float) -> int:
+    n = int(round(T_s / h_int))
+    if n < 1 or abs(n * h_int - T_s) > 1e-9 * T_s:
+        raise ValueError(f"h_int = {h_int} must divide T_s = {T_s}")
+    return n
+
+
+def simulate_closed_loop(plant: Plant, ctrl: CompositeController, t_end: float,
+                         h_int: float = 1e-3, x0=None) -> ClosedLoopResult:
+    """Run the sampled closed loop for t_end [s]; stops early (``error`` set) if the
+    plant diverges."""
+    T_s = ctrl.params.T_s
+    nsub = _substeps(T_s, h_int)
+    N = int(round(t_end / T_s))
+    n = plant.arm.n_q
+    x = initial_plant_state(plant, ctrl.params.trajectory.p_start) if x0 is None \
+        else np.array(x0, dtype=float)
+    cs = ctrl.initial_state()
+    rec = {k: np.full((N + 1, 2), np.nan) for k in ("f", "p", "tau", "u_s", "u_f", "p_d", "f_d")}
+    xs = np.full((N + 1, plant.n_x), np.nan)
+    error = None
+    for k in range(N + 1):
+        f = plant.outputs(x)[2]
+        out, cs = ctrl.step(cs, x[:2], x[n:n + 2], x[2:n], x[n + 2:], f)
+        xs[k] = x
+        rec["f"][k] = f
+        for name in ("p", "tau", "u_s", "u_f", "p_d", "f_d"):
+            rec[name][k] = getattr(out, name)
+        if k == N:
+            break
+        try:
+            x = plant.advance(x, out.tau, h_int, nsub)
+        except FloatingPointError as exc:
+            error = f"t = {(k + 1) * T_s:.3f} s: {exc}"
+            N = k
+            break
+    t = np.arange(N + 1) * T_s
+    cut = slice(0, N + 1)
+    return ClosedLoopResult(t, xs[cut], *(rec[k][cut] for k in
+                                          ("f", "p", "tau", "u_s", "u_f", "p_d", "f_d")),
+                            error)
+
+
+def contact_equilibrium(plant: Plant, p_tip, f_tip, elbow: int = 1) -> np.ndarray:
+    """Static state in contact: tip at p_tip (2,) pressing with force f_tip (2,) [N]
+    (consistent with eqn 23), at rest.  Returns x (2n,)."""
+    arm = plant.arm
+    n = arm.n_q
+    f_tip = np.asarray(f_tip, dtype=float)
+    s0 = static_equilibrium(arm, p_tip, elbow)
+    zero = np.zeros(n)
+
+    def res(z):
+        t = arm.terms(z, zero)
+        return np.concatenate([t.p - p_tip, arm.K * z[2:] + t.g[2:] + t.J[:, 2:].T @ f_tip])
+
+    sol = root(res, np.r_[s0.theta, s0.delta], method="hybr", options={"xtol": 1e-14})
+    if np.abs(res(sol.x)).max() > 1e-9:
+        raise ValueError("no static contact equilibrium found")
+    return np.concatenate([sol.x, zero])
+
+
+class SampledLoop:
+    """The closed loop as a map X_{k+1} = Phi(X_k) over one sample, at a fixed time
+    after the trajectories have ended (time-invariant).
+
+    X = [x (2n); xi (2); p_c (2); dp_c (2)].  ``t_hold`` [s] is the time at which the
+    trajectories are evaluated (default: after both have ended).
+    """
+
+    def __init__(self, plant: Plant, ctrl: CompositeController, h_int: float = 1e-3,
+                 t_hold: float | None = None):
+        self.plant, self.ctrl = plant, ctrl
+        self.nsub = _substeps(ctrl.params.T_s, h_int)
+        self.h_int = h_int
+        tr = ctrl.params.trajectory
+        t_hold = max(tr.t_move, tr.t_force) + 1.0 if t_hold is None else t_hold
+        self.k_hold = int(round(t_hold / ctrl.params.T_s))
+
+    def pack(self, x, cs: ControllerState) -> np.ndarray:
+        return np.concatenate([x, cs.xi, cs.p_c, cs.dp_c])
+
+    def unpack(self, X):
+        nx = self.plant.n_x
+        return X[:nx], ControllerState(self.k_hold, X[nx:nx + 2], X[nx + 2:nx + 4],
+                                       X[nx + 4:nx + 6])
+
+    def __call__(self, X) -> np.ndarray:
+        x, cs = self.unpack(np.asarray(X, dtype=float))
+        n = self.plant.arm.n_q
+        f = self.plant.outputs(x)[2]
+        out, cs = self.ctrl.step(cs, x[:2], x[n:n + 2], x[2:n], x[n + 2:], f)
+        x = self.plant.advance(x, out.tau, self.h_int, self.nsub)
+        return self.pack(x, cs)
+
+    def fixed_point(self, X0, tol: float = 1e-11) -> np.ndarray:
+        """Newton iteration on Phi(X) = X from a close guess X0."""
+        X = np.array(X0, dtype=float)
+        for _ in range(30):
+            r = self(X) - X
+            if np.abs(r).max() < tol:
+                return X
+            A = self.jacobian(X)
+            dX = np.linalg.lstsq(A - np.eye(X.size), -r, rcond=None)[0]
+            X = X + dX
+        raise RuntimeError(f"no fixed point (residual {np.abs(self(X) - X).max():.2e})")
+
+    def jacobian(self, X, eps: float = 1e-7) -> np.ndarray:
+        """dPhi/dX by central differences, (N, N)."""
+        X = np.asarray(X, dtype=float)
+        cols = []
+        for i in range(X.size):
+            e = np.zeros(X.size)
+            e[i] = eps * max(1.0, abs(X[i]))
+            cols.append((self(X + e) - self(X - e)) / (2 * e[i]))
+        return np.column_stack(cols)
+
+    def case_fixed_point(self, p_eq, f_eq) -> np.ndarray:
+        """Fixed point near the static contact equilibrium (p_eq, f_eq), with the
+        controller states that hold it."""
+        x = contact_equilibrium(self.plant, p_eq, f_eq)
+        prm = self.ctrl.params
+        p_d = prm.trajectory.p_d(self.k_hold * prm.T_s)[0]
+        xi = prm.k_P * (np.asarray(p_eq) - p_d) / prm.k_I if prm.k_I > 0 else np.zeros(2)
+        p_c = np.asarray(p_eq) - p_d
+        X0 = self.pack(x, ControllerState(self.k_hold, xi if prm.scheme == 1 else np.zeros(2),
+                                          p_c if prm.scheme == 2 else np.zeros(2), np.zeros(2)))
+        return self.fixed_point(X0)
+
+    def reduction(self):
+        """(T, keep): T rotates the controller states into the plane's (normal,
+        tangential) axes; ``keep`` lists the reduced coordinates: the plant state and
+        the controller states the scheme uses, less the exactly neutral tangential
+        integrator (xi_t in scheme 1, p_c,t in scheme 2: f stays normal to the plane,
+        so f_d - f has no tangential part); without contact (k_e = 0) the normal one
+        is neutral too."""
+        nx = self.plant.n_x
+        nv = np.asarray(self.plant.contact.n, dtype=float)
+        Rn = np.array([nv, [-nv[1], nv[0]]])
+        T = np.eye(nx + 6)
+        for off in (nx, nx + 2, nx + 4):
+            T[off:off + 2, off:off + 2] = Rn
+        free = self.plant.contact.k_e == 0.0        # no contact: f = 0, all neutral
+        if self.ctrl.params.scheme == 1:
+            keep = list(range(nx)) + ([] if free else [nx])
+        else:
+            keep = list(range(nx)) + ([] if free else [nx + 2]) + [nx + 4, nx + 5]
+        return T, keep
+
+    def reduced_jacobian(self, X_star) -> np.ndarray:
+        """dPhi/dX at a fixed point in the reduced coordinates of :meth:`reduction`."""
+        T, keep = self.reduction()
+        A = T @ self.jacobian(X_star) @ T.T
+        return A[np.ix_(keep, keep)]
+
+    def eigenvalues(self, X_star) -> np.ndarray:
+        """Eigenvalues of the one-sample map at a fixed point, reduced coordinates
+        (|lambda| < 1 for all: asymptotically stable)."""
+        return np.linalg.eigvals(self.reduced_jacobian(X_star))

@@ -1,0 +1,315 @@
+"""The discrete composite force/position controller (sections 3-5).
+
+Sampled at T_s (default 5 ms); at each sample t_k = k T_s it reads theta, dtheta,
+delta, ddelta and the contact force f, and holds the joint torques
+
+    tau = g_theta(theta, delta) + J_theta^T(theta, delta) f + u_s + u_f      (eqns 7, 16)
+
+until the next sample.
+
+Slow control, scheme 1 (regulation, eqns 20-21)::
+
+    u_s = J_bar_theta^T(theta) k_P (p_r - p) - k_D dtheta
+    p_r = p_d + k_P^-1 (k_F (f_d - f) + k_I xi),    xi_{k+1} = xi_k + T_s (f_d - f)_k
+
+Slow control, scheme 2 (inverse dynamics tracking, eqns 27-31)::
+
+    u_s = B_bar_tt J_bar_theta^-1 (a_s - h_bar) + c_bar_theta
+    a_s = ddp_r + k_D (dp_r - dp) + k_P (p_r - p),   p_r = p_d + p_c
+    k_A ddp_c + k_V dp_c = f_d - f                 (exact zero-order-hold discretization)
+
+As in the paper, the measured f and the tip position p = k(theta, delta) (and its rate
+J dq) replace the slow variables.
+
+Fast control (eqn 19) on z = K delta (eqn 8)::
+
+    u_f = K1 dz_f/dt_f + K2 z_f,   z_f = z - z_s,   dz_f/dt_f = epsilon K ddelta
+
+with z_s from eqn 12.  By eqn 11, H_dd^-1 H_td^T = -B_dt B_tt^-1, so
+z_s = -B_dt B_tt^-1 (u_s - c_t) - c_d - g_d - J_d^T f.  The paper evaluates these terms
+at delta = 0 ("overbar"); with static deflections of 18 % of the link that leaves a
+standing u_f at equilibrium, so by default they are evaluated at the measured state
+(``z_s_at_state=True``), which makes z_f = 0 exactly at every equilibrium.
+
+K1, K2 come from a discrete LQ design on the fast system (eqn 15) sampled at T_s (in
+the fast time scale, T_s / epsilon), at the initial configuration: see
+:func:`design_fast_gains`.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import NamedTuple, Optional, Tuple
+
+import numpy as np
+from scipy.linalg import expm, solve_discrete_are
+
+from .model import FlexibleArm
+from .params import _check
+from .statics import static_equilibrium
+from .trajectory import Trajectory
+
+__all__ = ["ControllerParams", "ControllerState", "ControlOutput", "FastDesign",
+           "CompositeController", "design_fast_gains", "fast_system",
+           "PAPER_K1", "PAPER_K2"]
+
+from .presets import PAPER_K1, PAPER_K2
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Gains, sampling, trajectory and fast design of the composite controller.
+
+    Slow gains of the paper (section 6): scheme 1 k_P = 100, k_D = 4, k_F = 100,
+    k_I = 500; scheme 2 k_P = 100, k_D = 22, k_A = 0.7813, k_V = 13.75.  The defaults
+    are scheme 1's with k_F = 30, k_I = 150: the paper's force gains leave this model
+    unstable at 5 ms (see the README); use :func:`flexarm.presets.case_params` for
+    either case.  Units: k_P [N/m] (scheme
+    1) or [1/s^2] (scheme 2), k_D [N m s/rad] or [1/s], k_F [-], k_I [1/s],
+    k_A [N s^2/m], k_V [N s/m].
+
+    Fast gains (eqn 19), by ``fast_gains``:
+
+    - ``"designed"`` (default): the structured gains designed on the sampled closed loop
+      for the preset slow gains of the scheme (:mod:`flexarm.presets`, made by
+      :mod:`flexarm.design`);
+    - ``"paper"``: the K1, K2 printed in section 6;
+    - ``"lq"``: discrete LQ on eqn 15 at the initial configuration (the paper's
+      method) with weights ``q_z`` on z_f, ``q_dz`` on dz_f/dt_f, ``r`` on u_f;
+    - explicit ``K1``, ``K2`` (2 x m tuples) override all of these.
+    """
+
+    scheme: int = 1
+    fast_control: bool = True
+    k_P: float = 100.0
+    k_D: float = 4.0
+    k_F: float = 30.0
+    k_I: float = 150.0
+    k_A: float = 0.7813
+    k_V: float = 13.75
+    T_s: float = 0.005
+    trajectory: Trajectory = field(default_factory=Trajectory)
+    q_z: float = 1.0
+    q_dz: float = 1.0
+    r: float = 1.0
+    fast_gains: str = "designed"
+    K1: Optional[Tuple[Tuple[float, ...], ...]] = None
+    K2: Optional[Tuple[Tuple[float, ...], ...]] = None
+    z_s_at_state: bool = True
+
+    def __post_init__(self) -> None:
+        if self.scheme not in (1, 2):
+            raise ValueError(f"scheme = {self.scheme!r} must be 1 (regulation) or 2 (tracking)")
+        for name in ("k_P", "k_A", "k_V", "T_s", "r"):
+            _check(name, getattr(self, name), 0.0, None, lo_open=True)
+        for name in ("k_D", "k_F", "k_I", "q_z", "q_dz"):
+            _check(name, getattr(self, name), 0.0)
+        if self.T_s > 0.1:
+            raise ValueError(f"T_s = {self.T_s!r} is outside the valid range (0, 0.1] s")
+        if (self.K1 is None) != (self.K2 is None):
+            raise ValueError("K1 and K2 must be given together")
+        if self.fast_gains not in ("designed", "paper", "lq"):
+            raise ValueError(f"fast_gains = {self.fast_gains!r} must be 'designed', 'paper' "
+                             "or 'lq'")
+
+
+class ControllerState(NamedTuple):
+    """Discrete controller state, updated once per sample.
+
+    k : sample index (t_k = k T_s); xi (2,) force-error integral [N s] (scheme 1);
+    p_c (2,) [m], dp_c (2,) [m/s] compliance offset of eqn 31 (scheme 2).
+    """
+    k: int
+    xi: np.ndarray
+    p_c: np.ndarray
+    dp_c: np.ndarray
+
+
+class ControlOutput(NamedTuple):
+    """Held over [t_k, t_k + T_s): tau, u_s, u_f [N m] (2,); p_d, p [m], f_d [N] (2,)."""
+    tau: np.ndarray
+    u_s: np.ndarray
+    u_f: np.ndarray
+    p_d: np.ndarray
+    f_d: np.ndarray
+    p: np.ndarray
+
+
+class FastDesign(NamedTuple):
+    """K1, K2 (2, m); Ad (2m, 2m), Bd (2m, 2) the fast system sampled at T_s; rho the
+    spectral radius of Ad + Bd [K2 K1]."""
+    K1: np.ndarray
+    K2: np.ndarray
+    Ad: np.ndarray
+    Bd: np.ndarray
+    rho: float
+
+
+def fast_system(arm: FlexibleArm, theta) -> Tuple[np.ndarray, np.ndarray]:
+    """Continuous fast system eqn 15 in t_f = t / epsilon, state [z_f; dz_f/dt_f].
+
+    Returns A (2m, 2m) and B (2m, 2) with the overbar terms at ``theta`` (2,).
+    """
+    r = arm.rigid_terms(theta, np.zeros(2))
+    m = arm.n_delta
+    Kh = np.diag(arm.K / arm.K.min())
+    A = np.zeros((2 * m, 2 * m))
+    A[:m, m:] = np.eye(m)
+    A[m:, :m] = -Kh @ r.H_dd
+    B = np.zeros((2 * m, 2))
+    B[m:] = Kh @ r.H_td.T
+    return A, B
+
+
+def _zoh(A, B, T):
+    n, p = B.shape
+    M = np.zeros((n + p, n + p))
+    M[:n, :n] = A
+    M[:n, n:] = B
+    E = expm(M * T)
+    return E[:n, :n], E[:n, n:]
+
+
+def design_fast_gains(arm: FlexibleArm, theta, T_s: float, q_z: float = 1.0,
+                      q_dz: float = 1.0, r: float = 1.0) -> FastDesign:
+    """Discrete LQ design of u_f = K1 dz_f/dt_f + K2 z_f on eqn 15 sampled at T_s.
+
+    Minimizes sum_k (q_z |z_f|^2 + q_dz |dz_f/dt_f|^2 + r |u_f|^2) for the fast
+    system with zero-order hold over T_s / epsilon in the fast time scale.
+    theta (2,) [rad]: the configuration for the configuration-dependent terms.
+    """
+    A, B = fast_system(arm, theta)
+    m = arm.n_delta
+    Ad, Bd = _zoh(A, B, T_s / arm.epsilon)
+    Q = np.diag([q_z] * m + [q_dz] * m)
+    R = r * np.eye(2)
+    P = solve_discrete_are(Ad, Bd, Q, R)
+    Kd = np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad)
+    K2, K1 = -Kd[:, :m], -Kd[:, m:]
+    rho = float(np.abs(np.linalg.eigvals(Ad - Bd @ Kd)).max())
+    return FastDesign(K1, K2, Ad, Bd, rho)
+
+
+@dataclass(frozen=True, eq=False)
+class CompositeController:
+    """The composite controller for one arm model; immutable, state passed explicitly.
+
+    ``step(state, theta, dtheta, delta, ddelta, f)`` returns the held outputs and the
+    next state.  Attributes ``K1``, ``K2`` (2, m) are the fast gains in use.
+    """
+
+    arm: FlexibleArm
+    params: ControllerParams = field(default_factory=ControllerParams)
+
+    def __post_init__(self) -> None:
+        prm = self.params
+        if prm.K1 is not None:
+            K1 = np.array(prm.K1, dtype=float)
+            K2 = np.array(prm.K2, dtype=float)
+            shape = (2, self.arm.n_delta)
+            if K1.shape != shape or K2.shape != shape:
+                raise ValueError(f"K1 and K2 must be {shape[0]} x {shape[1]}")
+        elif prm.fast_gains == "lq":
+            theta0 = static_equilibrium(self.arm, prm.trajectory.p_start).theta
+            d = design_fast_gains(self.arm, theta0, prm.T_s, prm.q_z, prm.q_dz, prm.r)
+            K1, K2 = d.K1, d.K2
+        else:
+            from . import presets
+            K1, K2 = (presets.PAPER_K1, presets.PAPER_K2) if prm.fast_gains == "paper" \
+                else presets.DESIGNED_GAINS[prm.scheme]
+            K1, K2 = np.array(K1, dtype=float), np.array(K2, dtype=float)
+            if K1.shape != (2, self.arm.n_delta):
+                raise ValueError(f"fast_gains = {prm.fast_gains!r} has gains for 2 + 2 modes; "
+                                 f"this arm has {self.arm.params.n_modes}: give K1, K2 or "
+                                 "use fast_gains='lq'")
+        K1.setflags(write=False)
+        K2.setflags(write=False)
+        object.__setattr__(self, "K1", K1)
+        object.__setattr__(self, "K2", K2)
+        # exact discretization of k_A ddp_c + k_V dp_c = e (scheme 2)
+        a = prm.k_V / prm.k_A
+        E = math.exp(-a * prm.T_s)
+        object.__setattr__(self, "_pc_map",
+                           ((1.0, (1.0 - E) / a, (prm.T_s - (1.0 - E) / a) / prm.k_V),
+                            (0.0, E, (1.0 - E) / prm.k_V)))
+
+    def initial_state(self) -> ControllerState:
+        z = np.zeros(2)
+        return ControllerState(0, z, z.copy(), z.copy())
+
+    def _fast_variables(self, full, rig, u_s, delta, ddelta, f):
+        """(dz_f/dt_f, z_f), each (m,) [N]: eqns 8, 12, 19."""
+        arm = self.arm
+        if self.params.z_s_at_state:
+            B, c, g, Jd = full.B, full.c, full.g, full.J[:, 2:]
+        else:
+            B, c, g, Jd = rig.B, np.r_[rig.c_t, rig.c_d], np.r_[rig.g_t, rig.g_d], rig.J_d
+        # eqn 12 with H_dd^-1 H_td^T = -B_dt B_tt^-1 (eqn 11)
+        z_s = -B[2:, :2] @ np.linalg.solve(B[:2, :2], u_s - c[:2]) - c[2:] - g[2:] - Jd.T @ f
+        z_f = arm.K * np.asarray(delta, dtype=float) - z_s
+        dz_f = arm.epsilon * arm.K * np.asarray(ddelta, dtype=float)
+        return dz_f, z_f
+
+    def fast_variables(self, state: ControllerState, theta, dtheta, delta, ddelta, f):
+        """(dz_f/dt_f, z_f) that ``step`` would feed to eqn 19 (for analysis)."""
+        q = np.concatenate([theta, delta])
+        dq = np.concatenate([dtheta, ddelta])
+        full = self.arm.terms(q, dq)
+        rig = self.arm.rigid_terms(theta, dtheta)
+        u_s = self._slow(state, full, rig, np.asarray(dtheta, float), dq,
+                         np.asarray(f, float))[0]
+        return self._fast_variables(full, rig, u_s, delta, ddelta, f)
+
+    def _slow(self, state, full, rig, dtheta, dq, f):
+        """u_s (2,) and the next (xi, p_c, dp_c): eqns 20-21 or 27-31."""
+        prm = self.params
+        t = state.k * prm.T_s
+        p = full.p
+        p_d, dp_d, ddp_d = prm.trajectory.p_d(t)
+        e_f = prm.trajectory.f_d(t)[0] - f
+        xi, p_c, dp_c = state.xi, state.p_c, state.dp_c
+        if prm.scheme == 1:
+            p_r = p_d + (prm.k_F * e_f + prm.k_I * xi) / prm.k_P
+            u_s = rig.J_t.T @ (prm.k_P * (p_r - p)) - prm.k_D * dtheta
+            xi = xi + prm.T_s * e_f
+        else:
+            ddp_c = (e_f - prm.k_V * dp_c) / prm.k_A
+            p_r, dp_r, ddp_r = p_d + p_c, dp_d + dp_c, ddp_d + ddp_c
+            a_s = ddp_r + prm.k_D * (dp_r - full.J @ dq) + prm.k_P * (p_r - p)
+            u_s = rig.B_tt @ np.linalg.solve(rig.J_t, a_s - rig.h) + rig.c_t
+            (a11, a12, b1), (_, a22, b2) = self._pc_map
+            p_c, dp_c = a11 * p_c + a12 * dp_c + b1 * e_f, a22 * dp_c + b2 * e_f
+        return u_s, xi, p_c, dp_c
+
+    def step(self, state: ControllerState, theta, dtheta, delta, ddelta, f):
+        """One sample of the control law at t_k = state.k * T_s.
+
+        Parameters
+        ----------
+        state : ControllerState
+        theta, dtheta : (2,) [rad], [rad/s];  delta, ddelta : (m,) [m], [m/s]
+        f : (2,) [N] measured force of the arm on the environment
+
+        Returns
+        -------
+        (ControlOutput, ControllerState) : outputs held until t_{k+1}, next state.
+        """
+        prm, arm = self.params, self.arm
+        theta = np.asarray(theta, dtype=float)
+        dtheta = np.asarray(dtheta, dtype=float)
+        f = np.asarray(f, dtype=float)
+        q = np.concatenate([theta, delta])
+        dq = np.concatenate([dtheta, ddelta])
+        full = arm.terms(q, dq)
+        rig = arm.rigid_terms(theta, dtheta)
+        u_s, xi, p_c, dp_c = self._slow(state, full, rig, dtheta, dq, f)
+        if prm.fast_control:
+            dz_f, z_f = self._fast_variables(full, rig, u_s, delta, ddelta, f)
+            u_f = self.K1 @ dz_f + self.K2 @ z_f
+        else:
+            u_f = np.zeros(2)
+        tau = full.g[:2] + full.J[:, :2].T @ f + u_s + u_f
+        t = state.k * prm.T_s
+        out = ControlOutput(tau, u_s, u_f, prm.trajectory.p_d(t)[0],
+                            prm.trajectory.f_d(t)[0], full.p)
+        return out, ControllerState(state.k + 1, xi, p_c, dp_c)

@@ -1,0 +1,227 @@
+"""Design and verification of the fast gains on the sampled closed loop.
+
+The paper designs K1, K2 (eqn 19) by LQ on the fast system (eqn 15) alone.  On this
+model that is not enough: at 5 ms the slow laws with the measured tip position excite
+the first flexible modes, and the loop is unstable already in continuous time (see the
+README).  Here the judge is the whole sampled closed loop (plant + controller, one
+sample period), linearized at in-contact equilibria along the task:
+
+    X_{k+1} = (A0 + B_u [K1 K2] C) X_k
+
+where A0 is the loop without u_f, B_u the effect of a torque held over one sample and
+C the derivative of [dz_f/dt_f; z_f] with respect to X.  Because z_s is evaluated at the
+measured state, u_f vanishes at every equilibrium, so A0, B_u, C do not depend on the
+gains and the loop matrix is affine in them.  :func:`design_structured_gains` keeps the
+paper's structure (eqn 19, constant gains) and minimizes the largest spectral radius
+over the equilibria (a smooth log-sum-exp bound, L-BFGS with continuation, several
+starts, a small penalty on the gain size).
+
+The tangential components of the force integral (scheme 1) and of p_c (scheme 2) are
+exactly neutral (f stays normal to the plane, so f_d - f has no tangential part): they
+are removed before eigenvalues are taken.
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import NamedTuple, Sequence
+
+import numpy as np
+from scipy.optimize import minimize
+
+from .closedloop import SampledLoop
+from .control import CompositeController, ControllerParams
+from .params import ContactParams
+from .plant import Plant
+
+__all__ = ["DesignPoint", "LoopMatrices", "loop_matrices", "spectral_radius", "design_structured_gains",
+           "path_equilibria"]
+
+
+class DesignPoint(NamedTuple):
+    """An equilibrium of the task: tip p (2,) [m], force f (2,) [N]; ``contact`` False
+    for a point in free space (the plane removed, f = 0)."""
+    p: tuple
+    f: tuple
+    contact: bool = True
+
+
+class LoopMatrices(NamedTuple):
+    """A0 (N, N), B_u (N, 2), C (2m, N) of the reduced sampled loop at one equilibrium;
+    X_star the fixed point (full coordinates)."""
+    A0: np.ndarray
+    B_u: np.ndarray
+    C: np.ndarray
+    X_star: np.ndarray
+
+
+def path_equilibria(p_start=(0.55, -0.55), p_goal=(0.55, -0.35), f_goal=(5.0, 0.0),
+                    contact: ContactParams = ContactParams()) -> list:
+    """Design points that cover the paper's task (section 6): the final force at five
+    points of the path (eqn 25), low forces at the start (the tip touches the plane with
+    f = 0 at t = 0), and two points in free space near the start (contact may be lost,
+    e.g. from the paper's printed initial state, whose tip is 6 mm off the plane)."""
+    n = np.asarray(contact.n, float)
+    po = np.asarray(contact.p_o, float)
+    fn = float(n @ np.asarray(f_goal, float))
+
+    def on_plane(s, force):
+        p_d = (1 - s) * np.asarray(p_start, float) + s * np.asarray(p_goal, float)
+        p = p_d - n * float(n @ (p_d - po)) + n * (force / contact.k_e)
+        return DesignPoint(tuple(p), tuple(n * force), True)
+
+    pts = [on_plane(s, fn) for s in (0.0, 0.25, 0.5, 0.75, 1.0)]
+    pts += [on_plane(0.0, fn * a) for a in (0.1, 0.4)]
+    p0 = np.asarray(p_start, float)
+    pts += [DesignPoint(tuple(p0 - n * d), (0.0, 0.0), False) for d in (0.01, 0.05)]
+    return pts
+
+
+def loop_matrices(plant: Plant, prm: ControllerParams, point: DesignPoint,
+                  h_int: float = 1e-3) -> LoopMatrices:
+    """A0, B_u, C of the sampled loop at a design point.
+
+    The controller's trajectory is set to end at that equilibrium: in contact, p_d is
+    the point of the undeformed plane below p (eqn 25) and f_d = f (eqn 26); in free
+    space (the plane removed) p_d = p and f_d = 0.
+    """
+    p_eq, f_eq = point.p, point.f
+    if not point.contact:
+        plant = Plant(plant.arm, replace(plant.contact, k_e=0.0))
+    m = plant.arm.n_delta
+    zero = tuple((0.0,) * m for _ in range(2))
+    nv = np.asarray(plant.contact.n, float)
+    p_eq = np.asarray(p_eq, float)
+    p_d = p_eq - nv * float(nv @ (p_eq - np.asarray(plant.contact.p_o))) if point.contact \
+        else p_eq
+    traj = replace(prm.trajectory, p_goal=tuple(p_d), f_goal=tuple(map(float, f_eq)))
+    ctrl = CompositeController(plant.arm, replace(prm, fast_control=True, K1=zero, K2=zero,
+                                                  trajectory=traj))
+    L = SampledLoop(plant, ctrl, h_int=h_int)
+    X = L.case_fixed_point(p_eq, f_eq)
+    T, keep = L.reduction()
+    A = T @ L.jacobian(X) @ T.T
+    nx, n = plant.n_x, plant.arm.n_q
+    x, cs = L.unpack(X)
+    f = plant.outputs(x)[2]
+    out, _ = ctrl.step(cs, x[:2], x[n:n + 2], x[2:n], x[n + 2:], f)
+    eps = 1e-6
+    B = np.zeros((X.size, 2))
+    for j in range(2):
+        e = np.zeros(2)
+        e[j] = eps
+        B[:nx, j] = (plant.advance(x, out.tau + e, h_int, L.nsub)
+                     - plant.advance(x, out.tau - e, h_int, L.nsub)) / (2 * eps)
+
+    def fast_vars(Xr):
+        xx, cc = L.unpack(T.T @ Xr)
+        ff = plant.outputs(xx)[2]
+        return np.concatenate(ctrl.fast_variables(cc, xx[:2], xx[n:n + 2], xx[2:n],
+                                                  xx[n + 2:], ff))
+
+    Xr = T @ X
+    C = np.column_stack([(fast_vars(Xr + eps * e) - fast_vars(Xr - eps * e)) / (2 * eps)
+                         for e in np.eye(X.size)])
+    return LoopMatrices(A[np.ix_(keep, keep)], B[keep], C[:, keep], X)
+
+
+def spectral_radius(mats: Sequence[LoopMatrices], K1, K2) -> np.ndarray:
+    """Spectral radius of the sampled loop with gains K1, K2 (2, m) at each equilibrium."""
+    K = np.hstack([np.asarray(K1, float), np.asarray(K2, float)])
+    return np.array([np.abs(np.linalg.eigvals(M.A0 + M.B_u @ K @ M.C)).max() for M in mats])
+
+
+def _lse(Kv, mats, beta, mu, m):
+    K = Kv.reshape(2, 2 * m)
+    mods, grads = [], []
+    for M in mats:
+        w, V = np.linalg.eig(M.A0 + M.B_u @ K @ M.C)
+        W = np.linalg.inv(V)
+        WB, CV = W @ M.B_u, M.C @ V
+        for i in range(w.size):
+            dl = np.outer(WB[i], CV[:, i])                  # d lambda_i / dK
+            a = max(abs(w[i]), 1e-300)
+            mods.append(a)
+            grads.append(np.real(np.conj(w[i]) * dl) / a)
+    mods = np.array(mods)
+    top = mods.max()
+    e = np.exp(beta * (mods - top))
+    g = sum(ei * gi for ei, gi in zip(e, grads)) / e.sum()
+    return top + np.log(e.sum()) / beta + mu * Kv @ Kv, g.ravel() + 2 * mu * Kv
+
+
+def design_structured_gains(mats: Sequence[LoopMatrices], n_starts: int = 8,
+                            seed: int = 0, mu: float = 1e-5, K0=None):
+    """Minimize max spectral radius over ``mats`` with u_f = K1 dz_f/dt_f + K2 z_f.
+
+    Parameters
+    ----------
+    mats : loop matrices at the design equilibria (:func:`loop_matrices`)
+    n_starts : random starts besides zero gains (and K0 when given)
+    seed : seed of the random starts (the design is deterministic)
+    mu : penalty on |K|^2, keeps gains moderate
+    K0 : optional (K1, K2) to start from
+
+    Returns
+    -------
+    (K1, K2, rho) : gains (2, m) and the spectral radius at each equilibrium.
+    """
+    m = mats[0].C.shape[0] // 2
+    rng = np.random.default_rng(seed)
+    starts = [np.zeros(4 * m)]
+    if K0 is not None:
+        starts.append(np.hstack([np.asarray(K0[0], float), np.asarray(K0[1], float)]).ravel())
+    starts += [rng.normal(0.0, 0.3, 4 * m) for _ in range(n_starts)]
+    best = (np.inf, None)
+    for K in starts:
+        for beta in (30.0, 100.0, 300.0, 1000.0, 3000.0):
+            K = minimize(_lse, K, args=(mats, beta, mu, m), jac=True, method="L-BFGS-B",
+                         options={"maxiter": 3000}).x
+        Kr = K.reshape(2, 2 * m)
+        r = spectral_radius(mats, Kr[:, :m], Kr[:, m:]).max()
+        if r < best[0]:
+            best = (r, Kr)
+    Kr = best[1]
+    return Kr[:, :m].copy(), Kr[:, m:].copy(), spectral_radius(mats, Kr[:, :m], Kr[:, m:])
+
+
+def design_for(prm: ControllerParams, plant: Plant | None = None, n_starts: int = 8,
+               seed: int = 0, mu: float = 1e-5):
+    """Design structured fast gains for slow gains ``prm`` over :func:`path_equilibria`
+    of its trajectory.  Returns (K1, K2, rho per design point, design points)."""
+    plant = Plant() if plant is None else plant
+    tr = prm.trajectory
+    pts = path_equilibria(tr.p_start, tr.p_goal, tr.f_goal, plant.contact)
+    mats = [loop_matrices(plant, prm, pt) for pt in pts]
+    K1, K2, rho = design_structured_gains(mats, n_starts=n_starts, seed=seed, mu=mu)
+    return K1, K2, rho, pts
+
+
+def main(argv=None) -> int:
+    """``python -m flexarm.design --scheme 1 --set k_F=50 --set k_I=250``: design the
+    fast gains for the default arm and print them as a presets literal."""
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m flexarm.design", description=main.__doc__)
+    ap.add_argument("--scheme", type=int, default=1, choices=(1, 2))
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                    help="slow gain or sampling parameter of ControllerParams")
+    ap.add_argument("--starts", type=int, default=8)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--mu", type=float, default=1e-5)
+    args = ap.parse_args(argv)
+    prm = ControllerParams(scheme=args.scheme)
+    for item in args.set:
+        name, _, value = item.partition("=")
+        prm = replace(prm, **{name: float(value)})
+    K1, K2, rho, pts = design_for(prm, n_starts=args.starts, seed=args.seed, mu=args.mu)
+    for pt, r in zip(pts, rho):
+        print(f"# p = ({pt.p[0]:.4f}, {pt.p[1]:.4f}) f = ({pt.f[0]:.2f}, {pt.f[1]:.2f}) "
+              f"{'contact' if pt.contact else 'free   '}  spectral radius {r:.5f}")
+    fmt = lambda K: "(" + ", ".join("(" + ", ".join(f"{v:.6g}" for v in row) + ")"
+                                    for row in K) + ")"
+    print(f"K1 = {fmt(K1)}\nK2 = {fmt(K2)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

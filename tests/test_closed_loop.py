@@ -1,0 +1,116 @@
+"""The paper's case studies in-process (controller at 5 ms, plant RK4 at 1 ms), 10 s.
+
+Physics checked against section 6 and eqns 25-26.  Measured figures are printed
+(pytest -s) and quoted in the README.
+"""
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from flexarm import PAPER_DELTA0, PAPER_THETA0
+from flexarm.closedloop import SampledLoop, simulate_closed_loop
+from flexarm.control import CompositeController
+from flexarm.presets import case_params
+
+P_EQ = np.array([0.65, -0.35])        # eqn 25: (I - n n^T) p_d + n n^T (f_d / k_e + p_o)
+
+
+def _at(r, t):
+    return int(np.searchsorted(r.t, t - 1e-9))
+
+
+@pytest.fixture(scope="module")
+def runs(plant):
+    out = {}
+    for case in (1, 2):
+        ctrl = CompositeController(plant.arm, case_params(case))
+        out[case] = simulate_closed_loop(plant, ctrl, 10.0)
+    return out
+
+
+def test_case1_regulation(runs):
+    r = runs[1]
+    assert r.error is None
+    k7 = _at(r, 7.0)
+    f_err = np.abs(r.f[k7:, 0] - 5.0).max() / 5.0
+    p_err = np.abs(r.p[k7:] - P_EQ).max()
+    ufn = np.linalg.norm(r.u_f, axis=1)
+    uf6 = ufn[_at(r, 6.0):].max() / ufn.max()
+    print(f"case 1 from 7 s: force error {f_err:.2e} (relative), tip error {p_err:.2e} m; "
+          f"max |u_f| after 6 s = {uf6:.2e} of its peak {ufn.max():.3f} N m")
+    assert f_err < 0.01
+    assert p_err < 2e-3
+    assert uf6 < 0.01
+    assert np.abs(r.f[:, 1]).max() == 0.0                 # f stays normal to the plane
+    # deflections settle: rates die out, deflections reach their static values
+    n = 6
+    assert np.abs(r.x[-1, n + 2:]).max() < 1e-4
+    assert np.abs(r.x[-1, 2:n] - r.x[-41, 2:n]).max() < 1e-5
+
+
+def test_case2_tracking_reaches_force_sooner_and_tracks_better(runs):
+    r1, r2 = runs[1], runs[2]
+    assert r2.error is None
+    f_err = np.abs(r2.f[_at(r2, 3.5):, 0] - 5.0).max() / 5.0
+    p_err = np.abs(r2.p[_at(r2, 7.0):] - P_EQ).max()
+    y1 = np.abs(r1.p[:_at(r1, 5.0) + 1, 1] - r1.p_d[:_at(r1, 5.0) + 1, 1]).max()
+    y2 = np.abs(r2.p[:_at(r2, 5.0) + 1, 1] - r2.p_d[:_at(r2, 5.0) + 1, 1]).max()
+    e1 = abs(r1.p[_at(r1, 5.0), 1] - P_EQ[1])
+    e2 = abs(r2.p[_at(r2, 5.0), 1] - P_EQ[1])
+    print(f"case 2: force error from 3.5 s {f_err:.2e}; tip error from 7 s {p_err:.2e} m; "
+          f"max y tracking error during the motion: case 1 {y1 * 1e3:.2f} mm, case 2 "
+          f"{y2 * 1e3:.2f} mm; y error at 5 s: case 1 {e1 * 1e3:.3f} mm, case 2 {e2 * 1e3:.3f} mm")
+    assert f_err < 0.02
+    assert p_err < 2e-3
+    assert y2 < y1 and e2 < e1
+
+
+@pytest.mark.parametrize("case", [1, 2])
+def test_final_equilibrium_spectral_radius(plant, case):
+    ctrl = CompositeController(plant.arm, case_params(case))
+    L = SampledLoop(plant, ctrl)
+    rho = np.abs(L.eigenvalues(L.case_fixed_point(P_EQ, (5.0, 0.0)))).max()
+    print(f"case {case}: spectral radius of the sampled loop at the final equilibrium "
+          f"{rho:.4f}")
+    assert rho < 1.0
+
+
+@pytest.mark.parametrize("case", [1, 2])
+def test_without_fast_control_the_loop_is_unstable(plant, case):
+    """Section 6, last remark: the slow laws alone are unstable."""
+    prm = replace(case_params(case), fast_control=False)
+    ctrl = CompositeController(plant.arm, prm)
+    L = SampledLoop(plant, ctrl)
+    rho = np.abs(L.eigenvalues(L.case_fixed_point(P_EQ, (5.0, 0.0)))).max()
+    r = simulate_closed_loop(plant, ctrl, 10.0)
+    print(f"case {case} without u_f: spectral radius {rho:.4f}; run: {r.error or 'finished'}")
+    assert rho > 1.0
+    assert r.error is not None or np.abs(r.f[-200:, 0] - 5.0).max() > 0.5
+
+
+@pytest.mark.parametrize("case", [1, 2])
+def test_from_papers_printed_state(plant, case):
+    """The paper's theta(0), delta(0) are not an equilibrium of this model (the tip is
+    6 mm off the plane): the loop recovers from that initial transient."""
+    ctrl = CompositeController(plant.arm, case_params(case))
+    x0 = np.r_[PAPER_THETA0, PAPER_DELTA0, np.zeros(plant.arm.n_q)]
+    r = simulate_closed_loop(plant, ctrl, 10.0, x0=x0)
+    assert r.error is None
+    ufn = np.linalg.norm(r.u_f, axis=1)
+    uf1 = ufn[_at(r, 1.0):].max() / ufn.max()
+    print(f"case {case} from the paper's state: |u_f| peak {ufn.max():.3f} N m at "
+          f"t = {r.t[ufn.argmax()]:.3f} s; after 1 s at most {uf1:.1%} of it")
+    assert np.abs(r.f[_at(r, 7.0):, 0] - 5.0).max() < 0.05
+    assert np.abs(r.p[_at(r, 7.0):] - P_EQ).max() < 2e-3
+
+
+def test_case2_fast_torque_transient_is_short(plant):
+    """Paper, Figs 10 and 18: u_f dies out much faster than u.  From the paper's printed
+    state (an initial transient, as in the paper) case 2's |u_f| falls below 10 % of its
+    peak within 1 s.  Case 1 does not on this model (25 % after 1 s): see the README."""
+    ctrl = CompositeController(plant.arm, case_params(2))
+    x0 = np.r_[PAPER_THETA0, PAPER_DELTA0, np.zeros(plant.arm.n_q)]
+    r = simulate_closed_loop(plant, ctrl, 3.0, x0=x0)
+    ufn = np.linalg.norm(r.u_f, axis=1)
+    assert ufn[_at(r, 1.0):].max() < 0.1 * ufn.max()

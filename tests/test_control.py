@@ -1,0 +1,121 @@
+"""Control laws of sections 3-5 as functions: identities, discretization, equilibria."""
+import itertools
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from flexarm.closedloop import SampledLoop, contact_equilibrium
+from flexarm.control import (PAPER_K1, PAPER_K2, CompositeController, ControllerParams,
+                             ControllerState, design_fast_gains, fast_system)
+from flexarm.statics import static_equilibrium
+
+
+def _meas(arm, x, plant):
+    n = arm.n_q
+    return x[:2], x[n:n + 2], x[2:n], x[n + 2:], plant.outputs(x)[2]
+
+
+def test_eqn12_block_identity(arm):
+    """H_dd^-1 H_td^T = -B_dt B_tt^-1 (eqn 11), used to evaluate eqn 12."""
+    q = np.r_[-1.4, 1.45, -0.09, 0.002, -0.008, 0.0001]
+    B = arm.mass_matrix(q)
+    H = np.linalg.inv(B)
+    np.testing.assert_allclose(np.linalg.solve(H[2:, 2:], H[:2, 2:].T),
+                               -B[2:, :2] @ np.linalg.inv(B[:2, :2]), atol=1e-10)
+
+
+def test_pc_discretization_is_exact(arm):
+    """p_c of eqn 31 over one sample equals the matrix exponential with e held."""
+    prm = ControllerParams(scheme=2, k_D=22.0, fast_control=False)
+    ctrl = CompositeController(arm, prm)
+    kA, kV, T = prm.k_A, prm.k_V, prm.T_s
+    A = np.array([[0.0, 1.0, 0.0], [0.0, -kV / kA, 1.0 / kA], [0.0, 0.0, 0.0]])
+    E = expm(A * T)
+    (a11, a12, b1), (_, a22, b2) = ctrl._pc_map
+    np.testing.assert_allclose([[a11, a12, b1], [0.0, a22, b2]], E[:2], rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("scheme", [1, 2])
+def test_equilibrium_is_held_with_zero_fast_torque(plant, scheme):
+    """At the case's in-contact equilibrium (eqns 25-26) the controller holds the arm at
+    rest with u_s = 0 and, with z_s evaluated at the measured state, u_f = 0."""
+    arm = plant.arm
+    prm = ControllerParams(scheme=scheme, K1=PAPER_K1, K2=PAPER_K2)
+    ctrl = CompositeController(arm, prm)
+    L = SampledLoop(plant, ctrl)
+    X = L.case_fixed_point((0.65, -0.35), (5.0, 0.0))
+    x, cs = L.unpack(X)
+    out, _ = ctrl.step(cs, *_meas(arm, x, plant))
+    np.testing.assert_allclose(out.u_f, 0.0, atol=1e-9)
+    np.testing.assert_allclose(out.u_s, 0.0, atol=1e-9)
+    np.testing.assert_allclose(plant.outputs(x)[2], [5.0, 0.0], atol=1e-9)
+    np.testing.assert_allclose(out.p, [0.65, -0.35], atol=1e-9)
+    assert np.abs(plant.derivative(x, out.tau)).max() < 1e-8
+
+
+def test_rigid_overbar_z_s_leaves_a_standing_fast_torque(plant):
+    """The paper's overbar evaluation of eqn 12 at delta = 0 is biased by the large
+    static deflections: at the equilibrium held with zero u_f it asks for u_f != 0."""
+    arm = plant.arm
+    x = contact_equilibrium(plant, (0.65, -0.35), (5.0, 0.0))
+    prm = ControllerParams(K1=PAPER_K1, K2=PAPER_K2, z_s_at_state=False)
+    ctrl = CompositeController(arm, prm)
+    xi = prm.k_P * (np.array([0.65, -0.35]) - [0.55, -0.35]) / prm.k_I
+    cs = ControllerState(2000, xi, np.zeros(2), np.zeros(2))
+    out, _ = ctrl.step(cs, *_meas(arm, x, plant))
+    print("u_f with overbar z_s at equilibrium:", out.u_f)
+    assert np.abs(out.u_f).max() > 0.05
+
+
+def test_controller_is_a_pure_function(plant):
+    arm = plant.arm
+    ctrl = CompositeController(arm, ControllerParams(K1=PAPER_K1, K2=PAPER_K2))
+    x = contact_equilibrium(plant, (0.6, -0.5), (2.5, 0.0))
+    x[6:] = 0.01
+    cs = ControllerState(100, np.array([0.01, 0.0]), np.zeros(2), np.zeros(2))
+    o1, s1 = ctrl.step(cs, *_meas(arm, x, plant))
+    o2, s2 = ctrl.step(cs, *_meas(arm, x, plant))
+    for a, b in zip(o1, o2):
+        np.testing.assert_array_equal(a, b)
+    assert s1.k == 101 and np.all(s1.xi == s2.xi) and np.all(cs.xi == [0.01, 0.0])
+    # scheme 1 integral: xi_{k+1} = xi_k + T_s (f_d - f)
+    np.testing.assert_allclose(s1.xi, cs.xi + 0.005 * (o1.f_d - plant.outputs(x)[2]))
+
+
+def test_lq_design_stabilizes_sampled_fast_system(arm):
+    theta0 = static_equilibrium(arm, [0.55, -0.55]).theta
+    for q_z, q_dz, r in [(1, 1, 1), (0, 100, 1), (10, 1, 0.1)]:
+        d = design_fast_gains(arm, theta0, 0.005, q_z, q_dz, r)
+        print(f"LQ q_z={q_z} q_dz={q_dz} r={r}: sampled fast-system radius {d.rho:.4f}")
+        assert d.rho < 1.0
+        assert np.abs(np.linalg.eigvals(d.Ad)).max() == pytest.approx(1.0, abs=1e-9)  # eqn 15 is
+        # marginally stable without control
+
+
+def test_papers_fast_gains_do_not_stabilize_eqn15(arm):
+    """The paper's K1, K2 leave the continuous fast system (eqn 15, at theta(0))
+    unstable on this model for every choice of the four mode signs."""
+    theta0 = static_equilibrium(arm, [0.55, -0.55]).theta
+    A, B = fast_system(arm, theta0)
+    m = arm.n_delta
+    K1, K2 = np.array(PAPER_K1), np.array(PAPER_K2)
+    worst = np.inf
+    for signs in itertools.product((1.0, -1.0), repeat=m):
+        S = np.diag(signs)
+        Acl = A + B @ np.hstack([K2 @ S, K1 @ S])
+        worst = min(worst, np.linalg.eigvals(Acl).real.max())
+    print(f"least unstable max Re(lambda) over the 16 sign choices: {worst:.4f}")
+    assert worst > 0.0
+
+
+def test_invalid_controller_parameters():
+    with pytest.raises(ValueError, match="scheme"):
+        ControllerParams(scheme=3)
+    with pytest.raises(ValueError, match="k_P"):
+        ControllerParams(k_P=0.0)
+    with pytest.raises(ValueError, match="T_s"):
+        ControllerParams(T_s=0.5)
+    with pytest.raises(ValueError, match="together"):
+        ControllerParams(K1=PAPER_K1)

@@ -1,0 +1,52 @@
+"""The fast-gain design on the sampled closed loop (flexarm.design) and its presets."""
+import numpy as np
+import pytest
+
+from flexarm.closedloop import SampledLoop
+from flexarm.control import CompositeController
+from flexarm.design import (design_structured_gains, loop_matrices, path_equilibria,
+                            spectral_radius)
+from flexarm.presets import DESIGNED_GAINS, case_params
+
+
+@pytest.fixture(scope="module")
+def mats(plant):
+    return {case: [loop_matrices(plant, case_params(case), pt) for pt in path_equilibria()]
+            for case in (1, 2)}
+
+
+@pytest.mark.parametrize("case", [1, 2])
+def test_affine_decomposition_matches_direct_linearization(plant, mats, case):
+    """A0 + B_u [K1 K2] C has the eigenvalues of the loop linearized with the gains in."""
+    prm = case_params(case)
+    ctrl = CompositeController(plant.arm, prm)
+    L = SampledLoop(plant, ctrl)
+    direct = np.abs(L.eigenvalues(L.case_fixed_point((0.65, -0.35), (5.0, 0.0)))).max()
+    affine = spectral_radius([mats[case][4]], *DESIGNED_GAINS[case])[0]   # final point
+    assert affine == pytest.approx(direct, abs=1e-6)
+
+
+@pytest.mark.parametrize("case", [1, 2])
+def test_presets_stable_at_every_design_point(mats, case):
+    rho = spectral_radius(mats[case], *DESIGNED_GAINS[case])
+    print(f"case {case}: spectral radius at the {len(rho)} design points "
+          f"{np.round(rho, 4).tolist()}")
+    assert rho.max() < 1.0
+    zero = np.zeros((2, 4))
+    assert spectral_radius(mats[case], zero, zero).max() > 1.0
+
+
+def test_papers_gains_unstable_on_this_model(plant):
+    """Paper's slow gains with its K1, K2: far from stable (sampled loop at the end)."""
+    for case in (1, 2):
+        L = SampledLoop(plant, CompositeController(plant.arm, case_params(case, paper=True)))
+        rho = np.abs(L.eigenvalues(L.case_fixed_point((0.65, -0.35), (5.0, 0.0)))).max()
+        print(f"case {case}, paper's gains and K1, K2: spectral radius {rho:.3f}")
+        assert rho > 1.5
+
+
+def test_design_improves_on_zero_gains(mats):
+    """One random start at the final point of case 2 already stabilizes."""
+    m = [mats[2][4]]
+    K1, K2, rho = design_structured_gains(m, n_starts=1, seed=3)
+    assert rho[0] < 1.0 < spectral_radius(m, 0 * K1, 0 * K2)[0]
