@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from flexarm import Plant, static_equilibrium
+from flexarm import FlexibleArm, Plant, static_equilibrium
 
 
 def _median_time(fn, number: int, repeat: int) -> float:
@@ -31,7 +31,8 @@ def main(argv=None) -> None:
     args = ap.parse_args(argv)
 
     plant = Plant()
-    ref = Plant(plant.arm, plant.contact, use_kernel=False)
+    ref = Plant(FlexibleArm(plant.arm.params, use_kernel=False), plant.contact,
+                use_kernel=False)
     s = static_equilibrium(plant.arm, [0.55, -0.55])
     x = np.r_[s.theta, s.delta, 0.1, -0.2, np.zeros(plant.arm.n_delta)]
     tau = s.tau

@@ -53,8 +53,9 @@ class ModelStruct(ctypes.Structure):
     ]
 
 
-def pack_model(arm, contact) -> ModelStruct:
-    """Fill a :class:`ModelStruct` from a FlexibleArm and ContactParams."""
+def pack_model(arm, contact=None) -> ModelStruct:
+    """Fill a :class:`ModelStruct` from a FlexibleArm and ContactParams (None: no
+    contact, for the arm's terms alone)."""
     s = ModelStruct()
     m1, m2 = arm.params.n_modes
     s.m1, s.m2, s.n = m1, m2, arm.n_q
@@ -69,10 +70,19 @@ def pack_model(arm, contact) -> ModelStruct:
     put("v1", arm.v1); put("v2", arm.v2); put("Z1", arm.Z1); put("Z2", arm.Z2)
     put("phi1e", arm.phi1e); put("dphi1e", arm.dphi1e); put("phi2e", arm.phi2e)
     put("a2", arm.a2); put("B0", arm.B0); put("K", arm.K); put("D", arm.D)
-    s.k_e = float(contact.k_e)
-    s.nx, s.ny = (float(v) for v in contact.n)
-    s.pox, s.poy = (float(v) for v in contact.p_o)
+    if contact is not None:
+        s.k_e = float(contact.k_e)
+        s.nx, s.ny = (float(v) for v in contact.n)
+        s.pox, s.poy = (float(v) for v in contact.p_o)
     return s
+
+
+def dptr(a: np.ndarray):
+    """ctypes double pointer to a C-contiguous float64 array."""
+    return a.ctypes.data_as(_DPTR)
+
+
+_DPTR = ctypes.POINTER(ctypes.c_double)
 
 
 def _source_hash() -> str:
@@ -116,6 +126,8 @@ def _bind(path: Path):
     lib.flexarm_derivative.restype = ctypes.c_int
     lib.flexarm_rk4.argtypes = [mptr, dptr, dptr, ctypes.c_double, ctypes.c_int]
     lib.flexarm_rk4.restype = ctypes.c_int
+    lib.flexarm_terms.argtypes = [mptr] + [dptr] * 8
+    lib.flexarm_terms.restype = None
     return lib
 
 

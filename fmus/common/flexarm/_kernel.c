@@ -30,15 +30,13 @@ static void matvec(const double *A, const double *x, double *y, int m) {
     for (int i = 0; i < m; i++) y[i] = dot(A + i * m, x, m);
 }
 
-/* Writes dx (2n) for state x (2n), torques tau (2); f (2) receives the contact force.
- * Returns 0, or 2 if B is not positive definite. */
-static int derivative(const model_t *M, const double *x, const double *tau,
-                      double *dx, double *f) {
+/* B (n x n, row major), c, g (n), p (2), J (2 x n, row major), h (2) of eqns 3-5, 17:
+ * the transcription of FlexibleArm.terms(). */
+static void terms(const model_t *M, const double *q, const double *dq, double *B,
+                  double *c, double *g, double *p, double *J, double *h) {
     const int m1 = M->m1, m2 = M->m2, n = M->n;
-    const double *q = x, *dq = x + n;
     const double *d1 = q + 2, *d2 = q + 2 + m1, *dd1 = dq + 2, *dd2 = dq + 2 + m1;
     const double l1 = M->l1, l2 = M->l2, g0 = M->g0, M2 = M->M2, md2 = M->md2;
-    double B[MAXN * MAXN], c[MAXN], g[MAXN], J[2 * MAXN], rhs[MAXN];
     double Pt[2 * MAXN], Z1d1[MAXM], Z2d2[MAXM], Z1dd1[MAXM], Z2dd2[MAXM];
     int i, j, k;
 
@@ -95,18 +93,32 @@ static int derivative(const model_t *M, const double *x, const double *tau,
     g[0] += g0 * (c1 * M->md1 - s1 * vd1) + g0 * M2 * (c1 * l1 - s1 * u1);
     for (k = 0; k < m1; k++) g[2 + k] += g0 * c1 * M->v1[k] + g0 * M2 * c1 * M->phi1e[k];
 
-    /* tip position and Jacobian */
-    const double px = c1 * l1 - s1 * u1 + c2 * l2 - s2 * u2;
-    const double py = s1 * l1 + c1 * u1 + s2 * l2 + c2 * u2;
+    /* tip position, Jacobian and h = dJ/dt dq */
+    p[0] = c1 * l1 - s1 * u1 + c2 * l2 - s2 * u2;
+    p[1] = s1 * l1 + c1 * u1 + s2 * l2 + c2 * u2;
     const double ea0 = -c2 * u2 - s2 * l2, ea1 = -s2 * u2 + c2 * l2;   /* R2 [-u2; l2] */
     for (j = 0; j < n; j++) {
         J[j] = c2 * Pt[j] - s2 * Pt[n + j] + ea0 * M->a2[j];
         J[n + j] = s2 * Pt[j] + c2 * Pt[n + j] + ea1 * M->a2[j];
     }
     for (k = 0; k < m2; k++) { J[2 + m1 + k] += -s2 * M->phi2e[k]; J[n + 2 + m1 + k] += c2 * M->phi2e[k]; }
+    const double hl0 = ht0 - w2 * w2 * l2 - 2.0 * w2 * du2, hl1 = ht1 - w2 * w2 * u2;
+    h[0] = c2 * hl0 - s2 * hl1;
+    h[1] = s2 * hl0 + c2 * hl1;
+}
+
+/* Writes dx (2n) for state x (2n), torques tau (2); f (2) receives the contact force.
+ * Returns 0, or 2 if B is not positive definite. */
+static int derivative(const model_t *M, const double *x, const double *tau,
+                      double *dx, double *f) {
+    const int n = M->n;
+    const double *q = x, *dq = x + n;
+    double B[MAXN * MAXN], c[MAXN], g[MAXN], J[2 * MAXN], rhs[MAXN], p[2], h[2];
+    int i, j, k;
+    terms(M, q, dq, B, c, g, p, J, h);
 
     /* contact, eqn 23 (unilateral) */
-    const double pen = M->nx * (px - M->pox) + M->ny * (py - M->poy);
+    const double pen = M->nx * (p[0] - M->pox) + M->ny * (p[1] - M->poy);
     f[0] = f[1] = 0.0;
     if (pen > 0.0) { f[0] = M->k_e * pen * M->nx; f[1] = M->k_e * pen * M->ny; }
 
@@ -141,6 +153,12 @@ static int derivative(const model_t *M, const double *x, const double *tau,
     memcpy(dx, dq, sizeof(double) * n);
     memcpy(dx + n, rhs, sizeof(double) * n);
     return 0;
+}
+
+/* Public: the dynamics terms at (q, dq); see terms(). */
+void flexarm_terms(const model_t *M, const double *q, const double *dq, double *B,
+                   double *c, double *g, double *p, double *J, double *h) {
+    terms(M, q, dq, B, c, g, p, J, h);
 }
 
 /* Public: one derivative; returns 0, 1 (non-finite result) or 2 (B not SPD). */

@@ -39,12 +39,14 @@ paper's arm); p, h (2,); J (2, n); B (n, n).
 """
 from __future__ import annotations
 
+import ctypes
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 
+from . import _ckernel
 from .modes import LinkModes, clamped_mass_modes
 from .params import ArmParams
 
@@ -91,11 +93,13 @@ class FlexibleArm:
     """Assumed-modes model of the two-link arm, precomputed from :class:`ArmParams`.
 
     Immutable: build a new one (``FlexibleArm(params)``) to change a parameter.
+    ``use_kernel=False`` keeps every evaluation in numpy.
     Attributes: ``params``, ``modes`` (two :class:`LinkModes`), ``n_q``, ``n_delta``,
     ``K`` and ``D`` (diagonals, (n_delta,)), ``epsilon`` = 1/sqrt(min K) (eqn 8).
     """
 
     params: ArmParams
+    use_kernel: bool = True
 
     def __post_init__(self) -> None:
         prm = self.params
@@ -163,6 +167,8 @@ class FlexibleArm:
             if isinstance(v_, np.ndarray):
                 v_.setflags(write=False)
             object.__setattr__(self, k_, v_)
+        lib = _ckernel.load_kernel() if self.use_kernel else None
+        object.__setattr__(self, "_kernel", (lib, _ckernel.pack_model(self)) if lib else None)
 
     # ------------------------------------------------------------------ kinematics
     def _frames(self, q):
@@ -198,7 +204,25 @@ class FlexibleArm:
         Parameters
         ----------
         q, dq : (n,) generalized coordinates [rad, m] and velocities [rad/s, m/s]
+
+        Computed by the compiled kernel when it is available, else by
+        :meth:`terms_reference` (the two agree to round-off; tests/test_kernel.py).
         """
+        if self._kernel is None:
+            return self.terms_reference(q, dq)
+        lib, struct = self._kernel
+        n = self.n_q
+        q = np.ascontiguousarray(q, dtype=float)
+        dq = np.ascontiguousarray(dq, dtype=float)
+        B, c, g, J = np.empty((n, n)), np.empty(n), np.empty(n), np.empty((2, n))
+        p, h = np.empty(2), np.empty(2)
+        ptr = _ckernel.dptr
+        lib.flexarm_terms(ctypes.byref(struct), ptr(q), ptr(dq), ptr(B), ptr(c), ptr(g),
+                          ptr(p), ptr(J), ptr(h))
+        return DynamicsTerms(B, c, g, p, J, h)
+
+    def terms_reference(self, q, dq) -> DynamicsTerms:
+        """:meth:`terms` in numpy: the reference implementation of eqns 3-5, 17."""
         q = np.asarray(q, dtype=float)
         dq = np.asarray(dq, dtype=float)
         a1, a2, beta, u1, u2, d1, d2 = self._frames(q)

@@ -32,7 +32,7 @@ class Plant:
     use_kernel: bool = True
 
     def __post_init__(self) -> None:
-        lib = _ckernel.load_kernel() if self.use_kernel else None
+        lib = _ckernel.load_kernel() if self.use_kernel and self.arm._kernel else None
         object.__setattr__(self, "_lib", lib)
         object.__setattr__(self, "_struct",
                            _ckernel.pack_model(self.arm, self.contact) if lib else None)
