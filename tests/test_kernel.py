@@ -14,10 +14,9 @@ pytestmark = pytest.mark.skipif(_ckernel.load_kernel() is None,
 
 def _c_derivative(plant, x, tau):
     dx = np.empty_like(x)
-    d = ctypes.POINTER(ctypes.c_double)
-    err = plant._lib.flexarm_derivative(ctypes.byref(plant._struct), x.ctypes.data_as(d),
-                                        np.asarray(tau, float).ctypes.data_as(d),
-                                        dx.ctypes.data_as(d))
+    tau = np.ascontiguousarray(tau, dtype=float)
+    err = plant._lib.flexarm_derivative(ctypes.byref(plant._struct), x.ctypes.data,
+                                        tau.ctypes.data, dx.ctypes.data)
     assert err == 0
     return dx
 

@@ -77,12 +77,9 @@ def pack_model(arm, contact=None) -> ModelStruct:
     return s
 
 
-def dptr(a: np.ndarray):
-    """ctypes double pointer to a C-contiguous float64 array."""
-    return a.ctypes.data_as(_DPTR)
-
-
-_DPTR = ctypes.POINTER(ctypes.c_double)
+def dptr(a: np.ndarray) -> int:
+    """Address of a C-contiguous float64 array's data (the kernel takes void*)."""
+    return a.ctypes.data
 
 
 def _source_hash() -> str:
@@ -120,13 +117,13 @@ def compile_kernel(out_dir: Path) -> Path:
 
 def _bind(path: Path):
     lib = ctypes.CDLL(str(path))
-    dptr = ctypes.POINTER(ctypes.c_double)
+    vp = ctypes.c_void_p                 # arrays passed by address (fast; see dptr)
     mptr = ctypes.POINTER(ModelStruct)
-    lib.flexarm_derivative.argtypes = [mptr, dptr, dptr, dptr]
+    lib.flexarm_derivative.argtypes = [mptr, vp, vp, vp]
     lib.flexarm_derivative.restype = ctypes.c_int
-    lib.flexarm_rk4.argtypes = [mptr, dptr, dptr, ctypes.c_double, ctypes.c_int]
+    lib.flexarm_rk4.argtypes = [mptr, vp, vp, ctypes.c_double, ctypes.c_int]
     lib.flexarm_rk4.restype = ctypes.c_int
-    lib.flexarm_terms.argtypes = [mptr] + [dptr] * 8
+    lib.flexarm_terms.argtypes = [mptr, vp]
     lib.flexarm_terms.restype = None
     return lib
 

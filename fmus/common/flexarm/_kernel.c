@@ -30,10 +30,10 @@ static void matvec(const double *A, const double *x, double *y, int m) {
     for (int i = 0; i < m; i++) y[i] = dot(A + i * m, x, m);
 }
 
-/* B (n x n, row major), c, g (n), p (2), J (2 x n, row major), h (2) of eqns 3-5, 17:
- * the transcription of FlexibleArm.terms(). */
+/* B (n x n, row major), c, g (n), p (2), J (2 x n, row major), h (2) of eqns 3-5, 17
+ * and the gravity potential *Ug: the transcription of FlexibleArm.terms_reference(). */
 static void terms(const model_t *M, const double *q, const double *dq, double *B,
-                  double *c, double *g, double *p, double *J, double *h) {
+                  double *c, double *g, double *p, double *J, double *h, double *Ug) {
     const int m1 = M->m1, m2 = M->m2, n = M->n;
     const double *d1 = q + 2, *d2 = q + 2 + m1, *dd1 = dq + 2, *dd2 = dq + 2 + m1;
     const double l1 = M->l1, l2 = M->l2, g0 = M->g0, M2 = M->M2, md2 = M->md2;
@@ -105,6 +105,7 @@ static void terms(const model_t *M, const double *q, const double *dq, double *B
     const double hl0 = ht0 - w2 * w2 * l2 - 2.0 * w2 * du2, hl1 = ht1 - w2 * w2 * u2;
     h[0] = c2 * hl0 - s2 * hl1;
     h[1] = s2 * hl0 + c2 * hl1;
+    *Ug = g0 * (s1 * M->md1 + c1 * vd1 + M2 * (s1 * l1 + c1 * u1) + s2 * md2 + c2 * vd2);
 }
 
 /* Writes dx (2n) for state x (2n), torques tau (2); f (2) receives the contact force.
@@ -113,9 +114,9 @@ static int derivative(const model_t *M, const double *x, const double *tau,
                       double *dx, double *f) {
     const int n = M->n;
     const double *q = x, *dq = x + n;
-    double B[MAXN * MAXN], c[MAXN], g[MAXN], J[2 * MAXN], rhs[MAXN], p[2], h[2];
+    double B[MAXN * MAXN], c[MAXN], g[MAXN], J[2 * MAXN], rhs[MAXN], p[2], h[2], Ug;
     int i, j, k;
-    terms(M, q, dq, B, c, g, p, J, h);
+    terms(M, q, dq, B, c, g, p, J, h, &Ug);
 
     /* contact, eqn 23 (unilateral) */
     const double pen = M->nx * (p[0] - M->pox) + M->ny * (p[1] - M->poy);
@@ -155,10 +156,12 @@ static int derivative(const model_t *M, const double *x, const double *tau,
     return 0;
 }
 
-/* Public: the dynamics terms at (q, dq); see terms(). */
-void flexarm_terms(const model_t *M, const double *q, const double *dq, double *B,
-                   double *c, double *g, double *p, double *J, double *h) {
-    terms(M, q, dq, B, c, g, p, J, h);
+/* Public: the dynamics terms at (q, dq) = buf[0:2n]; writes B, c, g, p, J, h, Ug
+ * consecutively into buf from offset 2n (see FlexibleArm.terms). */
+void flexarm_terms(const model_t *M, double *buf) {
+    const int n = M->n;
+    double *B = buf + 2 * n, *c = B + n * n, *g = c + n, *p = g + n, *J = p + 2, *h = J + 2 * n;
+    terms(M, buf, buf + n, B, c, g, p, J, h, h + 2);
 }
 
 /* Public: one derivative; returns 0, 1 (non-finite result) or 2 (B not SPD). */

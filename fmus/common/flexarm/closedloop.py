@@ -52,11 +52,18 @@ def _substeps(T_s: float, h_int: float) -> int:
 
 
 def simulate_closed_loop(plant: Plant, ctrl: CompositeController, t_end: float,
-                         h_int: float = 1e-3, x0=None) -> ClosedLoopResult:
+                         h_int: float = 1e-3, x0=None, advance=None) -> ClosedLoopResult:
     """Run the sampled closed loop for t_end [s]; stops early (``error`` set) if the
-    plant diverges."""
+    plant diverges.
+
+    ``advance(x, tau)`` integrates the plant over one sample with tau held; default:
+    T_s / h_int RK4 steps of h_int (what the plant FMU does with 1 ms steps).
+    """
     T_s = ctrl.params.T_s
     nsub = _substeps(T_s, h_int)
+    if advance is None:
+        def advance(x, tau):
+            return plant.advance(x, tau, h_int, nsub)
     N = int(round(t_end / T_s))
     n = plant.arm.n_q
     x = initial_plant_state(plant, ctrl.params.trajectory.p_start) if x0 is None \
@@ -75,7 +82,7 @@ def simulate_closed_loop(plant: Plant, ctrl: CompositeController, t_end: float,
         if k == N:
             break
         try:
-            x = plant.advance(x, out.tau, h_int, nsub)
+            x = advance(x, out.tau)
         except FloatingPointError as exc:
             error = f"t = {(k + 1) * T_s:.3f} s: {exc}"
             N = k

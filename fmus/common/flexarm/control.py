@@ -237,13 +237,20 @@ class CompositeController:
         z = np.zeros(2)
         return ControllerState(0, z, z.copy(), z.copy())
 
+    def _rigid(self, theta, dtheta):
+        """Overbar terms: DynamicsTerms at delta = 0, ddelta = 0 (eqns 12-14, 18)."""
+        n = self.arm.n_q
+        q = np.zeros(n)
+        dq = np.zeros(n)
+        q[:2] = theta
+        dq[:2] = dtheta
+        return self.arm.terms(q, dq)
+
     def _fast_variables(self, full, rig, u_s, delta, ddelta, f):
         """(dz_f/dt_f, z_f), each (m,) [N]: eqns 8, 12, 19."""
         arm = self.arm
-        if self.params.z_s_at_state:
-            B, c, g, Jd = full.B, full.c, full.g, full.J[:, 2:]
-        else:
-            B, c, g, Jd = rig.B, np.r_[rig.c_t, rig.c_d], np.r_[rig.g_t, rig.g_d], rig.J_d
+        src = full if self.params.z_s_at_state else rig
+        B, c, g, Jd = src.B, src.c, src.g, src.J[:, 2:]
         # eqn 12 with H_dd^-1 H_td^T = -B_dt B_tt^-1 (eqn 11)
         z_s = -B[2:, :2] @ np.linalg.solve(B[:2, :2], u_s - c[:2]) - c[2:] - g[2:] - Jd.T @ f
         z_f = arm.K * np.asarray(delta, dtype=float) - z_s
@@ -255,31 +262,32 @@ class CompositeController:
         q = np.concatenate([theta, delta])
         dq = np.concatenate([dtheta, ddelta])
         full = self.arm.terms(q, dq)
-        rig = self.arm.rigid_terms(theta, dtheta)
+        rig = self._rigid(theta, dtheta)
         u_s = self._slow(state, full, rig, np.asarray(dtheta, float), dq,
                          np.asarray(f, float))[0]
         return self._fast_variables(full, rig, u_s, delta, ddelta, f)
 
     def _slow(self, state, full, rig, dtheta, dq, f):
-        """u_s (2,) and the next (xi, p_c, dp_c): eqns 20-21 or 27-31."""
+        """u_s (2,), the next (xi, p_c, dp_c), and p_d, f_d: eqns 20-21 or 27-31."""
         prm = self.params
         t = state.k * prm.T_s
         p = full.p
         p_d, dp_d, ddp_d = prm.trajectory.p_d(t)
-        e_f = prm.trajectory.f_d(t)[0] - f
+        f_d = prm.trajectory.f_d(t)[0]
+        e_f = f_d - f
         xi, p_c, dp_c = state.xi, state.p_c, state.dp_c
         if prm.scheme == 1:
             p_r = p_d + (prm.k_F * e_f + prm.k_I * xi) / prm.k_P
-            u_s = rig.J_t.T @ (prm.k_P * (p_r - p)) - prm.k_D * dtheta
+            u_s = rig.J[:, :2].T @ (prm.k_P * (p_r - p)) - prm.k_D * dtheta
             xi = xi + prm.T_s * e_f
         else:
             ddp_c = (e_f - prm.k_V * dp_c) / prm.k_A
             p_r, dp_r, ddp_r = p_d + p_c, dp_d + dp_c, ddp_d + ddp_c
             a_s = ddp_r + prm.k_D * (dp_r - full.J @ dq) + prm.k_P * (p_r - p)
-            u_s = rig.B_tt @ np.linalg.solve(rig.J_t, a_s - rig.h) + rig.c_t
+            u_s = rig.B[:2, :2] @ np.linalg.solve(rig.J[:, :2], a_s - rig.h) + rig.c[:2]
             (a11, a12, b1), (_, a22, b2) = self._pc_map
             p_c, dp_c = a11 * p_c + a12 * dp_c + b1 * e_f, a22 * dp_c + b2 * e_f
-        return u_s, xi, p_c, dp_c
+        return u_s, xi, p_c, dp_c, p_d, f_d
 
     def step(self, state: ControllerState, theta, dtheta, delta, ddelta, f):
         """One sample of the control law at t_k = state.k * T_s.
@@ -301,15 +309,13 @@ class CompositeController:
         q = np.concatenate([theta, delta])
         dq = np.concatenate([dtheta, ddelta])
         full = arm.terms(q, dq)
-        rig = arm.rigid_terms(theta, dtheta)
-        u_s, xi, p_c, dp_c = self._slow(state, full, rig, dtheta, dq, f)
+        rig = self._rigid(theta, dtheta)
+        u_s, xi, p_c, dp_c, p_d, f_d = self._slow(state, full, rig, dtheta, dq, f)
         if prm.fast_control:
             dz_f, z_f = self._fast_variables(full, rig, u_s, delta, ddelta, f)
             u_f = self.K1 @ dz_f + self.K2 @ z_f
         else:
             u_f = np.zeros(2)
         tau = full.g[:2] + full.J[:, :2].T @ f + u_s + u_f
-        t = state.k * prm.T_s
-        out = ControlOutput(tau, u_s, u_f, prm.trajectory.p_d(t)[0],
-                            prm.trajectory.f_d(t)[0], full.p)
+        out = ControlOutput(tau, u_s, u_f, p_d, f_d, full.p)
         return out, ControllerState(state.k + 1, xi, p_c, dp_c)

@@ -56,7 +56,8 @@ __all__ = ["FlexibleArm", "DynamicsTerms", "RigidTerms"]
 class DynamicsTerms(NamedTuple):
     """Everything eqn 5 and eqn 17 need at one state.
 
-    B (n, n) [kg, kg m, kg m^2]; c, g (n,) [N, N m]; p (2,) [m]; J (2, n); h (2,) [m/s^2].
+    B (n, n) [kg, kg m, kg m^2]; c, g (n,) [N, N m]; p (2,) [m]; J (2, n); h (2,) [m/s^2];
+    U_g the gravity potential [J] (zero at y = 0).
     """
     B: np.ndarray
     c: np.ndarray
@@ -64,6 +65,7 @@ class DynamicsTerms(NamedTuple):
     p: np.ndarray
     J: np.ndarray
     h: np.ndarray
+    U_g: float
 
 
 class RigidTerms(NamedTuple):
@@ -168,7 +170,12 @@ class FlexibleArm:
                 v_.setflags(write=False)
             object.__setattr__(self, k_, v_)
         lib = _ckernel.load_kernel() if self.use_kernel else None
-        object.__setattr__(self, "_kernel", (lib, _ckernel.pack_model(self)) if lib else None)
+        if lib is not None:
+            struct = _ckernel.pack_model(self)
+            object.__setattr__(self, "_struct", struct)          # keeps the struct alive
+            object.__setattr__(self, "_kernel", (lib.flexarm_terms, ctypes.byref(struct)))
+        else:
+            object.__setattr__(self, "_kernel", None)
 
     # ------------------------------------------------------------------ kinematics
     def _frames(self, q):
@@ -210,16 +217,21 @@ class FlexibleArm:
         """
         if self._kernel is None:
             return self.terms_reference(q, dq)
-        lib, struct = self._kernel
+        fn, ref = self._kernel
         n = self.n_q
-        q = np.ascontiguousarray(q, dtype=float)
-        dq = np.ascontiguousarray(dq, dtype=float)
-        B, c, g, J = np.empty((n, n)), np.empty(n), np.empty(n), np.empty((2, n))
-        p, h = np.empty(2), np.empty(2)
-        ptr = _ckernel.dptr
-        lib.flexarm_terms(ctypes.byref(struct), ptr(q), ptr(dq), ptr(B), ptr(c), ptr(g),
-                          ptr(p), ptr(J), ptr(h))
-        return DynamicsTerms(B, c, g, p, J, h)
+        # one buffer [q, dq, B, c, g, p, J, h, U_g]: a single address for the kernel
+        buf = np.empty(n * n + 7 * n + 5)
+        buf[:n] = q
+        buf[n:2 * n] = dq
+        fn(ref, buf.ctypes.data)
+        o = 2 * n
+        B = buf[o:o + n * n].reshape(n, n)
+        o += n * n
+        c, g = buf[o:o + n], buf[o + n:o + 2 * n]
+        o += 2 * n
+        p, J = buf[o:o + 2], buf[o + 2:o + 2 + 2 * n].reshape(2, n)
+        o += 2 + 2 * n
+        return DynamicsTerms(B, c, g, p, J, buf[o:o + 2], float(buf[o + 2]))
 
     def terms_reference(self, q, dq) -> DynamicsTerms:
         """:meth:`terms` in numpy: the reference implementation of eqns 3-5, 17."""
@@ -288,7 +300,7 @@ class FlexibleArm:
         J = rot2 @ Pt + np.outer(rot2 @ np.array([-u2, l2]), a2v) \
             + np.outer(rot2[:, 1], self.Phi2)
         h = rot2 @ (ht - w2 * w2 * np.array([l2, u2]) + 2.0 * w2 * np.array([-du2, 0.0]))
-        return DynamicsTerms(B, c, g, p, J, h)
+        return DynamicsTerms(B, c, g, p, J, h, self.potential_energy(q)[0])
 
     def mass_matrix(self, q) -> np.ndarray:
         """B(q), eqn 5, (n, n)."""

@@ -36,6 +36,8 @@ class Plant:
         object.__setattr__(self, "_lib", lib)
         object.__setattr__(self, "_struct",
                            _ckernel.pack_model(self.arm, self.contact) if lib else None)
+        object.__setattr__(self, "_struct_ref",
+                           ctypes.byref(self._struct) if lib else None)
 
     @property
     def backend(self) -> str:
@@ -75,9 +77,8 @@ class Plant:
         y = np.array(x, dtype=float)
         tau = np.ascontiguousarray(tau, dtype=float)
         if self._lib is not None:
-            dptr = ctypes.POINTER(ctypes.c_double)
-            err = self._lib.flexarm_rk4(ctypes.byref(self._struct), y.ctypes.data_as(dptr),
-                                        tau.ctypes.data_as(dptr), float(h), int(n_steps))
+            err = self._lib.flexarm_rk4(self._struct_ref, y.ctypes.data, tau.ctypes.data,
+                                        float(h), int(n_steps))
         else:
             err = 0
             for _ in range(n_steps):
@@ -113,6 +114,17 @@ class Plant:
         q, dq = x[:n], x[n:]
         t = self.arm.terms(q, dq)
         return t.p, t.J @ dq, contact_force(t.p, self.contact)
+
+    def observe(self, x):
+        """(p, dp, f, energy) of state x from one evaluation of the dynamics terms:
+        tip position (2,) [m], velocity (2,) [m/s], contact force (2,) [N], total
+        energy [J] (as :meth:`energy`)."""
+        n = self.arm.n_q
+        q, dq = x[:n], x[n:]
+        t = self.arm.terms(q, dq)
+        Ue = 0.5 * float(q[2:] @ (self.arm.K * q[2:]))
+        E = 0.5 * float(dq @ t.B @ dq) + t.U_g + Ue + contact_energy(t.p, self.contact)
+        return t.p, t.J @ dq, contact_force(t.p, self.contact), E
 
     def energy(self, x) -> float:
         """Total energy [J]: kinetic + gravity + link elastic + contact spring."""

@@ -1,0 +1,236 @@
+"""The FMU interface contract: variable tables of the two FMUs and their conversion to
+the package's dataclasses.
+
+Plant ``FlexArmPlant`` and controller ``CompositeController`` connect name to name:
+the controller's inputs carry the names of the plant outputs it needs, and the plant's
+input ``tau`` is the controller's output.  Both describe the arm with the same
+parameters (:data:`ARM_VARS`), two modes per link (the FMI interface has fixed size).
+"""
+from __future__ import annotations
+
+from typing import Dict, List, Tuple
+
+import numpy as np
+
+from .closedloop import initial_plant_state
+from .control import ControllerParams
+from .fmi_support import Var, check_range, vector
+from .params import ArmParams, ContactParams, LinkParams
+from .plant import Plant
+from .presets import DESIGNED_GAINS, SLOW
+from .trajectory import Trajectory
+
+__all__ = ["ARM_VARS", "CONTACT_VARS", "PLANT_TABLE", "CONTROLLER_TABLE", "FAST_GAINS",
+           "arm_params", "contact_params", "controller_params", "plant_initial_state",
+           "invalid_parameters"]
+
+_A, _L1, _L2, _C = ArmParams(), LinkParams(), LinkParams(), ContactParams()
+_P = dict(causality="parameter")
+
+ARM_VARS: Tuple[Var, ...] = (
+    *vector("l", (_L1.length, _L2.length), "parameter", "l_i, length of link {i}",
+            unit="m", min=0.0, lo_open=True),
+    *vector("rho", (_L1.rho, _L2.rho), "parameter", "rho_i, linear density of link {i}",
+            unit="kg/m", min=0.0, lo_open=True),
+    *vector("EI", (_L1.EI, _L2.EI), "parameter", "(EI)_i, flexural rigidity of link {i}",
+            unit="N.m2", min=0.0, lo_open=True),
+    *vector("D", (0.0,) * 4, "parameter",
+            "D, link damping (diagonal, eqn 5), mode {i} (order delta11 delta12 delta21 "
+            "delta22)", unit="N.s/m", min=0.0),
+    *vector("m_h", (_A.m_h1, _A.m_h2), "parameter", "m_h{i}, mass of hub {i}", unit="kg",
+            min=0.0),
+    *vector("J_h", (_A.J_h1, _A.J_h2), "parameter", "J_h{i}, inertia of hub {i}",
+            unit="kg.m2", min=0.0),
+    Var("J_h2_rotor", "parameter", _A.J_h2_rotor,
+        "share of J_h2 on the rotor (link 2 side); the rest rides link 1's tip", unit="1",
+        min=0.0, max=1.0),
+    Var("m_p", "parameter", _A.m_p, "m_p, payload mass", unit="kg", min=0.0),
+    Var("J_p", "parameter", _A.J_p, "J_p, payload inertia", unit="kg.m2", min=0.0),
+    Var("J_modes_1", "parameter", _A.J_modes_1,
+        "tip rotary inertia of link 1's clamped-mass modes (0.13383 reproduces the "
+        "paper's K)", unit="kg.m2", min=0.0),
+    Var("J_modes_1_computed", "parameter", False,
+        "true: compute link 1's modal tip inertia from the present parameters instead of "
+        "J_modes_1", type="Boolean"),
+    Var("g0", "parameter", _A.g0, "gravity acceleration, acting along -y", unit="m/s2",
+        min=0.0),
+)
+
+CONTACT_VARS: Tuple[Var, ...] = (
+    Var("k_e", "parameter", _C.k_e, "k_e, contact stiffness of the plane (eqn 23)",
+        unit="N/m", min=0.0),
+    *vector("n", _C.n, "parameter", "n, unit normal of the contact plane, component {i} "
+            "(eqn 22)", unit="1", min=-1.0, max=1.0),
+    *vector("p_o", _C.p_o, "parameter", "p_o, a point of the undeformed plane, component "
+            "{i} (eqn 23)", unit="m"),
+)
+
+_Q = "theta[1..2], delta[1..4]"
+PLANT_TABLE: Tuple[Var, ...] = (
+    *vector("tau", (0.0, 0.0), "input", "tau_{i}, torque of joint {i} (eqn 5)", unit="N.m"),
+    *vector("theta", (0.0, 0.0), "output", "theta_{i}, angle of joint {i}", unit="rad"),
+    *vector("dtheta", (0.0, 0.0), "output", "dtheta_{i}/dt, rate of joint {i}",
+            unit="rad/s"),
+    *vector("delta", (0.0,) * 4, "output", "delta_ij, modal deflection {i} (order delta11 "
+            "delta12 delta21 delta22, eqn 2)", unit="m"),
+    *vector("ddelta", (0.0,) * 4, "output", "d delta_ij/dt, modal deflection rate {i}",
+            unit="m/s"),
+    *vector("p", (0.0, 0.0), "output", "p, tip position, component {i} (eqn 3)", unit="m"),
+    *vector("dp", (0.0, 0.0), "output", "dp/dt, tip velocity, component {i} (eqn 4)",
+            unit="m/s"),
+    *vector("f", (0.0, 0.0), "output", "f, force of the arm on the environment, component "
+            "{i} (eqn 23)", unit="N"),
+    Var("energy", "output", 0.0, "total energy: kinetic + gravity + elastic + contact",
+        unit="J"),
+    *ARM_VARS, *CONTACT_VARS,
+    Var("static_start", "parameter", True, "true: start at rest in the static equilibrium "
+        "under gravity with the tip at p_start; false: start at theta_start, delta_start",
+        type="Boolean"),
+    *vector("p_start", (0.55, -0.55), "parameter", "p(0), initial tip position, component "
+            "{i} (static start)", unit="m"),
+    *vector("theta_start", (-1.396, 1.462), "parameter", "theta_{i}(0) (explicit start; "
+            "default: the paper's printed state)", unit="rad"),
+    *vector("delta_start", (-0.106, 0.001, -0.009, -0.0001), "parameter",
+            "delta(0), component {i} (explicit start; default: the paper's printed state)",
+            unit="m"),
+    Var("h_int", "parameter", 1e-3, "internal RK4 step; a communication step is split "
+        "into ceil(step / h_int) equal substeps", unit="s", min=0.0, max=0.1, lo_open=True),
+    *vector("k", (0.0,) * 4, "calculatedParameter", "k_ij, modal stiffness {i} (matrix K, "
+            "eqn 5)", unit="N/m"),
+    *vector("f_n", (0.0,) * 4, "calculatedParameter", "natural frequency of clamped-mass "
+            "mode {i}", unit="Hz"),
+    Var("epsilon", "calculatedParameter", 0.0, "epsilon = 1/sqrt(min k), singular "
+        "perturbation parameter (eqn 8)", unit="1"),
+    *vector("m", (0.0, 0.0), "calculatedParameter", "m_i = rho_i l_i, mass of link {i}",
+            unit="kg"),
+    *vector("d", (0.0, 0.0), "calculatedParameter", "d_i = l_i / 2, centre of mass of "
+            "link {i}", unit="m"),
+)
+
+#: fast_gains codes of the controller FMU
+FAST_GAINS = {0: "custom", 1: "designed", 2: "paper", 3: "lq"}
+
+_S1 = SLOW[1]
+_T = Trajectory()
+_K1, _K2 = DESIGNED_GAINS[1]
+CONTROLLER_TABLE: Tuple[Var, ...] = (
+    *vector("theta", (0.0, 0.0), "input", "theta_{i}, measured angle of joint {i}",
+            unit="rad"),
+    *vector("dtheta", (0.0, 0.0), "input", "measured rate of joint {i}", unit="rad/s"),
+    *vector("delta", (0.0,) * 4, "input", "measured modal deflection {i}", unit="m"),
+    *vector("ddelta", (0.0,) * 4, "input", "measured modal deflection rate {i}",
+            unit="m/s"),
+    *vector("f", (0.0, 0.0), "input", "measured contact force, component {i}", unit="N"),
+    *vector("tau", (0.0, 0.0), "output", "tau_{i} = g_theta + J_theta^T f + u_s + u_f, "
+            "joint {i} (eqns 7, 16), held over T_s", unit="N.m"),
+    *vector("u_s", (0.0, 0.0), "output", "u_s, slow control, joint {i} (eqn 20 or 27)",
+            unit="N.m"),
+    *vector("u_f", (0.0, 0.0), "output", "u_f, fast control, joint {i} (eqn 19)",
+            unit="N.m"),
+    *vector("p_d", _T.p_start, "output", "p_d, desired tip position, component {i}",
+            unit="m"),
+    *vector("f_d", (0.0, 0.0), "output", "f_d, desired contact force, component {i}",
+            unit="N"),
+    *vector("p", (0.0, 0.0), "output", "p = k(theta, delta), tip position from the "
+            "controller's direct kinematics, component {i} (eqn 3)", unit="m"),
+    Var("scheme", "parameter", 1, "1: regulation (eqns 20-21); 2: tracking (eqns 27-31)",
+        type="Integer", min=1, max=2),
+    Var("fast_control", "parameter", True, "u_f (eqn 19) on; off: slow control only",
+        type="Boolean"),
+    Var("k_P", "parameter", _S1["k_P"], "k_P, position gain (N/m in scheme 1, 1/s2 in "
+        "scheme 2)", unit="1", min=0.0, lo_open=True),
+    Var("k_D", "parameter", _S1["k_D"], "k_D, damping gain (N.m.s/rad in scheme 1, 1/s in "
+        "scheme 2)", unit="1", min=0.0),
+    Var("k_F", "parameter", _S1["k_F"], "k_F, force gain (eqn 21)", unit="1", min=0.0),
+    Var("k_I", "parameter", _S1["k_I"], "k_I, force integral gain (eqn 21)", unit="1/s",
+        min=0.0),
+    Var("k_A", "parameter", 0.7813, "k_A (eqn 31)", unit="N.s2/m", min=0.0, lo_open=True),
+    Var("k_V", "parameter", 13.75, "k_V (eqn 31)", unit="N.s/m", min=0.0, lo_open=True),
+    Var("T_s", "parameter", 0.005, "sampling period of the controller", unit="s", min=0.0,
+        max=0.1, lo_open=True),
+    *vector("p_start", _T.p_start, "parameter", "start of p_d, component {i}", unit="m"),
+    *vector("p_goal", _T.p_goal, "parameter", "end of p_d, component {i}", unit="m"),
+    Var("t_move", "parameter", _T.t_move, "duration of the quintic p_d", unit="s", min=0.0),
+    *vector("f_goal", _T.f_goal, "parameter", "final f_d, component {i}", unit="N"),
+    Var("t_force", "parameter", _T.t_force, "duration of the quintic f_d", unit="s",
+        min=0.0),
+    Var("fast_gains", "parameter", 1, "source of K1, K2: 0 the K1, K2 parameters; 1 "
+        "designed for the scheme's preset slow gains; 2 the paper's; 3 LQ on eqn 15 with "
+        "q_z, q_dz, r", type="Integer", min=0, max=3),
+    *(Var(f"K1[{i},{j}]", "parameter", _K1[i - 1][j - 1], f"K1, fast gain on dz_f/dt_f, "
+          f"row {i} column {j} (eqn 19; used when fast_gains = 0)", unit="1")
+      for i in (1, 2) for j in (1, 2, 3, 4)),
+    *(Var(f"K2[{i},{j}]", "parameter", _K2[i - 1][j - 1], f"K2, fast gain on z_f, row {i} "
+          f"column {j} (eqn 19; used when fast_gains = 0)", unit="1")
+      for i in (1, 2) for j in (1, 2, 3, 4)),
+    Var("q_z", "parameter", 1.0, "LQ weight on z_f (fast_gains = 3)", unit="1", min=0.0),
+    Var("q_dz", "parameter", 1.0, "LQ weight on dz_f/dt_f (fast_gains = 3)", unit="1",
+        min=0.0),
+    Var("r", "parameter", 1.0, "LQ weight on u_f (fast_gains = 3)", unit="1", min=0.0,
+        lo_open=True),
+    Var("z_s_at_state", "parameter", True, "evaluate eqn 12 at the measured state (true) "
+        "or at delta = 0 as in the paper (false)", type="Boolean"),
+    *ARM_VARS,
+)
+
+
+def invalid_parameters(table: Tuple[Var, ...], values: Dict[str, object]) -> List[str]:
+    """Messages for the parameters of ``table`` outside their ranges."""
+    msgs = []
+    for v in table:
+        if v.causality == "parameter":
+            m = check_range(v, values[v.name])
+            if m:
+                msgs.append(m)
+    return msgs
+
+
+def _vec(values, name, n):
+    return tuple(float(values[f"{name}[{i}]"]) for i in range(1, n + 1))
+
+
+def arm_params(values: Dict[str, object]) -> ArmParams:
+    """ArmParams from the values of :data:`ARM_VARS`."""
+    l, rho, EI, D = (_vec(values, k, n) for k, n in (("l", 2), ("rho", 2), ("EI", 2), ("D", 4)))
+    m_h, J_h = _vec(values, "m_h", 2), _vec(values, "J_h", 2)
+    links = [LinkParams(length=l[i], rho=rho[i], EI=EI[i], n_modes=2, damping=D[2 * i:2 * i + 2])
+             for i in (0, 1)]
+    return ArmParams(link1=links[0], link2=links[1], m_h1=m_h[0], m_h2=m_h[1], J_h1=J_h[0],
+                     J_h2=J_h[1], J_h2_rotor=float(values["J_h2_rotor"]),
+                     m_p=float(values["m_p"]), J_p=float(values["J_p"]),
+                     J_modes_1=None if values["J_modes_1_computed"]
+                     else float(values["J_modes_1"]),
+                     g0=float(values["g0"]))
+
+
+def contact_params(values: Dict[str, object]) -> ContactParams:
+    """ContactParams from the values of :data:`CONTACT_VARS`."""
+    return ContactParams(k_e=float(values["k_e"]), n=_vec(values, "n", 2),
+                         p_o=_vec(values, "p_o", 2))
+
+
+def plant_initial_state(plant: Plant, values: Dict[str, object]) -> np.ndarray:
+    """x(0) (2n,): static equilibrium at p_start, or theta_start, delta_start at rest."""
+    if values["static_start"]:
+        return initial_plant_state(plant, _vec(values, "p_start", 2))
+    return np.concatenate([_vec(values, "theta_start", 2), _vec(values, "delta_start", 4),
+                           np.zeros(plant.arm.n_q)])
+
+
+def controller_params(values: Dict[str, object]) -> ControllerParams:
+    """ControllerParams from the values of :data:`CONTROLLER_TABLE`."""
+    src = FAST_GAINS[int(values["fast_gains"])]
+    K = {}
+    if src == "custom":
+        K = {name: tuple(tuple(float(values[f"{name}[{i},{j}]"]) for j in (1, 2, 3, 4))
+                         for i in (1, 2)) for name in ("K1", "K2")}
+    traj = Trajectory(p_start=_vec(values, "p_start", 2), p_goal=_vec(values, "p_goal", 2),
+                      t_move=float(values["t_move"]), f_goal=_vec(values, "f_goal", 2),
+                      t_force=float(values["t_force"]))
+    prm = ControllerParams(
+        scheme=int(values["scheme"]), fast_control=bool(values["fast_control"]),
+        **{k: float(values[k]) for k in ("k_P", "k_D", "k_F", "k_I", "k_A", "k_V", "T_s",
+                                         "q_z", "q_dz", "r")},
+        trajectory=traj, fast_gains="designed" if src == "custom" else src,
+        z_s_at_state=bool(values["z_s_at_state"]), **K)
+    return prm

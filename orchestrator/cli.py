@@ -1,0 +1,222 @@
+"""Command line: ``python -m orchestrator [run|compare|bench] ...``.
+
+    python -m orchestrator                      # run case 1, print where the outputs are
+    python -m orchestrator run case2 --set plant.k_e=100 --t-end 8 --out out/stiff
+    python -m orchestrator run case1 --no-fast-control
+    python -m orchestrator compare case1        # FMUs vs in-process vs high accuracy
+    python -m orchestrator bench                # wall time, real-time factors
+
+Errors (unknown parameter, bad value, failing FMU) end with one line on stderr and a
+non-zero exit status: 2 for a run that could not start, 1 for one that stopped early
+(its results up to that point are written).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import List, Optional
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_FMU_DIR = ROOT / "dist"
+FMU_NAMES = ("FlexArmPlant.fmu", "CompositeController.fmu")
+
+
+def ensure_fmus(fmu_dir: Path, quiet: bool = False) -> tuple[Path, Path]:
+    """The two FMUs in fmu_dir, (re)built with build_fmus.py when missing or older than
+    the sources of this checkout."""
+    fmu_dir = Path(fmu_dir)
+    paths = tuple(fmu_dir / n for n in FMU_NAMES)
+    sources = [p for p in (ROOT / "fmus").rglob("*") if p.suffix in (".py", ".c")]
+    sources.append(ROOT / "build_fmus.py")
+    newest = max((p.stat().st_mtime for p in sources if p.exists()), default=0.0)
+    if all(p.exists() and p.stat().st_mtime >= newest for p in paths):
+        return paths
+    if not (ROOT / "build_fmus.py").exists():
+        missing = [str(p) for p in paths if not p.exists()]
+        if missing:
+            raise FileNotFoundError(f"FMUs not found: {', '.join(missing)}")
+        return paths
+    if not quiet:
+        print(f"building the FMUs into {fmu_dir} ...", file=sys.stderr)
+    sys.path.insert(0, str(ROOT))
+    import build_fmus
+    build_fmus.build(fmu_dir)
+    return paths
+
+
+class _Progress:
+    """A one-line progress bar on an interactive terminal; silent otherwise."""
+
+    def __init__(self, label: str):
+        self.on = sys.stderr.isatty()
+        self.label = label
+        self.last = -1
+
+    def __call__(self, frac: float) -> None:
+        pct = int(frac * 100)
+        if self.on and pct != self.last:
+            self.last = pct
+            bar = "#" * (pct // 4) + "." * (25 - pct // 4)
+            sys.stderr.write(f"\r{self.label} [{bar}] {pct:3d}%")
+            if pct == 100:
+                sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def _cosim(args, fast_control=True):
+    from .master import CoSimulation
+    from .scenarios import parse_overrides, scenario
+
+    plant_set, ctrl_set = scenario(args.case, fast_control)
+    over_p, over_c = parse_overrides(args.set)
+    plant_set.update(over_p)
+    ctrl_set.update(over_c)
+    plant_fmu, ctrl_fmu = ensure_fmus(Path(args.fmu_dir))
+    return CoSimulation(str(plant_fmu), str(ctrl_fmu), plant_set, ctrl_set,
+                        h_plant=args.h_plant), plant_set, ctrl_set
+
+
+def cmd_run(args) -> int:
+    from flexarm import interface
+
+    from .results import plot_case, summarize, write_csv, write_summary
+    from .scenarios import table_values
+
+    sim, plant_set, ctrl_set = _cosim(args, not args.no_fast_control)
+    try:
+        res = sim.run(args.t_end, output_interval=args.output_interval,
+                      progress=_Progress(args.case))
+    finally:
+        sim.free()
+    out = Path(args.out or f"out/{args.case}{'_no_fast' if args.no_fast_control else ''}")
+    out.mkdir(parents=True, exist_ok=True)
+    pv = table_values(interface.PLANT_TABLE, plant_set)
+    cv = table_values(interface.CONTROLLER_TABLE, ctrl_set)
+    summary = summarize(res, pv, cv, args.case)
+    files = [write_csv(res, out / "results.csv"), write_summary(summary, out / "summary.json")]
+    files += plot_case(res, out, args.case)
+    ss = summary["steady_state_last_1s"]
+    print(f"{args.case}: {res.time[-1]:.3f} s simulated in {res.wall_time:.2f} s "
+          f"(real-time factor {summary['real_time_factor']:.0f}); final f = "
+          f"{np.round(summary['final']['f'], 4).tolist()} N, p = "
+          f"{np.round(summary['final']['p'], 5).tolist()} m; eqn 25: "
+          f"{np.round(summary['equilibrium_eqn25']['p_inf'], 5).tolist()} m; "
+          f"max errors in the last second: force {ss['max_force_error']:.2e} N, "
+          f"position {ss['max_position_error']:.2e} m")
+    print(f"outputs in {out}/: " + ", ".join(f.name for f in files))
+    if res.error:
+        print(f"error: {res.error}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def cmd_compare(args) -> int:
+    from .reference import build_inprocess, run_high_accuracy, run_inprocess
+    from .scenarios import parse_overrides, scenario
+
+    sim, plant_set, ctrl_set = _cosim(args)
+    try:
+        res = sim.run(args.t_end)
+    finally:
+        sim.free()
+    plant, ctrl, x0, pv, _ = build_inprocess(plant_set, ctrl_set)
+    h_int = float(pv["h_int"])
+    if abs(h_int - args.h_plant) > 1e-15:
+        print("note: the in-process loop uses the plant's h_int; the co-simulation "
+              f"steps the plant at {args.h_plant} s", file=sys.stderr)
+    ref = run_inprocess(plant, ctrl, x0, args.t_end, h_int)
+    acc = run_high_accuracy(plant, ctrl, x0, args.t_end)
+    every = int(round(ctrl.params.T_s / args.h_plant))
+    f_co = res.vector("plant.f", 2)[::every]
+    p_co = res.vector("plant.p", 2)[::every]
+    n = min(len(f_co), len(ref.f), len(acc.f))
+    rows = [("FMU co-simulation vs in-process", f_co[:n] - ref.f[:n], p_co[:n] - ref.p[:n]),
+            ("in-process (RK4) vs high accuracy", ref.f[:n] - acc.f[:n], ref.p[:n] - acc.p[:n]),
+            ("FMU co-simulation vs high accuracy", f_co[:n] - acc.f[:n], p_co[:n] - acc.p[:n])]
+    print(f"{args.case}, {ref.t[n - 1]:.3f} s, largest deviations at the {n} samples:")
+    for name, df, dp in rows:
+        print(f"  {name:36s} force {np.abs(df).max():.3e} N   tip {np.abs(dp).max():.3e} m")
+    for r in (res, ref, acc):
+        if r.error:
+            print(f"error: {r.error}", file=sys.stderr)
+            return 1
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from .reference import build_inprocess, run_high_accuracy, run_inprocess
+
+    args.case = "case1"
+    sim, plant_set, ctrl_set = _cosim(args)
+    try:
+        res = sim.run(args.t_end)
+    finally:
+        sim.free()
+    plant, ctrl, x0, pv, _ = build_inprocess(plant_set, ctrl_set)
+    t0 = time.perf_counter()
+    run_inprocess(plant, ctrl, x0, args.t_end, float(pv["h_int"]))
+    t_in = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    run_high_accuracy(plant, ctrl, x0, args.t_end)
+    t_acc = time.perf_counter() - t0
+    T = args.t_end
+    print(f"case 1, {T:g} s simulated (controller 5 ms, plant 1 ms):")
+    print(f"  {'FMU co-simulation (fmpy)':28s} {res.wall_time:8.3f} s   real-time factor "
+          f"{T / res.wall_time:7.1f}")
+    print(f"  {'in-process, RK4 1 ms':28s} {t_in:8.3f} s   real-time factor {T / t_in:7.1f}")
+    print(f"  {'high accuracy (DOP853 1e-10)':28s} {t_acc:8.3f} s   real-time factor "
+          f"{T / t_acc:7.1f}")
+    print(f"  co-simulation / in-process: {res.wall_time / t_in:.2f}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m orchestrator",
+                                 description="Co-simulation of the paper's case studies "
+                                 "with the flexarm FMUs.")
+    sub = ap.add_subparsers(dest="command")
+
+    def common(p, case=True):
+        if case:
+            p.add_argument("case", nargs="?", default="case1", choices=("case1", "case2"))
+        p.add_argument("--set", action="append", default=[], metavar="FMU.NAME=VALUE",
+                       help="override a parameter, e.g. plant.k_e=100 controller.k_P=50")
+        p.add_argument("--t-end", type=float, default=10.0, help="simulated time [s]")
+        p.add_argument("--h-plant", type=float, default=1e-3, help="plant step [s]")
+        p.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="folder of the FMUs")
+
+    p = sub.add_parser("run", help="run a case study through the FMUs")
+    common(p)
+    p.add_argument("--no-fast-control", action="store_true", help="slow control only")
+    p.add_argument("--out", help="output folder (default out/CASE)")
+    p.add_argument("--output-interval", type=float, default=None,
+                   help="recording interval [s], a multiple of the plant step (default "
+                   "the controller's T_s)")
+    p.set_defaults(func=cmd_run)
+    p = sub.add_parser("compare", help="co-simulation vs in-process vs high accuracy")
+    common(p)
+    p.set_defaults(func=cmd_compare)
+    p = sub.add_parser("bench", help="time case 1 three ways")
+    common(p, case=False)
+    p.set_defaults(func=cmd_bench)
+    return ap
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    ap = build_parser()
+    args = ap.parse_args(argv or ["run", "case1"])
+    if args.t_end <= 0 or not np.isfinite(args.t_end):
+        print(f"error: --t-end {args.t_end} must be a positive number of seconds",
+              file=sys.stderr)
+        return 2
+    from .master import SimulationError
+    try:
+        return args.func(args)
+    except (SimulationError, ValueError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2

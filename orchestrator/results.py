@@ -1,0 +1,171 @@
+"""Results of a run: results.csv, summary.json (against eqns 25-26) and figures."""
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+from typing import Dict
+
+import numpy as np
+
+__all__ = ["write_csv", "summarize", "write_summary", "expected_equilibrium", "plot_case"]
+
+
+def write_csv(result, path: Path) -> Path:
+    """FMI cross-check conventions: comma separated, quoted variable names, time first."""
+    names = list(result.columns)
+    data = np.column_stack([result.time] + [result.columns[n] for n in names])
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh, quoting=csv.QUOTE_NONNUMERIC)
+        w.writerow(["time"] + names)
+        for row in data:
+            w.writerow([float(f"{v:.17g}") for v in row])
+    return Path(path)
+
+
+def expected_equilibrium(plant_vals: Dict, ctrl_vals: Dict):
+    """(p_inf, f_inf) of eqns 25-26 from the plane and the final set points."""
+    n = np.array([plant_vals["n[1]"], plant_vals["n[2]"]], float)
+    p_o = np.array([plant_vals["p_o[1]"], plant_vals["p_o[2]"]], float)
+    k_e = float(plant_vals["k_e"])
+    p_d = np.array([ctrl_vals["p_goal[1]"], ctrl_vals["p_goal[2]"]], float)
+    f_d = np.array([ctrl_vals["f_goal[1]"], ctrl_vals["f_goal[2]"]], float)
+    N = np.outer(n, n)
+    p_inf = (np.eye(2) - N) @ p_d + N @ (f_d / k_e + p_o)
+    return p_inf, k_e * N @ (p_inf - p_o)
+
+
+def _last_outside(t, err, band):
+    """Time after which err stays within band (0 if always; None if never settles)."""
+    out = np.nonzero(err > band)[0]
+    if out.size == 0:
+        return 0.0
+    if out[-1] == len(t) - 1:
+        return None
+    return float(t[out[-1] + 1])
+
+
+def summarize(result, plant_vals: Dict, ctrl_vals: Dict, case: str) -> Dict:
+    """Figures of merit of a run (SI units)."""
+    t = result.time
+    f = result.vector("plant.f", 2)
+    p = result.vector("plant.p", 2)
+    f_d = result.vector("controller.f_d", 2)
+    p_d = result.vector("controller.p_d", 2)
+    u_f = result.vector("controller.u_f", 2)
+    p_inf, f_inf = expected_equilibrium(plant_vals, ctrl_vals)
+    t_end = float(t[-1])
+    last = t >= t_end - 1.0
+    t_force, t_move = float(ctrl_vals["t_force"]), float(ctrl_vals["t_move"])
+    motion = (t >= t_force) & (t <= t_move)
+    ufn = np.linalg.norm(u_f, axis=1)
+    peak = float(ufn.max()) if ufn.size else 0.0
+    fnorm = max(float(np.linalg.norm(f_inf)), 1e-12)
+    wall = result.wall_time
+    return {
+        "case": case,
+        "t_end": t_end,
+        "completed": result.error is None,
+        "error": result.error,
+        "equilibrium_eqn25": {"p_inf": p_inf.tolist(), "f_inf": f_inf.tolist()},
+        "final": {"p": p[-1].tolist(), "f": f[-1].tolist()},
+        "steady_state_last_1s": {
+            "max_force_error": float(np.abs(f[last] - f_inf).max()),
+            "max_position_error": float(np.abs(p[last] - p_inf).max()),
+        },
+        "force_error_during_motion": float(np.abs(f[motion] - f_d[motion]).max())
+        if motion.any() else None,
+        "max_tracking_error_y_during_motion": float(np.abs(p[t <= t_move, 1]
+                                                           - p_d[t <= t_move, 1]).max()),
+        "settling_time_force_2pct": _last_outside(t, np.linalg.norm(f - f_inf, axis=1),
+                                                  0.02 * fnorm),
+        "settling_time_position_2mm": _last_outside(t, np.abs(p - p_inf).max(axis=1), 2e-3),
+        "peak_abs_u_f": peak,
+        "t_peak_u_f": float(t[ufn.argmax()]) if ufn.size else None,
+        "u_f_below_1pct_of_peak_from": _last_outside(t, ufn, 0.01 * peak) if peak > 0 else 0.0,
+        "wall_time_s": wall,
+        "real_time_factor": t_end / wall if wall > 0 else None,
+    }
+
+
+def write_summary(summary: Dict, path: Path) -> Path:
+    Path(path).write_text(json.dumps(summary, indent=2) + "\n")
+    return Path(path)
+
+
+def plot_case(result, out_dir: Path, case: str) -> list[Path]:
+    """The paper's figures for a case (3-10 for case 1, 11-18 for case 2) as PNG files."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    first = 3 if case == "case1" else 11
+    t = result.time
+    v = result.vector
+    f, f_d = v("plant.f", 2), v("controller.f_d", 2)
+    p, p_d = v("plant.p", 2), v("controller.p_d", 2)
+    th, de = v("plant.theta", 2), v("plant.delta", 4)
+    u = v("controller.u_s", 2) + v("controller.u_f", 2)
+    u_f = v("controller.u_f", 2)
+    label = f"{case}" + ("" if result.error is None else f" (stopped: {result.error[:60]})")
+    out_dir = Path(out_dir)
+    figs = []
+
+    def save(fig, name):
+        fig.tight_layout()
+        path = out_dir / name
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        figs.append(path)
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    ax.plot(t, f[:, 0], label="f_x")
+    ax.plot(t, f_d[:, 0], "--", label="f_d,x")
+    ax.plot(t, f[:, 1], label="f_y")
+    ax.set(title=f"Fig {first}: contact force ({label})", xlabel="time [s]", ylabel="[N]")
+    ax.legend(); ax.grid(alpha=0.3)
+    save(fig, "fig_force.png")
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    ax.plot(t, (p - p_d)[:, 0] * 1e3, label="x")
+    ax.plot(t, (p - p_d)[:, 1] * 1e3, label="y")
+    ax.set(title=f"Fig {first + 1}: position error p - p_d ({case})", xlabel="time [s]",
+           ylabel="[mm]")
+    ax.legend(); ax.grid(alpha=0.3)
+    save(fig, "fig_position_error.png")
+
+    fig, axs = plt.subplots(2, 1, figsize=(6.4, 5.0), sharex=True)
+    for i, ax in enumerate(axs):
+        ax.plot(t, th[:, i])
+        ax.set(title=f"Fig {first + 2 + i}: joint angle theta_{i + 1} ({case})",
+               ylabel="[rad]")
+        ax.grid(alpha=0.3)
+    axs[-1].set_xlabel("time [s]")
+    save(fig, "fig_joint_angles.png")
+
+    fig, axs = plt.subplots(2, 1, figsize=(6.4, 5.0), sharex=True)
+    for i, ax in enumerate(axs):
+        for j in range(2):
+            ax.plot(t, de[:, 2 * i + j] * 1e3, label=f"delta_{i + 1}{j + 1}")
+        ax.set(title=f"Fig {first + 4 + i}: link {i + 1} deflections ({case})", ylabel="[mm]")
+        ax.legend(); ax.grid(alpha=0.3)
+    axs[-1].set_xlabel("time [s]")
+    save(fig, "fig_deflections.png")
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    for i in range(2):
+        ax.plot(t, u[:, i], label=f"u_{i + 1}")
+    ax.set(title=f"Fig {first + 6}: joint torques u = u_s + u_f ({case})", xlabel="time [s]",
+           ylabel="[N m]")
+    ax.legend(); ax.grid(alpha=0.3)
+    save(fig, "fig_torques.png")
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    early = t <= 0.5
+    for i in range(2):
+        ax.plot(t[early], u_f[early, i], label=f"u_f,{i + 1}")
+    ax.set(title=f"Fig {first + 7}: fast torque u_f, first 0.5 s ({case})",
+           xlabel="time [s]", ylabel="[N m]")
+    ax.legend(); ax.grid(alpha=0.3)
+    save(fig, "fig_fast_torque.png")
+    return figs
