@@ -13,6 +13,7 @@ non-zero exit status: 2 for a run that could not start, 1 for one that stopped e
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -21,7 +22,7 @@ from typing import List, Optional
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_FMU_DIR = ROOT / "dist"
+DEFAULT_FMU_DIR = Path(os.environ.get("FLEXARM_FMU_DIR", ROOT / "dist"))
 FMU_NAMES = ("FlexArmPlant.fmu", "CompositeController.fmu")
 
 
@@ -71,10 +72,13 @@ def _cosim(args, fast_control=True):
     from .master import CoSimulation
     from .scenarios import parse_overrides, scenario
 
+    from .reference import build_inprocess
+
     plant_set, ctrl_set = scenario(args.case, fast_control)
     over_p, over_c = parse_overrides(args.set)
     plant_set.update(over_p)
     ctrl_set.update(over_c)
+    build_inprocess(plant_set, ctrl_set)       # validates every value before the FMUs
     plant_fmu, ctrl_fmu = ensure_fmus(Path(args.fmu_dir))
     return CoSimulation(str(plant_fmu), str(ctrl_fmu), plant_set, ctrl_set,
                         h_plant=args.h_plant), plant_set, ctrl_set

@@ -62,6 +62,7 @@ class FmuInstance:
         self._callbacks = cb                     # keep alive while the FMU lives
         self.slave.instantiate(callbacks=cb, loggingOn=True)
         self.alive = True
+        self.fatal = False
 
     def names(self, causality: str) -> List[str]:
         return [v.name for v in self.md.modelVariables if v.causality == causality]
@@ -91,14 +92,25 @@ class FmuInstance:
                                           "(true/false/1/0)")
                 self.slave.setBoolean([v.valueReference], [s in ("1", "true")])
 
+    def call(self, fn, *args):
+        """Call an FMU function, remembering a fatal status: after fmi2Fatal FMI 2
+        allows no further call (pythonfmu has dropped the Python object; terminating or
+        freeing it crashes), so such an instance is abandoned, not freed."""
+        try:
+            return fn(*args)
+        except FMICallException as exc:
+            if getattr(exc, "status", None) == 4:
+                self.fatal = True
+            raise
+
     def free(self) -> None:
-        if self.alive:
+        if self.alive and not self.fatal:
             try:
                 self.slave.terminate()
             except FMICallException:
                 pass
             self.slave.freeInstance()
-            self.alive = False
+        self.alive = False
         shutil.rmtree(self.unzip_dir, ignore_errors=True)
 
 
@@ -154,9 +166,12 @@ class CoSimulation:
                 raise SimulationError(f"h_plant = {h_plant} s must divide the controller's "
                                       f"T_s = {T_s} s")
             for fmu in (self.plant, self.controller):
-                fmu.slave.setupExperiment(startTime=0.0)
-                fmu.slave.enterInitializationMode()
-                fmu.slave.exitInitializationMode()
+                fmu.call(fmu.slave.setupExperiment, None, 0.0)
+                fmu.call(fmu.slave.enterInitializationMode)
+                fmu.call(fmu.slave.exitInitializationMode)
+            errors = [m for m in self.log if "[ERROR]" in m or "[FATAL]" in m]
+            if errors:
+                raise SimulationError(errors[-1])
         except FMICallException as exc:
             msg = self._message(exc)
             self.free()
@@ -203,7 +218,7 @@ class CoSimulation:
                 i0 = k * n_sub                        # t_k = i0 h (integer counting)
                 # 1-3: controller first: sample the plant at t_k, hold tau over T_s
                 c.slave.setReal(in_c, [y_p[j] for j in from_p])
-                c.slave.doStep(i0 * h, n_sub * h)
+                c.call(c.slave.doStep, i0 * h, n_sub * h)
                 y_c = c.slave.getReal(c_vr)
                 p.slave.setReal(in_p, [y_c[j] for j in from_c])
                 if i0 % every == 0:
@@ -212,7 +227,7 @@ class CoSimulation:
                 # at the next sample
                 for j in range(n_sub):
                     i = i0 + j + 1
-                    p.slave.doStep((i - 1) * h, h)
+                    p.call(p.slave.doStep, (i - 1) * h, h)
                     if i % every == 0 or j == n_sub - 1:
                         y_p = p.slave.getReal(p_vr)
                         if i % every == 0:

@@ -79,6 +79,8 @@ def summarize(result, plant_vals: Dict, ctrl_vals: Dict, case: str) -> Dict:
                                                            - p_d[t <= t_move, 1]).max()),
         "settling_time_force_2pct": _last_outside(t, np.linalg.norm(f - f_inf, axis=1),
                                                   0.02 * fnorm),
+        "settling_time_force_0.1pct": _last_outside(t, np.linalg.norm(f - f_inf, axis=1),
+                                                    0.001 * fnorm),
         "settling_time_position_2mm": _last_outside(t, np.abs(p - p_inf).max(axis=1), 2e-3),
         "peak_abs_u_f": peak,
         "t_peak_u_f": float(t[ufn.argmax()]) if ufn.size else None,

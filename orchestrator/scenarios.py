@@ -58,5 +58,14 @@ def table_values(table, overrides: Dict[str, object]) -> Dict[str, object]:
     vals = {v.name: v.start for v in table}
     for v in table:
         if v.name in overrides:
-            vals[v.name] = conv[v.type](overrides[v.name])
+            raw = overrides[v.name]
+            if v.type == "Boolean" and str(raw).strip().lower() not in ("1", "0", "true",
+                                                                         "false"):
+                raise ValueError(f"{v.name} = {raw!r} is not a Boolean (true/false/1/0)")
+            try:
+                vals[v.name] = conv[v.type](raw)
+            except (TypeError, ValueError):
+                raise ValueError(f"{v.name} = {raw!r} is not a number") from None
+            if v.type == "Integer" and float(raw) != vals[v.name]:
+                raise ValueError(f"{v.name} = {raw!r} is not an integer")
     return vals

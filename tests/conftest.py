@@ -22,3 +22,28 @@ def random_states(arm, count, seed=0, defl=0.1):
         q = np.r_[rng.uniform(-np.pi, np.pi, 2), rng.uniform(-defl, defl, arm.n_delta)]
         dq = np.r_[rng.uniform(-3, 3, 2), rng.uniform(-1, 1, arm.n_delta)]
         yield q, dq
+
+
+@pytest.fixture(scope="session")
+def fmu_dir(tmp_path_factory):
+    """Both FMUs, built once per session in a subprocess (as a user would)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    out = tmp_path_factory.mktemp("fmus")
+    root = Path(__file__).resolve().parents[1]
+    res = subprocess.run([sys.executable, str(root / "build_fmus.py"), "--out", str(out)],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    return out
+
+
+@pytest.fixture(scope="session")
+def plant_fmu(fmu_dir):
+    return str(fmu_dir / "FlexArmPlant.fmu")
+
+
+@pytest.fixture(scope="session")
+def controller_fmu(fmu_dir):
+    return str(fmu_dir / "CompositeController.fmu")

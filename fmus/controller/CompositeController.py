@@ -33,6 +33,7 @@ class CompositeController(Fmi2Slave):
         self._names, self._reals = register(self, interface.CONTROLLER_TABLE, self.values)
         self.law = None
         self._built_from = None
+        self._error = None
         self._start_time = 0.0
         self._configure()
 
@@ -50,6 +51,7 @@ class CompositeController(Fmi2Slave):
         self.law = ControlLaw(FlexibleArm(interface.arm_params(self.values)),
                               interface.controller_params(self.values))
         self._built_from = params
+        self._error = None
 
     def _configure(self):
         self._build()
@@ -61,11 +63,21 @@ class CompositeController(Fmi2Slave):
         self._start_time = float(start_time)
 
     def exit_initialization_mode(self):
-        self._configure()
+        # No exception may leave an FMI call (pythonfmu: fmi2Fatal, then a crash on
+        # freeInstance).  A bad parameter is logged; doStep then refuses.
+        try:
+            self._configure()
+        except (ValueError, RuntimeError, np.linalg.LinAlgError) as exc:
+            self._error = f"invalid parameters: {exc}"
+            self.log(self._error, Fmi2Status.error)
+            return
         # preview of the first sample (pure function, the state does not advance)
         meas = self._inputs()
         if meas is not None:
-            self._publish(self.law.step(self.state, *meas)[0])
+            try:
+                self._publish(self.law.step(self.state, *meas)[0])
+            except (np.linalg.LinAlgError, FloatingPointError, ValueError):
+                pass                  # e.g. inputs still at a singular configuration
 
     def _inputs(self):
         v = self.values
@@ -85,6 +97,9 @@ class CompositeController(Fmi2Slave):
 
     def do_step(self, current_time, step_size):
         """Sample at every t_k = k T_s in [t, t + h); hold the last sample's outputs."""
+        if self._error:
+            self.log(f"cannot step: {self._error}", Fmi2Status.error)
+            return False
         T_s = self.law.params.T_s
         tol = 1e-9 * T_s
         while self.state.k * T_s < current_time - tol:       # the master started later
@@ -93,7 +108,13 @@ class CompositeController(Fmi2Slave):
             meas = self._inputs()
             if meas is None:
                 return False
-            out, self.state = self.law.step(self.state, *meas)
+            try:
+                out, self.state = self.law.step(self.state, *meas)
+            except (np.linalg.LinAlgError, FloatingPointError, ValueError) as exc:
+                self.log(f"control law failed at t = {self.state.k * T_s} s: {exc!r} "
+                         "(a singular Jacobian means the arm is at a kinematic "
+                         "singularity)", Fmi2Status.error)
+                return False
             if not np.all(np.isfinite(out.tau)):
                 self.log(f"control law gave tau = {out.tau.tolist()} at t = "
                          f"{(self.state.k - 1) * T_s} s", Fmi2Status.error)

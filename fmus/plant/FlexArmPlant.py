@@ -30,6 +30,7 @@ class FlexArmPlant(Fmi2Slave):
         self._names, self._reals = register(self, interface.PLANT_TABLE, self.values)
         self.plant = None
         self._built_from = None
+        self._error = None
         self._configure()
 
     # ---------------------------------------------------------------- lifecycle
@@ -48,6 +49,7 @@ class FlexArmPlant(Fmi2Slave):
         self.plant = Plant(FlexibleArm(interface.arm_params(self.values)),
                            interface.contact_params(self.values))
         self._built_from = params
+        self._error = None
         arm, v = self.plant.arm, self.values
         for name, arr in (("k", arm.K), ("m", [lk.mass for lk in arm.params.links]),
                           ("d", [lk.d for lk in arm.params.links]),
@@ -62,9 +64,18 @@ class FlexArmPlant(Fmi2Slave):
         self._publish()
 
     def exit_initialization_mode(self):
-        self._configure()
+        # No exception may leave an FMI call: pythonfmu turns it into fmi2Fatal and then
+        # crashes on freeInstance.  A bad parameter is logged; doStep then refuses.
+        try:
+            self._configure()
+        except (ValueError, RuntimeError) as exc:
+            self._error = f"invalid parameters: {exc}"
+            self.log(self._error, Fmi2Status.error)
 
     def do_step(self, current_time, step_size):
+        if self._error:
+            self.log(f"cannot step: {self._error}", Fmi2Status.error)
+            return False
         v = self.values
         t1, t2 = v["tau[1]"], v["tau[2]"]
         if not (math.isfinite(t1) and math.isfinite(t2)):
@@ -75,7 +86,7 @@ class FlexArmPlant(Fmi2Slave):
         n = max(1, math.ceil(step_size / v["h_int"] - 1e-9))
         try:
             self.x = self.plant.advance(self.x, tau, step_size / n, n)
-        except FloatingPointError as exc:
+        except (FloatingPointError, ValueError, np.linalg.LinAlgError) as exc:
             self.log(f"{exc} in the step from t = {current_time} s (tau = {tau.tolist()}); "
                      "the simulation diverged", Fmi2Status.error)
             return False

@@ -1,0 +1,244 @@
+"""The two FMUs on their own: modelDescription, standalone runs through fmpy, state,
+bad input, several instances, step-size independence, self-containment."""
+import subprocess
+import sys
+import zipfile
+from xml.etree import ElementTree as ET
+
+import numpy as np
+import pytest
+from fmpy import read_model_description, simulate_fmu
+from fmpy.fmi1 import FMICallException
+from fmpy.validation import validate_fmu
+
+import flexarm
+from flexarm import static_equilibrium
+from flexarm.closedloop import contact_equilibrium
+from flexarm.control import CompositeController
+from flexarm.presets import case_params
+from orchestrator.master import FmuInstance
+
+PLANT_OUT = ["theta[1]", "theta[2]", "delta[1]", "delta[2]", "delta[3]", "delta[4]",
+             "dtheta[1]", "dtheta[2]", "ddelta[1]", "ddelta[2]", "ddelta[3]", "ddelta[4]",
+             "p[1]", "p[2]", "dp[1]", "dp[2]", "f[1]", "f[2]", "energy"]
+
+
+def _open(path, name="fmu", params=None):
+    log = []
+    fmu = FmuInstance(path, name, log)
+    fmu.set(params or {})
+    fmu.slave.setupExperiment(startTime=0.0)
+    fmu.slave.enterInitializationMode()
+    fmu.slave.exitInitializationMode()
+    return fmu, log
+
+
+def _get(fmu, names):
+    return np.array(fmu.slave.getReal([fmu.vr[n] for n in names]))
+
+
+@pytest.mark.parametrize("name", ["plant_fmu", "controller_fmu"])
+def test_validate_and_model_description(request, name):
+    path = request.getfixturevalue(name)
+    assert validate_fmu(path) == []
+    md = read_model_description(path)
+    assert md.version == flexarm.__version__
+    assert md.defaultExperiment is not None and float(md.defaultExperiment.stopTime) == 10.0
+    assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
+    units = {u.name for u in md.unitDefinitions}
+    for v in md.modelVariables:
+        assert v.description, v.name
+        if v.type == "Real":
+            assert v.unit in units, v.name
+    with zipfile.ZipFile(path) as z:
+        doc = z.read("documentation/index.html").decode()
+        assert "LD_PRELOAD" in doc and "numpy" in doc
+        assert any(n.startswith("resources/flexarm/_lib/") for n in z.namelist())
+        root = ET.fromstring(z.read("modelDescription.xml"))
+    # physical bounds reach the XML
+    bounds = {sv.get("name"): sv.find("Real").attrib for sv in root.iter("ScalarVariable")
+              if sv.find("Real") is not None}
+    key = "k_e" if name == "plant_fmu" else "T_s"
+    assert bounds[key]["min"] == "0.0"
+
+
+def test_plant_held_at_static_equilibrium(plant_fmu):
+    """simulate_fmu with the gravity-compensating torques as inputs: nothing moves."""
+    s = static_equilibrium(flexarm.FlexibleArm(flexarm.ArmParams()), [0.55, -0.55])
+    signal = np.array([(0.0, *s.tau), (2.0, *s.tau)],
+                      dtype=[("time", float), ("tau[1]", float), ("tau[2]", float)])
+    res = simulate_fmu(plant_fmu, stop_time=2.0, output_interval=1e-3, input=signal,
+                       output=PLANT_OUT)
+    np.testing.assert_allclose(res["theta[1]"], s.theta[0], atol=1e-9)
+    np.testing.assert_allclose(res["theta[2]"], s.theta[1], atol=1e-9)
+    np.testing.assert_allclose(res["delta[1]"], s.delta[0], atol=1e-9)
+    np.testing.assert_allclose(res["p[1]"], 0.55, atol=1e-9)
+    np.testing.assert_allclose(res["p[2]"], -0.55, atol=1e-9)
+    assert np.ptp(res["energy"]) < 1e-9
+
+
+def test_controller_outputs_equal_inprocess_law(controller_fmu, plant):
+    """Constant measured inputs (an in-contact state): the FMU's held outputs at every
+    5 ms sample equal the in-process law stepped with the same inputs."""
+    x = contact_equilibrium(plant, (0.6, -0.5), (3.0, 0.0))
+    x[6:] = [0.05, -0.02, 0.01, 0.0, -0.003, 0.0]
+    f = plant.outputs(x)[2]
+    names = ([f"theta[{i}]" for i in (1, 2)] + [f"delta[{i}]" for i in (1, 2, 3, 4)]
+             + [f"dtheta[{i}]" for i in (1, 2)] + [f"ddelta[{i}]" for i in (1, 2, 3, 4)]
+             + ["f[1]", "f[2]"])
+    vals = np.r_[x, f]
+    signal = np.array([(0.0, *vals), (1.0, *vals)],
+                      dtype=[("time", float)] + [(n, float) for n in names])
+    outs = ["tau[1]", "tau[2]", "u_s[1]", "u_s[2]", "u_f[1]", "u_f[2]", "p_d[2]", "f_d[1]"]
+    res = simulate_fmu(controller_fmu, stop_time=0.5, output_interval=1e-3, input=signal,
+                       output=outs)
+    law = CompositeController(plant.arm, case_params(1))
+    cs = law.initial_state()
+    for k in range(100):
+        out, cs = law.step(cs, x[:2], x[6:8], x[2:6], x[8:12], f)
+        # fmpy records after each step: the row at t = (5k + j) ms holds sample k
+        for j in (1, 3, 5) if k < 99 else (1,):
+            row = res[5 * k + j]
+            np.testing.assert_allclose(
+                [row[n] for n in outs],
+                np.r_[out.tau, out.u_s, out.u_f, out.p_d[1], out.f_d[0]], rtol=1e-12,
+                atol=1e-12)
+
+
+def test_state_round_trip_is_bit_identical(plant_fmu, controller_fmu):
+    for path, params, inputs in (
+            (plant_fmu, {}, {"tau[1]": 2.7, "tau[2]": 1.6}),
+            (controller_fmu, {"scheme": 2, "k_D": 22.0},
+             {"theta[1]": -1.3, "theta[2]": 1.4, "f[1]": 1.0, "delta[1]": -0.09})):
+        fmu, _ = _open(path, params=params)
+        outs = fmu.names("output")
+        s = fmu.slave
+        s.setReal([fmu.vr[n] for n in inputs], list(inputs.values()))
+        for i in range(37):
+            s.doStep(i * 1e-3, 1e-3)
+        state = s.getFMUstate()
+        blob = s.serializeFMUstate(state)
+        run = []
+        for i in range(37, 137):
+            s.doStep(i * 1e-3, 1e-3)
+            run.append(_get(fmu, outs))
+        s.setFMUstate(state)
+        again = []
+        for i in range(37, 137):
+            s.doStep(i * 1e-3, 1e-3)
+            again.append(_get(fmu, outs))
+        s.setFMUstate(s.deSerializeFMUstate(blob))
+        third = []
+        for i in range(37, 137):
+            s.doStep(i * 1e-3, 1e-3)
+            third.append(_get(fmu, outs))
+        assert np.array_equal(run, again) and np.array_equal(run, third)
+        assert np.abs(np.diff(np.array(run)[:, 0])).max() > 0     # it did move
+        s.freeFMUstate(state)
+        fmu.free()
+
+
+def test_bad_parameter_is_reported_with_its_range(plant_fmu, controller_fmu):
+    """The error is logged at exitInitializationMode; every doStep is then refused with
+    fmi2Discard (pythonfmu cannot return fmi2Error, and its fmi2Fatal path crashes the
+    host on freeInstance, so the FMUs never raise)."""
+    for path, params, text in ((plant_fmu, {"k_e": -5.0}, "k_e = -5.0 is outside the "
+                                "valid range [0.0, inf)"),
+                               (controller_fmu, {"T_s": 0.5}, "T_s = 0.5 is outside the "
+                                "valid range (0.0, 0.1]"),
+                               (plant_fmu, {"n[1]": 0.6}, "must be a unit vector")):
+        fmu, log = _open(path, "bad", params)
+        assert any("[ERROR]" in m and text in m for m in log), log
+        with pytest.raises(FMICallException, match="discard"):
+            fmu.call(fmu.slave.doStep, 0.0, 1e-3)
+        fmu.free()
+
+
+def test_nan_input_and_divergence_stop_with_a_message(plant_fmu):
+    fmu, log = _open(plant_fmu)
+    fmu.slave.setReal([fmu.vr["tau[1]"]], [float("nan")])
+    with pytest.raises(FMICallException, match="discard"):
+        fmu.call(fmu.slave.doStep, 0.0, 1e-3)
+    assert any("tau" in m and "not finite" in m for m in log)
+    fmu.free()
+    fmu, log = _open(plant_fmu)                        # 1e6 N m: the arm flies apart
+    fmu.slave.setReal([fmu.vr["tau[1]"], fmu.vr["tau[2]"]], [1e6, -1e6])
+    with pytest.raises(FMICallException):
+        for i in range(2000):
+            fmu.call(fmu.slave.doStep, i * 1e-3, 1e-3)
+    assert any("diverged" in m for m in log), log
+    fmu.free()
+
+
+def test_two_instances_are_independent(plant_fmu):
+    a, _ = _open(plant_fmu, "a")
+    b, _ = _open(plant_fmu, "b", {"k_e": 500.0})
+    c, _ = _open(plant_fmu, "c")
+    outs = ["theta[1]", "p[1]", "energy"]
+    for fmu in (a, b, c):
+        fmu.slave.setReal([fmu.vr["tau[1]"], fmu.vr["tau[2]"]], [3.2, 1.5])
+    for i in range(300):
+        for fmu in (a, b, c):
+            fmu.slave.doStep(i * 1e-3, 1e-3)
+    ra, rb, rc = (_get(f, outs) for f in (a, b, c))
+    assert np.array_equal(ra, rc) and not np.array_equal(ra, rb)
+    for f in (a, b, c):
+        f.free()
+    solo, _ = _open(plant_fmu, "solo")
+    solo.slave.setReal([solo.vr["tau[1]"], solo.vr["tau[2]"]], [3.2, 1.5])
+    for i in range(300):
+        solo.slave.doStep(i * 1e-3, 1e-3)
+    assert np.array_equal(_get(solo, outs), ra)
+    solo.free()
+
+
+def test_plant_step_size_independence(plant_fmu):
+    fine, _ = _open(plant_fmu, "fine")
+    coarse, _ = _open(plant_fmu, "coarse")
+    for fmu in (fine, coarse):
+        fmu.slave.setReal([fmu.vr["tau[1]"], fmu.vr["tau[2]"]], [3.0, 1.5])
+    for k in range(20):
+        for j in range(10):
+            fine.slave.doStep(k * 0.01 + j * 1e-3, 1e-3)
+        coarse.slave.doStep(k * 0.01, 0.01)
+        np.testing.assert_allclose(_get(fine, PLANT_OUT), _get(coarse, PLANT_OUT),
+                                   rtol=1e-9, atol=1e-9)
+    fine.free()
+    coarse.free()
+
+
+def test_controller_samples_at_T_s_whatever_the_master_step(controller_fmu):
+    one, _ = _open(controller_fmu, "one_ms")
+    five, _ = _open(controller_fmu, "five_ms")
+    outs = ["tau[1]", "tau[2]", "u_s[1]", "p_d[2]"]
+    x = {"theta[1]": -1.398, "theta[2]": 1.44, "delta[1]": -0.09, "f[1]": 0.5}
+    for k in range(200):
+        for fmu in (one, five):
+            vals = dict(x, **{"theta[1]": -1.398 + 1e-3 * k})
+            fmu.slave.setReal([fmu.vr[n] for n in vals], list(vals.values()))
+        five.slave.doStep(k * 5e-3, 5e-3)
+        held = []
+        for j in range(5):
+            one.slave.doStep(k * 5e-3 + j * 1e-3, 1e-3)
+            held.append(_get(one, outs))
+        assert all(np.array_equal(h, held[0]) for h in held)
+        assert np.array_equal(held[0], _get(five, outs))
+    one.free()
+    five.free()
+
+
+def test_fmu_runs_its_own_bundled_package(plant_fmu):
+    """In a fresh interpreter, the FMU imports flexarm from its own resources/."""
+    code = (
+        "import sys\n"
+        "from orchestrator.master import FmuInstance\n"
+        f"fmu = FmuInstance({plant_fmu!r}, 'p', [])\n"
+        "mod = sys.modules['flexarm']\n"
+        "print(mod.__file__)\n"
+        "print(fmu.unzip_dir)\n"
+        "fmu.free()\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 0, res.stderr
+    path, unzip = res.stdout.split()[:2]
+    assert path.startswith(unzip), (path, unzip)

@@ -1,0 +1,121 @@
+"""The orchestrator: co-simulation through the FMUs against the in-process loop and the
+high-accuracy reference, the case studies' physics, outputs and CLI errors."""
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orchestrator.master import CoSimulation
+from orchestrator.reference import build_inprocess, run_high_accuracy, run_inprocess
+from orchestrator.scenarios import scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _cli(args, cwd, fmu_dir, timeout=300):
+    env = dict(os.environ, FLEXARM_FMU_DIR=str(fmu_dir))
+    return subprocess.run([sys.executable, "-m", "orchestrator", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def case1_runs(plant_fmu, controller_fmu):
+    p, c = scenario("case1")
+    with CoSimulation(plant_fmu, controller_fmu, p, c) as sim:
+        co = sim.run(10.0)
+    plant, ctrl, x0, pv, _ = build_inprocess(p, c)
+    ref = run_inprocess(plant, ctrl, x0, 10.0, pv["h_int"])
+    return co, ref, (plant, ctrl, x0)
+
+
+def test_cosimulation_equals_inprocess(case1_runs):
+    co, ref, _ = case1_runs
+    assert co.error is None and ref.error is None
+    f_co, p_co = co.vector("plant.f", 2), co.vector("plant.p", 2)
+    tau_co = co.vector("controller.tau", 2)
+    assert len(co.time) == len(ref.t) == 2001
+    np.testing.assert_allclose(co.time, ref.t, atol=1e-12)
+    np.testing.assert_allclose(f_co, ref.f, atol=1e-9)
+    np.testing.assert_allclose(p_co, ref.p, atol=1e-9)
+    np.testing.assert_allclose(tau_co, ref.tau, atol=1e-9)
+    np.testing.assert_allclose(co.vector("plant.theta", 2), ref.x[:, :2], atol=1e-9)
+
+
+def test_default_integrator_against_high_accuracy_reference(case1_runs):
+    _, ref, (plant, ctrl, x0) = case1_runs
+    acc = run_high_accuracy(plant, ctrl, x0, 10.0)
+    df, dp = np.abs(ref.f - acc.f).max(), np.abs(ref.p - acc.p).max()
+    print(f"RK4 at 1 ms vs DOP853 rtol 1e-10 over case 1: force {df:.2e} N, tip {dp:.2e} m")
+    assert df < 1e-3 and dp < 1e-5
+
+
+def test_cli_case1_outputs_and_physics(tmp_path, fmu_dir):
+    res = _cli(["run", "case1", "--out", "c1"], tmp_path, fmu_dir)
+    assert res.returncode == 0, res.stderr
+    out = tmp_path / "c1"
+    s = json.loads((out / "summary.json").read_text())
+    np.testing.assert_allclose(s["equilibrium_eqn25"]["p_inf"], [0.65, -0.35], atol=1e-12)
+    np.testing.assert_allclose(s["equilibrium_eqn25"]["f_inf"], [5.0, 0.0], atol=1e-12)
+    assert s["steady_state_last_1s"]["max_force_error"] < 0.05
+    assert s["steady_state_last_1s"]["max_position_error"] < 2e-3
+    assert s["completed"] and s["real_time_factor"] > 1
+    header = (out / "results.csv").read_text().splitlines()[0]
+    assert header.startswith('"time","plant.theta[1]"') and '"controller.tau[1]"' in header
+    data = np.loadtxt(out / "results.csv", delimiter=",", skiprows=1)
+    assert data.shape == (2001, len(header.split(",")))
+    for name in ("fig_force.png", "fig_position_error.png", "fig_joint_angles.png",
+                 "fig_deflections.png", "fig_torques.png", "fig_fast_torque.png"):
+        assert (out / name).stat().st_size > 10_000, name
+    assert "outputs in c1/" in res.stdout
+
+
+def test_cli_case2_reaches_the_force_sooner(tmp_path, fmu_dir):
+    for case in ("case1", "case2"):
+        res = _cli(["run", case, "--out", case], tmp_path, fmu_dir)
+        assert res.returncode == 0, res.stderr
+    s1, s2 = (json.loads((tmp_path / c / "summary.json").read_text())
+              for c in ("case1", "case2"))
+    # Paper: case 2 reaches the set-point "after about 3 s, before the completion of the
+    # tip motion".  Within 0.1 % of f_d it does (2.05 s vs 3.77 s for case 1); within a
+    # 2 % band case 1 gets there first (0.87 s vs 1.44 s): its force stays close to f_d
+    # during the motion, as the paper also says, but converges later.
+    assert s2["settling_time_force_0.1pct"] < s1["settling_time_force_0.1pct"]
+    assert s2["settling_time_force_0.1pct"] < 5.0
+    assert s2["max_tracking_error_y_during_motion"] < s1["max_tracking_error_y_during_motion"]
+    assert s2["steady_state_last_1s"]["max_position_error"] < 2e-3
+
+
+def test_cli_without_fast_control_goes_unstable(tmp_path, fmu_dir):
+    res = _cli(["run", "case2", "--no-fast-control", "--out", "nf"], tmp_path, fmu_dir)
+    s = json.loads((tmp_path / "nf" / "summary.json").read_text())
+    # the slow law alone diverges (plant FMU stops the run) or stays far from f_d
+    assert (res.returncode == 1 and "diverged" in res.stderr) or \
+        s["steady_state_last_1s"]["max_force_error"] > 0.5
+
+
+def test_cli_no_arguments_runs_case1(tmp_path, fmu_dir):
+    res = _cli(["--help"], tmp_path, fmu_dir)
+    assert res.returncode == 0 and "run" in res.stdout
+    res = _cli([], tmp_path, fmu_dir)
+    assert res.returncode == 0, res.stderr
+    assert (tmp_path / "out" / "case1" / "summary.json").exists()
+    assert "outputs in out/case1/" in res.stdout
+
+
+@pytest.mark.parametrize("args, text", [
+    (["run", "case1", "--set", "plant.no_such=1"], "the plant has no parameter 'no_such'"),
+    (["run", "case1", "--set", "plant.k_e=-5"], "k_e = -5.0 is outside the valid range"),
+    (["run", "case1", "--set", "controller.k_P=abc"], "k_P = 'abc' is not a number"),
+    (["run", "case1", "--set", "k_P=5"], "expected plant.NAME=VALUE"),
+    (["run", "case1", "--t-end", "-1"], "--t-end -1.0 must be a positive"),
+    (["run", "case1", "--set", "plant.n[1]=0.6"], "must be a unit vector"),
+])
+def test_cli_errors_are_one_readable_line(tmp_path, fmu_dir, args, text):
+    res = _cli(args, tmp_path, fmu_dir)
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and text in lines[0], res.stderr
