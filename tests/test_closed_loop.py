@@ -105,12 +105,34 @@ def test_from_papers_printed_state(plant, case):
     assert np.abs(r.p[_at(r, 7.0):] - P_EQ).max() < 2e-3
 
 
-def test_case2_fast_torque_transient_is_short(plant):
+@pytest.mark.parametrize("case", [1, 2])
+def test_fast_torque_transient_is_short(plant, case):
     """Paper, Figs 10 and 18: u_f dies out much faster than u.  From the paper's printed
-    state (an initial transient, as in the paper) case 2's |u_f| falls below 10 % of its
-    peak within 1 s.  Case 1 does not on this model (25 % after 1 s): see the README."""
-    ctrl = CompositeController(plant.arm, case_params(2))
+    state (an initial transient, as in the paper) |u_f| falls below 10 % of its peak
+    within 1 s.  (From the static start there is no initial transient: u_f then peaks
+    with the force ramp, see the README.)"""
+    ctrl = CompositeController(plant.arm, case_params(case))
     x0 = np.r_[PAPER_THETA0, PAPER_DELTA0, np.zeros(plant.arm.n_q)]
     r = simulate_closed_loop(plant, ctrl, 3.0, x0=x0)
     ufn = np.linalg.norm(r.u_f, axis=1)
+    print(f"case {case}: after 1 s |u_f| <= {ufn[_at(r, 1.0):].max() / ufn.max():.1%} of "
+          "its peak")
     assert ufn[_at(r, 1.0):].max() < 0.1 * ufn.max()
+
+
+@pytest.mark.parametrize("case", [1, 2])
+def test_one_plant_step_of_delay_is_tolerated(plant, case):
+    """A master that steps both FMUs in parallel (OSP libcosim) hands each new torque to
+    the plant one 1 ms step late; the designed gains keep the loop stable with it."""
+    ctrl = CompositeController(plant.arm, case_params(case))
+    prev = {}
+
+    def advance(x, tau):
+        x = plant.advance(x, prev.get("tau", tau), 1e-3, 1)
+        prev["tau"] = tau.copy()
+        return plant.advance(x, tau, 1e-3, 4)
+
+    r = simulate_closed_loop(plant, ctrl, 10.0, advance=advance)
+    assert r.error is None
+    assert np.abs(r.f[_at(r, 7.0):, 0] - 5.0).max() < 0.05
+    assert np.abs(r.p[_at(r, 7.0):] - P_EQ).max() < 2e-3

@@ -39,10 +39,13 @@ __all__ = ["DesignPoint", "LoopMatrices", "loop_matrices", "spectral_radius", "d
 
 class DesignPoint(NamedTuple):
     """An equilibrium of the task: tip p (2,) [m], force f (2,) [N]; ``contact`` False
-    for a point in free space (the plane removed, f = 0)."""
+    for a point in free space (the plane removed, f = 0); ``delay`` plant steps by which
+    each new tau reaches the plant (0: a controller-first master; 1: a master that steps
+    all FMUs in parallel and then exchanges values, as OSP libcosim does)."""
     p: tuple
     f: tuple
     contact: bool = True
+    delay: int = 0
 
 
 class LoopMatrices(NamedTuple):
@@ -55,11 +58,12 @@ class LoopMatrices(NamedTuple):
 
 
 def path_equilibria(p_start=(0.55, -0.55), p_goal=(0.55, -0.35), f_goal=(5.0, 0.0),
-                    contact: ContactParams = ContactParams()) -> list:
+                    contact: ContactParams = ContactParams(), delays=(0, 1)) -> list:
     """Design points that cover the paper's task (section 6): the final force at five
     points of the path (eqn 25), low forces at the start (the tip touches the plane with
     f = 0 at t = 0), and two points in free space near the start (contact may be lost,
-    e.g. from the paper's printed initial state, whose tip is 6 mm off the plane)."""
+    e.g. from the paper's printed initial state, whose tip is 6 mm off the plane); each
+    for every delay in ``delays`` (plant steps of 1 ms; see :class:`DesignPoint`)."""
     n = np.asarray(contact.n, float)
     po = np.asarray(contact.p_o, float)
     fn = float(n @ np.asarray(f_goal, float))
@@ -73,7 +77,7 @@ def path_equilibria(p_start=(0.55, -0.55), p_goal=(0.55, -0.35), f_goal=(5.0, 0.
     pts += [on_plane(0.0, fn * a) for a in (0.1, 0.4)]
     p0 = np.asarray(p_start, float)
     pts += [DesignPoint(tuple(p0 - n * d), (0.0, 0.0), False) for d in (0.01, 0.05)]
-    return pts
+    return [pt._replace(delay=dl) for dl in delays for pt in pts]
 
 
 def loop_matrices(plant: Plant, prm: ControllerParams, point: DesignPoint,
@@ -99,18 +103,44 @@ def loop_matrices(plant: Plant, prm: ControllerParams, point: DesignPoint,
     L = SampledLoop(plant, ctrl, h_int=h_int)
     X = L.case_fixed_point(p_eq, f_eq)
     T, keep = L.reduction()
-    A = T @ L.jacobian(X) @ T.T
     nx, n = plant.n_x, plant.arm.n_q
     x, cs = L.unpack(X)
     f = plant.outputs(x)[2]
     out, _ = ctrl.step(cs, x[:2], x[n:n + 2], x[2:n], x[n + 2:], f)
+    dl = int(point.delay)
+    if not 0 <= dl < L.nsub:
+        raise ValueError(f"delay = {dl} plant steps must be in [0, {L.nsub})")
+
+    def advance(xx, tau_prev, tau_new):
+        if dl:
+            xx = plant.advance(xx, tau_prev, h_int, dl)
+        return plant.advance(xx, tau_new, h_int, L.nsub - dl)
+
+    def phi(Z):
+        """One sample of the loop with the delayed torque: Z = [X; tau_prev]."""
+        xx, cc = L.unpack(Z[:-2])
+        ff = plant.outputs(xx)[2]
+        o, cc = ctrl.step(cc, xx[:2], xx[n:n + 2], xx[2:n], xx[n + 2:], ff)
+        return np.concatenate([L.pack(advance(xx, Z[-2:], o.tau), cc), o.tau])
+
+    Z = np.concatenate([X, out.tau])
     eps = 1e-6
-    B = np.zeros((X.size, 2))
+    cols = []
+    for i in range(Z.size):
+        e = np.zeros(Z.size)
+        e[i] = 1e-7 * max(1.0, abs(Z[i]))
+        cols.append((phi(Z + e) - phi(Z - e)) / (2 * e[i]))
+    A = np.column_stack(cols)
+    Tz = np.eye(Z.size)
+    Tz[:X.size, :X.size] = T
+    A = Tz @ A @ Tz.T
+    B = np.zeros((Z.size, 2))
     for j in range(2):
         e = np.zeros(2)
         e[j] = eps
-        B[:nx, j] = (plant.advance(x, out.tau + e, h_int, L.nsub)
-                     - plant.advance(x, out.tau - e, h_int, L.nsub)) / (2 * eps)
+        B[:nx, j] = (advance(x, out.tau, out.tau + e)
+                     - advance(x, out.tau, out.tau - e)) / (2 * eps)
+    B[X.size:] = np.eye(2)                    # the new torque is next sample's tau_prev
 
     def fast_vars(Xr):
         xx, cc = L.unpack(T.T @ Xr)
@@ -121,6 +151,8 @@ def loop_matrices(plant: Plant, prm: ControllerParams, point: DesignPoint,
     Xr = T @ X
     C = np.column_stack([(fast_vars(Xr + eps * e) - fast_vars(Xr - eps * e)) / (2 * eps)
                          for e in np.eye(X.size)])
+    C = np.hstack([C, np.zeros((C.shape[0], 2))])
+    keep = keep + ([X.size, X.size + 1] if dl else [])
     return LoopMatrices(A[np.ix_(keep, keep)], B[keep], C[:, keep], X)
 
 
@@ -216,7 +248,8 @@ def main(argv=None) -> int:
     K1, K2, rho, pts = design_for(prm, n_starts=args.starts, seed=args.seed, mu=args.mu)
     for pt, r in zip(pts, rho):
         print(f"# p = ({pt.p[0]:.4f}, {pt.p[1]:.4f}) f = ({pt.f[0]:.2f}, {pt.f[1]:.2f}) "
-              f"{'contact' if pt.contact else 'free   '}  spectral radius {r:.5f}")
+              f"{'contact' if pt.contact else 'free   '} delay {pt.delay} ms  spectral "
+              f"radius {r:.5f}")
     fmt = lambda K: "(" + ", ".join("(" + ", ".join(f"{v:.6g}" for v in row) + ")"
                                     for row in K) + ")"
     print(f"K1 = {fmt(K1)}\nK2 = {fmt(K2)}")

@@ -3,7 +3,9 @@
 The paper's slow gains and its printed fast gains are kept as they are; the designed
 fast gains come from :mod:`flexarm.design` (structured u_f = K1 dz_f/dt_f + K2 z_f,
 largest spectral radius of the sampled closed loop minimized over the design points of
-:func:`flexarm.design.path_equilibria`).  Regenerate with the command given beside each.
+:func:`flexarm.design.path_equilibria`: nine equilibria of the task, each with the new
+torque reaching the plant at once and 1 ms late, as under a master that steps the FMUs
+in parallel).  Regenerate with the command given beside each.
 """
 
 #: Fast gains printed in section 6 (the paper's LQ design on eqn 15, weights unknown).
@@ -25,11 +27,11 @@ SLOW = {
 #: Designed fast gains (K1, K2) for the SLOW gains of each scheme.
 DESIGNED_GAINS = {
     # python -m flexarm.design --scheme 1 --set k_F=30 --set k_I=150
-    1: (((-4.15797, -0.0476784, -0.0109304, -0.0255713), (-4.77815, 0.991275, -1.55994, 0.020889)),
-        ((6.21712, 2.05515, 0.97123, -2.92802), (1.60589, -4.75404, 1.83776, -0.829405))),
+    1: (((-3.89452, -0.0832421, 0.0408399, -0.0277506), (-4.6221, 0.95437, -1.55246, 0.018069)),
+        ((5.9261, 2.23965, 1.05368, -2.87757), (1.39069, -4.61375, 1.98529, -0.732716))),
     # python -m flexarm.design --scheme 2 --set k_D=22
-    2: (((-0.205646, 0.420585, 0.418836, 0.157935), (-0.0482814, 0.116856, 0.202487, 0.0369918)),
-        ((2.87681, 0.511668, -0.512447, 0.790758), (2.65273, -1.02769, -0.670038, -0.1989))),
+    2: (((-0.223858, 0.438106, 0.410599, 0.137443), (-0.0287989, 0.105284, 0.214405, 0.0310512)),
+        ((3.1958, 0.482174, -0.71053, 0.452947), (2.88944, -1.05813, -0.499749, -0.00633584))),
 }
 
 
