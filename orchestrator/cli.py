@@ -134,10 +134,11 @@ def cmd_compare(args) -> int:
               f"steps the plant at {args.h_plant} s", file=sys.stderr)
     ref = run_inprocess(plant, ctrl, x0, args.t_end, h_int)
     acc = run_high_accuracy(plant, ctrl, x0, args.t_end)
-    every = int(round(ctrl.params.T_s / args.h_plant))
-    f_co = res.vector("plant.f", 2)[::every]
-    p_co = res.vector("plant.p", 2)[::every]
+    # the co-simulation records at T_s (the master's default output interval), like ref
+    f_co, p_co = res.vector("plant.f", 2), res.vector("plant.p", 2)
     n = min(len(f_co), len(ref.f), len(acc.f))
+    if not np.allclose(res.time[:n], ref.t[:n], atol=1e-12):
+        raise RuntimeError("co-simulation and reference are not on the same time grid")
     rows = [("FMU co-simulation vs in-process", f_co[:n] - ref.f[:n], p_co[:n] - ref.p[:n]),
             ("in-process (RK4) vs high accuracy", ref.f[:n] - acc.f[:n], ref.p[:n] - acc.p[:n]),
             ("FMU co-simulation vs high accuracy", f_co[:n] - acc.f[:n], p_co[:n] - acc.p[:n])]

@@ -80,7 +80,7 @@ def test_cli_case2_reaches_the_force_sooner(tmp_path, fmu_dir):
     s1, s2 = (json.loads((tmp_path / c / "summary.json").read_text())
               for c in ("case1", "case2"))
     # Paper: case 2 reaches the set-point "after about 3 s, before the completion of the
-    # tip motion".  Within 0.1 % of f_d it does (2.05 s vs 3.77 s for case 1); within a
+    # tip motion".  Within 0.1 % of f_d it does (2.09 s vs 3.78 s for case 1); within a
     # 2 % band case 1 gets there first (0.87 s vs 1.44 s): its force stays close to f_d
     # during the motion, as the paper also says, but converges later.
     assert s2["settling_time_force_0.1pct"] < s1["settling_time_force_0.1pct"]
@@ -119,3 +119,22 @@ def test_cli_errors_are_one_readable_line(tmp_path, fmu_dir, args, text):
     assert res.returncode == 2
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and text in lines[0], res.stderr
+
+
+def test_cli_compare_reports_agreement(tmp_path, fmu_dir):
+    res = _cli(["compare", "case2", "--t-end", "2"], tmp_path, fmu_dir)
+    assert res.returncode == 0, res.stderr
+    lines = {ln.split("  force")[0].strip(): ln for ln in res.stdout.splitlines()
+             if "force" in ln}
+    assert "401 samples" in res.stdout
+    co = lines["FMU co-simulation vs in-process"].split()
+    acc = lines["in-process (RK4) vs high accuracy"].split()
+    assert float(co[co.index("force") + 1]) < 1e-9 and float(co[co.index("tip") + 1]) < 1e-9
+    assert float(acc[acc.index("force") + 1]) < 1e-3 and float(acc[acc.index("tip") + 1]) < 1e-5
+
+
+def test_cli_bench_prints_the_three_timings(tmp_path, fmu_dir):
+    res = _cli(["bench", "--t-end", "1"], tmp_path, fmu_dir)
+    assert res.returncode == 0, res.stderr
+    for text in ("FMU co-simulation", "in-process", "high accuracy", "co-simulation / in-process"):
+        assert text in res.stdout
