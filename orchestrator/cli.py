@@ -5,6 +5,9 @@
     python -m orchestrator run case1 --no-fast-control
     python -m orchestrator compare case1        # FMUs vs in-process vs high accuracy
     python -m orchestrator bench                # wall time, real-time factors
+    python -m orchestrator export-ssp case1     # dist/flexarm_case1.ssp (SSP 1.0)
+    python -m orchestrator fmu-env              # environment for C/C++ FMI hosts
+    python -m orchestrator sweep case1 --grid plant.k_e=20,50,100 --grid controller.k_F=10,30
 
 Errors (unknown parameter, bad value, failing FMU) end with one line on stderr and a
 non-zero exit status: 2 for a run that could not start, 1 for one that stopped early
@@ -179,6 +182,77 @@ def cmd_bench(args) -> int:
     return 0
 
 
+def cmd_export_ssp(args) -> int:
+    from .scenarios import parse_overrides, scenario
+    from .ssp import export_ssp
+
+    plant_set, ctrl_set = scenario(args.case, not args.no_fast_control)
+    over_p, over_c = parse_overrides(args.set)
+    plant_set.update(over_p)
+    ctrl_set.update(over_c)
+    from .reference import build_inprocess
+    _, ctrl, _, _, _ = build_inprocess(plant_set, ctrl_set)      # validates the values
+    plant_fmu, ctrl_fmu = ensure_fmus(Path(args.fmu_dir))
+    out = Path(args.out or Path(args.fmu_dir) / f"flexarm_{args.case}.ssp")
+    export_ssp(out, plant_fmu, ctrl_fmu, plant_set, ctrl_set, name=f"flexarm_{args.case}",
+               h_plant=args.h_plant, T_s=ctrl.params.T_s, stop_time=args.t_end)
+    print(out)
+    return 0
+
+
+def cmd_sweep(args) -> int:
+    from .sweep import parse_grid, plot_sweep, run_sweep, write_table
+
+    grid = parse_grid(args.grid)
+    if not grid:
+        raise ValueError("give at least one --grid FMU.NAME=v1,v2,...")
+    plant_fmu, ctrl_fmu = ensure_fmus(Path(args.fmu_dir))
+    t0 = time.perf_counter()
+    rows = run_sweep(args.case, grid, str(plant_fmu), str(ctrl_fmu), args.t_end,
+                     not args.no_fast_control, args.scheduler, args.workers, args.serial)
+    wall = time.perf_counter() - t0
+    out = Path(args.out or f"out/sweep_{args.case}")
+    out.mkdir(parents=True, exist_ok=True)
+    table = write_table(rows, out / "sweep.csv")
+    fig = plot_sweep(rows, grid, out / "sweep.png",
+                     f"{args.case}{' without u_f' if args.no_fast_control else ''}: "
+                     "stable (o) / unstable (x)")
+    n_ok = sum(bool(r["stable"]) for r in rows)
+    n_err = sum(bool(r["error"]) for r in rows)
+    print(f"{len(rows)} runs in {wall:.1f} s ({'serial' if args.serial else 'dask'}): "
+          f"{n_ok} stable, {len(rows) - n_ok} not ({n_err} stopped with an error)")
+    print(f"outputs: {table}, {fig}")
+    return 0
+
+
+def fmu_environment() -> dict:
+    """What a C/C++ FMI host needs to run these pythonfmu FMUs with this Python."""
+    import site
+    import sysconfig
+
+    libdir = Path(sysconfig.get_config_var("LIBDIR") or "")
+    name = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY")
+    lib = libdir / name if name else None
+    paths = [p for p in site.getsitepackages() if Path(p).exists()]
+    env = {"LD_PRELOAD": str(lib) if lib and lib.exists() else None,
+           "PYTHONHOME": sys.base_prefix,
+           "PYTHONPATH": os.pathsep.join(paths)}
+    return env
+
+
+def cmd_fmu_env(args) -> int:
+    env = fmu_environment()
+    if env["LD_PRELOAD"] is None:
+        print("error: this Python has no shared libpython (built without "
+              "--enable-shared); a C host cannot embed it", file=sys.stderr)
+        return 1
+    print("# environment for a C/C++ FMI host (fmusim, FMU checkers, OMSimulator) running")
+    print("# the flexarm FMUs with this Python; the FMUs bundle flexarm themselves")
+    for k, v in env.items():
+        print(f"export {k}={v}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m orchestrator",
                                  description="Co-simulation of the paper's case studies "
@@ -208,6 +282,23 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", help="time case 1 three ways")
     common(p, case=False)
     p.set_defaults(func=cmd_bench)
+    p = sub.add_parser("export-ssp", help="write an SSP 1.0 archive of a case")
+    common(p)
+    p.add_argument("--no-fast-control", action="store_true", help="slow control only")
+    p.add_argument("--out", help="output file (default dist/flexarm_CASE.ssp)")
+    p.set_defaults(func=cmd_export_ssp)
+    p = sub.add_parser("sweep", help="parameter sweep on dask (processes)")
+    common(p)
+    p.add_argument("--grid", action="append", default=[], metavar="FMU.NAME=v1,v2,...",
+                   help="values of one parameter; every combination is run")
+    p.add_argument("--scheduler", help="address of an existing dask.distributed scheduler")
+    p.add_argument("--workers", type=int, default=2, help="local worker processes")
+    p.add_argument("--serial", action="store_true", help="no dask: one run after another")
+    p.add_argument("--no-fast-control", action="store_true", help="slow control only")
+    p.add_argument("--out", help="output folder (default out/sweep_CASE)")
+    p.set_defaults(func=cmd_sweep)
+    p = sub.add_parser("fmu-env", help="print the environment a C/C++ host needs")
+    p.set_defaults(func=cmd_fmu_env, t_end=1.0)
     return ap
 
 

@@ -158,29 +158,41 @@ class CoSimulation:
         try:
             self.plant = FmuInstance(plant_fmu, "plant", self.log)
             self.controller = FmuInstance(controller_fmu, "controller", self.log)
-            self.plant.set(plant_params or {})
-            self.controller.set(controller_params or {})
-            T_s = self.controller.slave.getReal([self.controller.vr["T_s"]])[0]
-            self.n_sub = int(round(T_s / self.h_plant))
-            if self.n_sub < 1 or abs(self.n_sub * self.h_plant - T_s) > 1e-9 * T_s:
-                raise SimulationError(f"h_plant = {h_plant} s must divide the controller's "
-                                      f"T_s = {T_s} s")
-            for fmu in (self.plant, self.controller):
-                fmu.call(fmu.slave.setupExperiment, None, 0.0)
-                fmu.call(fmu.slave.enterInitializationMode)
-                fmu.call(fmu.slave.exitInitializationMode)
-            errors = [m for m in self.log if "[ERROR]" in m or "[FATAL]" in m]
-            if errors:
-                raise SimulationError(errors[-1])
-        except FMICallException as exc:
-            msg = self._message(exc)
-            self.free()
-            raise SimulationError(msg) from None
+            self._initialize(plant_params, controller_params)
         except BaseException:
             self.free()
             raise
         self.to_controller = connections(self.plant, self.controller)
         self.to_plant = connections(self.controller, self.plant)
+
+    def _initialize(self, plant_params, controller_params) -> None:
+        """Set the parameters, then setupExperiment / enter / exit initialization."""
+        try:
+            self.plant.set(plant_params or {})
+            self.controller.set(controller_params or {})
+            T_s = self.controller.slave.getReal([self.controller.vr["T_s"]])[0]
+            self.n_sub = int(round(T_s / self.h_plant))
+            if self.n_sub < 1 or abs(self.n_sub * self.h_plant - T_s) > 1e-9 * T_s:
+                raise SimulationError(f"h_plant = {self.h_plant} s must divide the "
+                                      f"controller's T_s = {T_s} s")
+            for fmu in (self.plant, self.controller):
+                fmu.call(fmu.slave.setupExperiment, None, 0.0)
+                fmu.call(fmu.slave.enterInitializationMode)
+                fmu.call(fmu.slave.exitInitializationMode)
+        except FMICallException as exc:
+            raise SimulationError(self._message(exc)) from None
+        errors = [m for m in self.log if "[ERROR]" in m or "[FATAL]" in m]
+        if errors:
+            raise SimulationError(errors[-1])
+
+    def reset(self, plant_params: Optional[Dict[str, object]] = None,
+              controller_params: Optional[Dict[str, object]] = None) -> None:
+        """fmi2Reset both FMUs and initialize them again with new parameters (one pair
+        of instances serves many runs, e.g. in a sweep)."""
+        self.log.clear()
+        for fmu in (self.plant, self.controller):
+            fmu.call(fmu.slave.reset)
+        self._initialize(plant_params, controller_params)
 
     def _message(self, exc: Exception) -> str:
         errors = [m for m in self.log if "[ERROR]" in m or "[FATAL]" in m]

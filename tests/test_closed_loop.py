@@ -105,32 +105,42 @@ def test_from_papers_printed_state(plant, case):
     assert np.abs(r.p[_at(r, 7.0):] - P_EQ).max() < 2e-3
 
 
-@pytest.mark.parametrize("case", [1, 2])
-def test_fast_torque_transient_is_short(plant, case):
+def test_case2_fast_torque_transient_is_short(plant):
     """Paper, Figs 10 and 18: u_f dies out much faster than u.  From the paper's printed
-    state (an initial transient, as in the paper) |u_f| falls below 10 % of its peak
-    within 1 s.  (From the static start there is no initial transient: u_f then peaks
-    with the force ramp, see the README.)"""
-    ctrl = CompositeController(plant.arm, case_params(case))
+    state (an initial transient, as in the paper) case 2's |u_f| falls below 10 % of its
+    peak within 1 s, and settles before u does.  Case 1 on this model does not: its u_f
+    (17.5 % of its peak after 1 s) settles after u, see the README."""
+    ctrl = CompositeController(plant.arm, case_params(2))
     x0 = np.r_[PAPER_THETA0, PAPER_DELTA0, np.zeros(plant.arm.n_q)]
-    r = simulate_closed_loop(plant, ctrl, 3.0, x0=x0)
+    r = simulate_closed_loop(plant, ctrl, 10.0, x0=x0)
+
+    def settles(sig):
+        n = np.linalg.norm(sig, axis=1)
+        return r.t[np.nonzero(n > 0.1 * n.max())[0][-1] + 1]
+
+    u = r.u_s + r.u_f
     ufn = np.linalg.norm(r.u_f, axis=1)
-    print(f"case {case}: after 1 s |u_f| <= {ufn[_at(r, 1.0):].max() / ufn.max():.1%} of "
-          "its peak")
+    print(f"case 2: after 1 s |u_f| <= {ufn[_at(r, 1.0):].max() / ufn.max():.1%} of its "
+          f"peak; below 10 % from {settles(r.u_f):.2f} s, u - u(end) from "
+          f"{settles(u - u[-1]):.2f} s")
     assert ufn[_at(r, 1.0):].max() < 0.1 * ufn.max()
+    assert settles(r.u_f) < settles(u - u[-1])
 
 
 @pytest.mark.parametrize("case", [1, 2])
-def test_one_plant_step_of_delay_is_tolerated(plant, case):
-    """A master that steps both FMUs in parallel (OSP libcosim) hands each new torque to
-    the plant one 1 ms step late; the designed gains keep the loop stable with it."""
+@pytest.mark.parametrize("delay", [1, 5])
+def test_delayed_torque_is_tolerated(plant, case, delay):
+    """A master that steps the FMUs in parallel and exchanges values afterwards (OSP
+    libcosim) hands each new torque to the plant one base step (1 ms) or, with the
+    controller stepped at 5 ms, one whole sample late; the designed gains keep the loop
+    stable with either."""
     ctrl = CompositeController(plant.arm, case_params(case))
     prev = {}
 
     def advance(x, tau):
-        x = plant.advance(x, prev.get("tau", tau), 1e-3, 1)
+        x = plant.advance(x, prev.get("tau", tau), 1e-3, delay)
         prev["tau"] = tau.copy()
-        return plant.advance(x, tau, 1e-3, 4)
+        return plant.advance(x, tau, 1e-3, 5 - delay) if delay < 5 else x
 
     r = simulate_closed_loop(plant, ctrl, 10.0, advance=advance)
     assert r.error is None

@@ -58,7 +58,7 @@ class LoopMatrices(NamedTuple):
 
 
 def path_equilibria(p_start=(0.55, -0.55), p_goal=(0.55, -0.35), f_goal=(5.0, 0.0),
-                    contact: ContactParams = ContactParams(), delays=(0, 1)) -> list:
+                    contact: ContactParams = ContactParams(), delays=(0, 1, 5)) -> list:
     """Design points that cover the paper's task (section 6): the final force at five
     points of the path (eqn 25), low forces at the start (the tip touches the plane with
     f = 0 at t = 0), and two points in free space near the start (contact may be lost,
@@ -108,13 +108,13 @@ def loop_matrices(plant: Plant, prm: ControllerParams, point: DesignPoint,
     f = plant.outputs(x)[2]
     out, _ = ctrl.step(cs, x[:2], x[n:n + 2], x[2:n], x[n + 2:], f)
     dl = int(point.delay)
-    if not 0 <= dl < L.nsub:
-        raise ValueError(f"delay = {dl} plant steps must be in [0, {L.nsub})")
+    if not 0 <= dl <= L.nsub:
+        raise ValueError(f"delay = {dl} plant steps must be in [0, {L.nsub}]")
 
     def advance(xx, tau_prev, tau_new):
         if dl:
             xx = plant.advance(xx, tau_prev, h_int, dl)
-        return plant.advance(xx, tau_new, h_int, L.nsub - dl)
+        return plant.advance(xx, tau_new, h_int, L.nsub - dl) if dl < L.nsub else xx
 
     def phi(Z):
         """One sample of the loop with the delayed torque: Z = [X; tau_prev]."""

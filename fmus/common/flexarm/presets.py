@@ -4,8 +4,8 @@ The paper's slow gains and its printed fast gains are kept as they are; the desi
 fast gains come from :mod:`flexarm.design` (structured u_f = K1 dz_f/dt_f + K2 z_f,
 largest spectral radius of the sampled closed loop minimized over the design points of
 :func:`flexarm.design.path_equilibria`: nine equilibria of the task, each with the new
-torque reaching the plant at once and 1 ms late, as under a master that steps the FMUs
-in parallel).  Regenerate with the command given beside each.
+torque reaching the plant at once, 1 ms late and one whole 5 ms sample late, as under
+masters that step the FMUs in parallel).  Regenerate with the command given beside each.
 """
 
 #: Fast gains printed in section 6 (the paper's LQ design on eqn 15, weights unknown).
@@ -27,11 +27,11 @@ SLOW = {
 #: Designed fast gains (K1, K2) for the SLOW gains of each scheme.
 DESIGNED_GAINS = {
     # python -m flexarm.design --scheme 1 --set k_F=30 --set k_I=150
-    1: (((-3.89452, -0.0832421, 0.0408399, -0.0277506), (-4.6221, 0.95437, -1.55246, 0.018069)),
-        ((5.9261, 2.23965, 1.05368, -2.87757), (1.39069, -4.61375, 1.98529, -0.732716))),
+    1: (((-3.51675, 0.173151, -0.293243, 0.0212038), (-4.18038, 0.620352, -0.548468, 0.00332297)),
+        ((4.5964, 1.25084, 0.867345, 0.537648), (3.57879, 0.0492408, 2.00342, -0.125754))),
     # python -m flexarm.design --scheme 2 --set k_D=22
-    2: (((-0.223858, 0.438106, 0.410599, 0.137443), (-0.0287989, 0.105284, 0.214405, 0.0310512)),
-        ((3.1958, 0.482174, -0.71053, 0.452947), (2.88944, -1.05813, -0.499749, -0.00633584))),
+    2: (((-0.254169, 0.513577, 0.491319, -0.011848), (0.0601355, 0.00300521, 0.159997, -0.00586228)),
+        ((5.10608, 0.852301, -0.691063, -0.0781524), (2.51093, -1.02172, 0.080353, -0.127443))),
 }
 
 
