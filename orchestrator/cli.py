@@ -207,10 +207,10 @@ def cmd_sweep(args) -> int:
     if not grid:
         raise ValueError("give at least one --grid FMU.NAME=v1,v2,...")
     plant_fmu, ctrl_fmu = ensure_fmus(Path(args.fmu_dir))
-    t0 = time.perf_counter()
+    timing: dict = {}
     rows = run_sweep(args.case, grid, str(plant_fmu), str(ctrl_fmu), args.t_end,
-                     not args.no_fast_control, args.scheduler, args.workers, args.serial)
-    wall = time.perf_counter() - t0
+                     not args.no_fast_control, args.scheduler, args.workers, args.serial,
+                     timing)
     out = Path(args.out or f"out/sweep_{args.case}")
     out.mkdir(parents=True, exist_ok=True)
     table = write_table(rows, out / "sweep.csv")
@@ -219,8 +219,9 @@ def cmd_sweep(args) -> int:
                      "stable (o) / unstable (x)")
     n_ok = sum(bool(r["stable"]) for r in rows)
     n_err = sum(bool(r["error"]) for r in rows)
-    print(f"{len(rows)} runs in {wall:.1f} s ({'serial' if args.serial else 'dask'}): "
-          f"{n_ok} stable, {len(rows) - n_ok} not ({n_err} stopped with an error)")
+    how = "serial" if args.serial else f"dask, cluster ready in {timing['startup']:.1f} s"
+    print(f"{len(rows)} runs in {timing['runs']:.2f} s ({how}): {n_ok} stable, "
+          f"{len(rows) - n_ok} not ({n_err} stopped with an error)")
     print(f"outputs: {table}, {fig}")
     return 0
 

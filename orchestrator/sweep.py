@@ -78,9 +78,10 @@ def run_one(case: str, combo: Dict[str, str], plant_fmu: str, controller_fmu: st
         stable = (res.error is None and np.isfinite(ss["max_force_error"])
                   and ss["max_force_error"] < STABLE_FORCE * fnorm
                   and ss["max_position_error"] < STABLE_POSITION)
-        row.update(steady_force_error=ss["max_force_error"],
-                   steady_position_error=ss["max_position_error"],
-                   settling_time_force=s["settling_time_force_2pct"],
+        failed = res.error is not None
+        row.update(steady_force_error=None if failed else ss["max_force_error"],
+                   steady_position_error=None if failed else ss["max_position_error"],
+                   settling_time_force=None if failed else s["settling_time_force_2pct"],
                    stable=bool(stable), error=res.error or "")
     except Exception as exc:                              # recorded, the sweep goes on
         row.update(steady_force_error=None, steady_position_error=None,
@@ -118,16 +119,22 @@ def _worker_sim(plant_fmu, controller_fmu, plant_set, ctrl_set, cache=None):
 def run_sweep(case: str, grid: Dict[str, List[str]], plant_fmu: str, controller_fmu: str,
               t_end: float = 10.0, fast_control: bool = True,
               scheduler: Optional[str] = None, workers: int = 2,
-              serial: bool = False) -> List[Dict[str, object]]:
-    """Every combination of ``grid``; rows in grid order."""
+              serial: bool = False, timing: Optional[dict] = None
+              ) -> List[Dict[str, object]]:
+    """Every combination of ``grid``; rows in grid order.  ``timing`` (a dict) receives
+    'startup' (cluster start and connection) and 'runs' (the runs themselves) [s]."""
+    timing = {} if timing is None else timing
     keys = list(grid)
     combos = [dict(zip(keys, vals)) for vals in itertools.product(*grid.values())]
+    t0 = time.perf_counter()
     if serial:
         cache: dict = {}
+        timing["startup"] = 0.0
         try:
             return [run_one(case, c, plant_fmu, controller_fmu, t_end, fast_control, cache)
                     for c in combos]
         finally:
+            timing["runs"] = time.perf_counter() - t0
             for sim in cache.values():
                 sim.free()
     from distributed import Client, LocalCluster
@@ -139,10 +146,14 @@ def run_sweep(case: str, grid: Dict[str, List[str]], plant_fmu: str, controller_
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                dashboard_address=None)
         client = Client(cluster)
+    timing["startup"] = time.perf_counter() - t0
     try:
+        t1 = time.perf_counter()
         futures = [client.submit(run_one, case, c, plant_fmu, controller_fmu, t_end,
                                  fast_control, pure=False) for c in combos]
-        return client.gather(futures)
+        rows = client.gather(futures)
+        timing["runs"] = time.perf_counter() - t1
+        return rows
     finally:
         client.close()
         if cluster is not None:
@@ -180,12 +191,16 @@ def plot_sweep(rows: List[Dict[str, object]], grid: Dict[str, List[str]], path: 
                             s=140, marker="o")
         else:
             ax.scatter(x, y, c="red", s=140, marker="x")
+    from matplotlib.ticker import NullFormatter
+
     ax.set_xscale("log")
     if len(keys) > 1:
         ax.set_yscale("log")
         ax.set_yticks(ys, [f"{v:g}" for v in ys])
+        ax.yaxis.set_minor_formatter(NullFormatter())
         ax.set_ylabel(keys[1])
     ax.set_xticks(xs, [f"{v:g}" for v in xs])
+    ax.xaxis.set_minor_formatter(NullFormatter())
     ax.set_xlabel(keys[0])
     ax.set_title(title)
     if any(r["stable"] for r in rows):
