@@ -71,20 +71,35 @@ class _Progress:
             sys.stderr.flush()
 
 
-def _cosim(args, fast_control=True):
-    from .master import CoSimulation
-    from .scenarios import parse_overrides, scenario
-
+def _case(args, fast_control=True):
+    """(plant parameters, controller parameters, in-process build) of the case with
+    the --set overrides; building the in-process models validates every value."""
     from .reference import build_inprocess
+    from .scenarios import parse_overrides, scenario
 
     plant_set, ctrl_set = scenario(args.case, fast_control)
     over_p, over_c = parse_overrides(args.set)
     plant_set.update(over_p)
     ctrl_set.update(over_c)
-    build_inprocess(plant_set, ctrl_set)       # validates every value before the FMUs
+    return plant_set, ctrl_set, build_inprocess(plant_set, ctrl_set)
+
+
+def _cosim(args, fast_control=True):
+    """Run the case through the FMUs; returns (result, plant set, controller set,
+    in-process build (plant, controller, x0, plant values, controller values))."""
+    from .master import CoSimulation
+
+    plant_set, ctrl_set, inproc = _case(args, fast_control)
     plant_fmu, ctrl_fmu = ensure_fmus(Path(args.fmu_dir))
-    return CoSimulation(str(plant_fmu), str(ctrl_fmu), plant_set, ctrl_set,
-                        h_plant=args.h_plant), plant_set, ctrl_set
+    sim = CoSimulation(str(plant_fmu), str(ctrl_fmu), plant_set, ctrl_set,
+                       h_plant=args.h_plant)
+    try:
+        res = sim.run(args.t_end, output_interval=getattr(args, "output_interval", None),
+                      progress=_Progress(args.case) if getattr(args, "progress", False)
+                      else None)
+    finally:
+        sim.free()
+    return res, plant_set, ctrl_set, inproc
 
 
 def cmd_run(args) -> int:
@@ -93,12 +108,8 @@ def cmd_run(args) -> int:
     from .results import plot_case, summarize, write_csv, write_summary
     from .scenarios import table_values
 
-    sim, plant_set, ctrl_set = _cosim(args, not args.no_fast_control)
-    try:
-        res = sim.run(args.t_end, output_interval=args.output_interval,
-                      progress=_Progress(args.case))
-    finally:
-        sim.free()
+    args.progress = True
+    res, plant_set, ctrl_set, _ = _cosim(args, not args.no_fast_control)
     out = Path(args.out or f"out/{args.case}{'_no_fast' if args.no_fast_control else ''}")
     out.mkdir(parents=True, exist_ok=True)
     pv = table_values(interface.PLANT_TABLE, plant_set)
@@ -122,15 +133,9 @@ def cmd_run(args) -> int:
 
 
 def cmd_compare(args) -> int:
-    from .reference import build_inprocess, run_high_accuracy, run_inprocess
-    from .scenarios import parse_overrides, scenario
+    from .reference import run_high_accuracy, run_inprocess
 
-    sim, plant_set, ctrl_set = _cosim(args)
-    try:
-        res = sim.run(args.t_end)
-    finally:
-        sim.free()
-    plant, ctrl, x0, pv, _ = build_inprocess(plant_set, ctrl_set)
+    res, _, _, (plant, ctrl, x0, pv, _) = _cosim(args)
     h_int = float(pv["h_int"])
     if abs(h_int - args.h_plant) > 1e-15:
         print("note: the in-process loop uses the plant's h_int; the co-simulation "
@@ -156,15 +161,10 @@ def cmd_compare(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .reference import build_inprocess, run_high_accuracy, run_inprocess
+    from .reference import run_high_accuracy, run_inprocess
 
     args.case = "case1"
-    sim, plant_set, ctrl_set = _cosim(args)
-    try:
-        res = sim.run(args.t_end)
-    finally:
-        sim.free()
-    plant, ctrl, x0, pv, _ = build_inprocess(plant_set, ctrl_set)
+    res, _, _, (plant, ctrl, x0, pv, _) = _cosim(args)
     t0 = time.perf_counter()
     run_inprocess(plant, ctrl, x0, args.t_end, float(pv["h_int"]))
     t_in = time.perf_counter() - t0
@@ -183,15 +183,9 @@ def cmd_bench(args) -> int:
 
 
 def cmd_export_ssp(args) -> int:
-    from .scenarios import parse_overrides, scenario
     from .ssp import export_ssp
 
-    plant_set, ctrl_set = scenario(args.case, not args.no_fast_control)
-    over_p, over_c = parse_overrides(args.set)
-    plant_set.update(over_p)
-    ctrl_set.update(over_c)
-    from .reference import build_inprocess
-    _, ctrl, _, _, _ = build_inprocess(plant_set, ctrl_set)      # validates the values
+    plant_set, ctrl_set, (_, ctrl, _, _, _) = _case(args, not args.no_fast_control)
     plant_fmu, ctrl_fmu = ensure_fmus(Path(args.fmu_dir))
     out = Path(args.out or Path(args.fmu_dir) / f"flexarm_{args.case}.ssp")
     export_ssp(out, plant_fmu, ctrl_fmu, plant_set, ctrl_set, name=f"flexarm_{args.case}",

@@ -11,7 +11,7 @@ from pythonfmu.enums import Fmi2Status
 import flexarm
 from flexarm import FlexibleArm, interface
 from flexarm.control import CompositeController as ControlLaw, ControllerState
-from flexarm.fmi_support import get_reals, register
+from flexarm.fmi_support import get_reals, parameters_of, register
 
 _INPUTS = ("theta", 2), ("dtheta", 2), ("delta", 4), ("ddelta", 4), ("f", 2)
 _OUTPUTS = ("tau", "u_s", "u_f", "p_d", "f_d", "p")
@@ -37,12 +37,8 @@ class CompositeController(Fmi2Slave):
         self._start_time = 0.0
         self._configure()
 
-    def _parameters(self):
-        return {v.name: self.values[v.name] for v in interface.CONTROLLER_TABLE
-                if v.causality == "parameter"}
-
     def _build(self):
-        params = self._parameters()
+        params = parameters_of(interface.CONTROLLER_TABLE, self.values)
         if params == self._built_from:
             return
         msgs = interface.invalid_parameters(interface.CONTROLLER_TABLE, self.values)

@@ -12,7 +12,7 @@ from pythonfmu.enums import Fmi2Status
 
 import flexarm
 from flexarm import FlexibleArm, Plant, interface
-from flexarm.fmi_support import get_reals, register
+from flexarm.fmi_support import get_reals, parameters_of, register
 
 
 class FlexArmPlant(Fmi2Slave):
@@ -34,13 +34,9 @@ class FlexArmPlant(Fmi2Slave):
         self._configure()
 
     # ---------------------------------------------------------------- lifecycle
-    def _parameters(self):
-        return {v.name: self.values[v.name] for v in interface.PLANT_TABLE
-                if v.causality == "parameter"}
-
     def _build(self):
         """(Re)build the model from the parameters; raises ValueError naming the bad one."""
-        params = self._parameters()
+        params = parameters_of(interface.PLANT_TABLE, self.values)
         if params == self._built_from:
             return
         msgs = interface.invalid_parameters(interface.PLANT_TABLE, self.values)

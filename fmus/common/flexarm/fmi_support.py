@@ -18,7 +18,7 @@ import math
 from dataclasses import dataclass
 from typing import Dict, Iterable, Optional, Tuple
 
-__all__ = ["Var", "vector", "register", "get_reals", "check_range", "UNITS"]
+__all__ = ["Var", "vector", "register", "get_reals", "parameters_of", "check_range", "UNITS"]
 
 #: Unit definitions used by the FMUs: name -> SI base-unit exponents
 #: (kg, m, s, A, K, mol, cd, rad).
@@ -125,6 +125,11 @@ def register(slave, table: Tuple[Var, ...], values: Dict[str, object]):
     names = [var.name for var in slave.vars.values()]
     reals = {vr for vr, var in slave.vars.items() if isinstance(var, Real)}
     return names, reals
+
+
+def parameters_of(table: Tuple[Var, ...], values: Dict[str, object]) -> Dict[str, object]:
+    """Snapshot of the parameter values of ``table`` (to see whether they changed)."""
+    return {v.name: values[v.name] for v in table if v.causality == "parameter"}
 
 
 def get_reals(values: Dict[str, object], names, vrs) -> list:
