@@ -144,7 +144,7 @@ def run_sweep(case: str, grid: Dict[str, List[str]], plant_fmu: str, controller_
         client = Client(scheduler)
     else:
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None)
+                               dashboard_address=":0")
         client = Client(cluster)
     timing["startup"] = time.perf_counter() - t0
     try:
