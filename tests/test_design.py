@@ -50,3 +50,22 @@ def test_design_improves_on_zero_gains(mats):
     m = [mats[2][4]]
     K1, K2, rho = design_structured_gains(m, n_starts=1, seed=3)
     assert rho[0] < 1.0 < spectral_radius(m, 0 * K1, 0 * K2)[0]
+
+
+def test_eqn15_alone_is_not_the_judge(plant, mats):
+    """On this arm the fast system (eqn 15) is neither sufficient nor necessary:
+    LQ gains that stabilize eqn 15 leave the sampled loop unstable, and the designed
+    gains that stabilize the loop do not stabilize eqn 15 alone."""
+    from flexarm import static_equilibrium
+    from flexarm.control import design_fast_gains
+
+    theta0 = static_equilibrium(plant.arm, [0.55, -0.55]).theta
+    lq = design_fast_gains(plant.arm, theta0, 0.005, 0.0, 100.0, 1.0)
+    loop_lq = spectral_radius(mats[1], lq.K1, lq.K2).max()
+    K1, K2 = (np.array(k) for k in DESIGNED_GAINS[1])
+    fast_designed = np.abs(np.linalg.eigvals(lq.Ad + lq.Bd @ np.hstack([K2, K1]))).max()
+    loop_designed = spectral_radius(mats[1], K1, K2).max()
+    print(f"LQ on eqn 15: eqn 15 {lq.rho:.4f}, sampled loop {loop_lq:.4f}; designed: "
+          f"eqn 15 {fast_designed:.3f}, sampled loop {loop_designed:.4f}")
+    assert lq.rho < 1.0 < loop_lq
+    assert loop_designed < 1.0 < fast_designed
