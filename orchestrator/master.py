@@ -35,6 +35,20 @@ class SimulationError(RuntimeError):
     """A co-simulation that could not be set up (bad parameter name or value)."""
 
 
+def _ascii_safe_tempdir() -> str:
+    """A new extraction folder whose path pythonfmu can handle (plain ASCII, no '#' or
+    '+'; its wrapper fails on others)."""
+    import tempfile
+
+    d = tempfile.mkdtemp(prefix="flexarm_fmu_")
+    if not d.isascii() or "#" in d or "+" in d or "%" in d:
+        shutil.rmtree(d, ignore_errors=True)
+        raise SimulationError(f"the temporary folder {d!r} is not plain ASCII without "
+                              "'#', '+' or '%'; the pythonfmu wrapper cannot load FMUs "
+                              "from there: set TMPDIR to such a path")
+    return d
+
+
 class FmuInstance:
     """One instantiated FMU: its FMU2Slave, value references and captured log."""
 
@@ -44,7 +58,7 @@ class FmuInstance:
 
         self.name = instance_name
         self.md = read_model_description(path)
-        self.unzip_dir = extract(path)
+        self.unzip_dir = extract(path, unzipdir=_ascii_safe_tempdir())
         self.vars = {v.name: v for v in self.md.modelVariables}
         self.vr = {n: v.valueReference for n, v in self.vars.items()}
         self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip_dir,

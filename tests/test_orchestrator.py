@@ -138,3 +138,14 @@ def test_cli_bench_prints_the_three_timings(tmp_path, fmu_dir):
     assert res.returncode == 0, res.stderr
     for text in ("FMU co-simulation", "in-process", "high accuracy", "co-simulation / in-process"):
         assert text in res.stdout
+
+
+def test_unsafe_temporary_folder_is_refused(tmp_path, fmu_dir):
+    bad = tmp_path / "tmp#1"
+    bad.mkdir()
+    env = dict(os.environ, FLEXARM_FMU_DIR=str(fmu_dir), TMPDIR=str(bad))
+    res = subprocess.run([sys.executable, "-m", "orchestrator", "run", "case1", "--t-end",
+                          "0.1"], cwd=tmp_path, env=env, capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 2
+    assert "not plain ASCII" in res.stderr and len(res.stderr.strip().splitlines()) == 1
