@@ -42,10 +42,15 @@ PYTHONPATH=&lt;site-packages with numpy and scipy&gt;</pre>
 <p><code>python -m orchestrator fmu-env</code> prints these lines for the current
 environment.  Extract the FMU to a path of plain ASCII characters (no <code>#</code>,
 <code>+</code> or non-ASCII): the pythonfmu wrapper fails on others.</p>
-<p>Status codes: pythonfmu turns a Python exception into fmi2Fatal (the message is
-logged); an invalid parameter is reported that way at exitInitializationMode, naming
-the variable and its valid range.  A non-finite input or a diverging simulation makes
-doStep return fmi2Discard with an error-level log message.</p>
+<p>pythonfmu 0.7 finalizes its embedded interpreter from a library destructor at
+process exit; in a C host this crashes now and then (after fmi2FreeInstance, with the
+results complete): write your results before the process exits.</p>
+<p>Status codes: pythonfmu cannot return fmi2Error, and it turns a Python exception into
+fmi2Fatal, after which freeing the instance crashes the host.  So these FMUs never
+raise.  An invalid parameter is logged at error level at exitInitializationMode, naming
+the variable and its valid range, and every doStep then returns fmi2Discard.  A
+non-finite input or a diverging simulation makes doStep return fmi2Discard with an
+error-level log message.</p>
 """
 
 

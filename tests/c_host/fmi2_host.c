@@ -11,6 +11,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 #include "fmi2Functions.h"
 
@@ -72,7 +73,11 @@ int main(int argc, char **argv) {
         CHECK(fmi2GetReal(c, &vr, 1, &v));
         printf("%.17g\n", v);
     }
+    fflush(stdout);
     fmi2Terminate(c);
     fmi2FreeInstance(c);
-    return 0;
+    /* pythonfmu 0.7 finalizes its embedded interpreter from a library destructor at
+     * process exit, which crashes now and then (SIGSEGV after fmi2FreeInstance, the
+     * results already complete).  Leave without running library destructors. */
+    _exit(0);
 }
