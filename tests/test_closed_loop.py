@@ -135,14 +135,7 @@ def test_delayed_torque_is_tolerated(plant, case, delay):
     controller stepped at 5 ms, one whole sample late; the designed gains keep the loop
     stable with either."""
     ctrl = CompositeController(plant.arm, case_params(case))
-    prev = {}
-
-    def advance(x, tau):
-        x = plant.advance(x, prev.get("tau", tau), 1e-3, delay)
-        prev["tau"] = tau.copy()
-        return plant.advance(x, tau, 1e-3, 5 - delay) if delay < 5 else x
-
-    r = simulate_closed_loop(plant, ctrl, 10.0, advance=advance)
+    r = simulate_closed_loop(plant, ctrl, 10.0, delay=delay)
     assert r.error is None
     assert np.abs(r.f[_at(r, 7.0):, 0] - 5.0).max() < 0.05
     assert np.abs(r.p[_at(r, 7.0):] - P_EQ).max() < 2e-3

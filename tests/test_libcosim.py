@@ -55,14 +55,7 @@ def test_libcosim_closed_loop(plant_fmu, controller_fmu, case):
     got = _libcosim_run(plant_fmu, controller_fmu, c_set, 10.0)
     # the same loop in-process, each new torque applied one 1 ms step late
     plant, ctrl, x0, _, _ = build_inprocess(p_set, c_set)
-    prev = {}
-
-    def advance(x, tau):
-        x = plant.advance(x, prev.get("tau", tau), 1e-3, 1)
-        prev["tau"] = tau.copy()
-        return plant.advance(x, tau, 1e-3, 4)
-
-    ref = simulate_closed_loop(plant, ctrl, 10.0, x0=x0, advance=advance)
+    ref = simulate_closed_loop(plant, ctrl, 10.0, x0=x0, delay=1)
     assert ref.error is None
     np.testing.assert_allclose(got[:, :2], ref.f[1:], atol=1e-8)
     np.testing.assert_allclose(got[:, 2:], ref.p[1:], atol=1e-8)

@@ -66,14 +66,7 @@ def test_ssp_runs_in_libcosim(ssp_case1):
 
     p_set, c_set = scenario("case1")
     plant, ctrl, x0, _, _ = build_inprocess(p_set, c_set)
-    prev = {}
-
-    def late(x, tau):                                   # one sample of delay
-        x = plant.advance(x, prev.get("tau", np.zeros(2) + tau), 1e-3, 5)
-        prev["tau"] = tau.copy()
-        return x
-
-    ref = simulate_closed_loop(plant, ctrl, 10.0, x0=x0, advance=late)
+    ref = simulate_closed_loop(plant, ctrl, 10.0, x0=x0, delay=5)   # one sample late
     assert ref.error is None
     d = np.abs(got - np.column_stack([ref.f[1:, 0], ref.p[1:]]))
     print(f"libcosim (SSP) vs in-process with one sample of delay: force {d[:, 0].max():.2e} "

@@ -19,7 +19,7 @@ from .plant import Plant
 from .statics import static_equilibrium
 
 __all__ = ["ClosedLoopResult", "simulate_closed_loop", "initial_plant_state",
-           "SampledLoop", "contact_equilibrium"]
+           "SampledLoop", "contact_equilibrium", "sample_advance"]
 
 
 class ClosedLoopResult(NamedTuple):
@@ -51,21 +51,49 @@ def _substeps(T_s: float, h_int: float) -> int:
     return n
 
 
+def sample_advance(plant: Plant, h_int: float, nsub: int, delay: int = 0):
+    """``advance(x, tau_prev, tau_new)``: the plant over one sample of nsub RK4 steps
+    of h_int, receiving the new torque ``delay`` steps late (tau_prev before).
+
+    delay = 0 is a controller-first master; a master that steps the FMUs in parallel
+    and exchanges values afterwards (OSP libcosim) gives one plant step (1 ms base
+    step) or a whole sample (controller stepped at T_s).
+    """
+    if not 0 <= delay <= nsub:
+        raise ValueError(f"delay = {delay} plant steps must be in [0, {nsub}]")
+
+    def advance(x, tau_prev, tau_new):
+        if delay:
+            x = plant.advance(x, tau_prev, h_int, delay)
+        return plant.advance(x, tau_new, h_int, nsub - delay) if delay < nsub else x
+
+    return advance
+
+
 def simulate_closed_loop(plant: Plant, ctrl: CompositeController, t_end: float,
-                         h_int: float = 1e-3, x0=None, advance=None) -> ClosedLoopResult:
+                         h_int: float = 1e-3, x0=None, advance=None,
+                         delay: int = 0) -> ClosedLoopResult:
     """Run the sampled closed loop for t_end [s]; stops early (``error`` set) if the
     plant diverges.
 
     ``advance(x, tau)`` integrates the plant over one sample with tau held; default:
-    T_s / h_int RK4 steps of h_int (what the plant FMU does with 1 ms steps).
+    T_s / h_int RK4 steps of h_int (what the plant FMU does with 1 ms steps), the new
+    torque reaching the plant ``delay`` steps late (see :func:`sample_advance`; the
+    first sample's torque acts at once).
     """
     T_s = ctrl.params.T_s
     nsub = _substeps(T_s, h_int)
     if advance is None:
+        late = sample_advance(plant, h_int, nsub, delay)
+        held = {}
+
         def advance(x, tau):
-            return plant.advance(x, tau, h_int, nsub)
+            x = late(x, held.get("tau", tau), tau)
+            held["tau"] = tau
+            return x
+    elif delay:
+        raise ValueError("delay applies to the default integrator, not to advance")
     N = int(round(t_end / T_s))
-    n = plant.arm.n_q
     x = initial_plant_state(plant, ctrl.params.trajectory.p_start) if x0 is None \
         else np.array(x0, dtype=float)
     cs = ctrl.initial_state()
@@ -74,7 +102,7 @@ def simulate_closed_loop(plant: Plant, ctrl: CompositeController, t_end: float,
     error = None
     for k in range(N + 1):
         f = plant.outputs(x)[2]
-        out, cs = ctrl.step(cs, x[:2], x[n:n + 2], x[2:n], x[n + 2:], f)
+        out, cs = ctrl.step_state(cs, x, f)
         xs[k] = x
         rec["f"][k] = f
         for name in ("p", "tau", "u_s", "u_f", "p_d", "f_d"):
@@ -117,34 +145,40 @@ class SampledLoop:
     """The closed loop as a map X_{k+1} = Phi(X_k) over one sample, at a fixed time
     after the trajectories have ended (time-invariant).
 
-    X = [x (2n); xi (2); p_c (2); dp_c (2)].  ``t_hold`` [s] is the time at which the
-    trajectories are evaluated (default: after both have ended).
+    X = [x (2n); xi (2); p_c (2); dp_c (2)], and with ``delay`` > 0 (the plant gets each
+    new torque ``delay`` plant steps late, see :func:`sample_advance`) also the torque
+    of the previous sample (2).  ``t_hold`` [s] is the time at which the trajectories
+    are evaluated (default: after both have ended).
     """
 
     def __init__(self, plant: Plant, ctrl: CompositeController, h_int: float = 1e-3,
-                 t_hold: float | None = None):
+                 t_hold: float | None = None, delay: int = 0):
         self.plant, self.ctrl = plant, ctrl
         self.nsub = _substeps(ctrl.params.T_s, h_int)
         self.h_int = h_int
+        self.delay = int(delay)
+        self.advance = sample_advance(plant, h_int, self.nsub, self.delay)
         tr = ctrl.params.trajectory
-        t_hold = max(tr.t_move, tr.t_force) + 1.0 if t_hold is None else t_hold
-        self.k_hold = int(round(t_hold / ctrl.params.T_s))
+        self.t_hold = max(tr.t_move, tr.t_force) + 1.0 if t_hold is None else t_hold
+        self.k_hold = int(round(self.t_hold / ctrl.params.T_s))
 
-    def pack(self, x, cs: ControllerState) -> np.ndarray:
-        return np.concatenate([x, cs.xi, cs.p_c, cs.dp_c])
+    def pack(self, x, cs: ControllerState, tau_prev=None) -> np.ndarray:
+        parts = [x, cs.xi, cs.p_c, cs.dp_c] + ([tau_prev] if self.delay else [])
+        return np.concatenate(parts)
 
     def unpack(self, X):
+        """(x, controller state) of X; the previous torque, if any, is X[-2:]."""
         nx = self.plant.n_x
         return X[:nx], ControllerState(self.k_hold, X[nx:nx + 2], X[nx + 2:nx + 4],
                                        X[nx + 4:nx + 6])
 
     def __call__(self, X) -> np.ndarray:
-        x, cs = self.unpack(np.asarray(X, dtype=float))
-        n = self.plant.arm.n_q
+        X = np.asarray(X, dtype=float)
+        x, cs = self.unpack(X)
         f = self.plant.outputs(x)[2]
-        out, cs = self.ctrl.step(cs, x[:2], x[n:n + 2], x[2:n], x[n + 2:], f)
-        x = self.plant.advance(x, out.tau, self.h_int, self.nsub)
-        return self.pack(x, cs)
+        out, cs = self.ctrl.step_state(cs, x, f)
+        tau_prev = X[-2:] if self.delay else out.tau
+        return self.pack(self.advance(x, tau_prev, out.tau), cs, out.tau)
 
     def fixed_point(self, X0, tol: float = 1e-11) -> np.ndarray:
         """Newton iteration on Phi(X) = X from a close guess X0."""
@@ -176,9 +210,16 @@ class SampledLoop:
         p_d = prm.trajectory.p_d(self.k_hold * prm.T_s)[0]
         xi = prm.k_P * (np.asarray(p_eq) - p_d) / prm.k_I if prm.k_I > 0 else np.zeros(2)
         p_c = np.asarray(p_eq) - p_d
-        X0 = self.pack(x, ControllerState(self.k_hold, xi if prm.scheme == 1 else np.zeros(2),
-                                          p_c if prm.scheme == 2 else np.zeros(2), np.zeros(2)))
-        return self.fixed_point(X0)
+        cs = ControllerState(self.k_hold, xi if prm.scheme == 1 else np.zeros(2),
+                             p_c if prm.scheme == 2 else np.zeros(2), np.zeros(2))
+        if not self.delay:
+            return self.fixed_point(self.pack(x, cs))
+        # with a delay the fixed point is the undelayed one plus its (constant) torque
+        X = SampledLoop(self.plant, self.ctrl, self.h_int, self.t_hold).case_fixed_point(
+            p_eq, f_eq)
+        x, cs = self.unpack(X)
+        tau = self.ctrl.step_state(cs, x, self.plant.outputs(x)[2])[0].tau
+        return np.concatenate([X, tau])
 
     def reduction(self):
         """(T, keep): T rotates the controller states into the plane's (normal,
@@ -190,7 +231,7 @@ class SampledLoop:
         nx = self.plant.n_x
         nv = np.asarray(self.plant.contact.n, dtype=float)
         Rn = np.array([nv, [-nv[1], nv[0]]])
-        T = np.eye(nx + 6)
+        T = np.eye(nx + 6 + (2 if self.delay else 0))
         for off in (nx, nx + 2, nx + 4):
             T[off:off + 2, off:off + 2] = Rn
         free = self.plant.contact.k_e == 0.0        # no contact: f = 0, all neutral
@@ -198,6 +239,8 @@ class SampledLoop:
             keep = list(range(nx)) + ([] if free else [nx])
         else:
             keep = list(range(nx)) + ([] if free else [nx + 2]) + [nx + 4, nx + 5]
+        if self.delay:
+            keep += [nx + 6, nx + 7]                 # the previous torque
         return T, keep
 
     def reduced_jacobian(self, X_star) -> np.ndarray:

@@ -237,15 +237,6 @@ class CompositeController:
         z = np.zeros(2)
         return ControllerState(0, z, z.copy(), z.copy())
 
-    def _rigid(self, theta, dtheta):
-        """Overbar terms: DynamicsTerms at delta = 0, ddelta = 0 (eqns 12-14, 18)."""
-        n = self.arm.n_q
-        q = np.zeros(n)
-        dq = np.zeros(n)
-        q[:2] = theta
-        dq[:2] = dtheta
-        return self.arm.terms(q, dq)
-
     def _fast_variables(self, full, rig, u_s, delta, ddelta, f):
         """(dz_f/dt_f, z_f), each (m,) [N]: eqns 8, 12, 19."""
         arm = self.arm
@@ -257,15 +248,21 @@ class CompositeController:
         dz_f = arm.epsilon * arm.K * np.asarray(ddelta, dtype=float)
         return dz_f, z_f
 
+    def _evaluate(self, state, theta, dtheta, delta, ddelta, f):
+        """Terms at the measured state and at delta = 0, and the slow law, for one
+        sample: (full, rig, dtheta, f, (u_s, xi, p_c, dp_c, p_d, f_d))."""
+        theta = np.asarray(theta, dtype=float)
+        dtheta = np.asarray(dtheta, dtype=float)
+        f = np.asarray(f, dtype=float)
+        dq = np.concatenate([dtheta, ddelta])
+        full = self.arm.terms(np.concatenate([theta, delta]), dq)
+        rig = self.arm.overbar_terms(theta, dtheta)
+        return full, rig, f, self._slow(state, full, rig, dtheta, dq, f)
+
     def fast_variables(self, state: ControllerState, theta, dtheta, delta, ddelta, f):
         """(dz_f/dt_f, z_f) that ``step`` would feed to eqn 19 (for analysis)."""
-        q = np.concatenate([theta, delta])
-        dq = np.concatenate([dtheta, ddelta])
-        full = self.arm.terms(q, dq)
-        rig = self._rigid(theta, dtheta)
-        u_s = self._slow(state, full, rig, np.asarray(dtheta, float), dq,
-                         np.asarray(f, float))[0]
-        return self._fast_variables(full, rig, u_s, delta, ddelta, f)
+        full, rig, f, slow = self._evaluate(state, theta, dtheta, delta, ddelta, f)
+        return self._fast_variables(full, rig, slow[0], delta, ddelta, f)
 
     def _slow(self, state, full, rig, dtheta, dq, f):
         """u_s (2,), the next (xi, p_c, dp_c), and p_d, f_d: eqns 20-21 or 27-31."""
@@ -302,15 +299,9 @@ class CompositeController:
         -------
         (ControlOutput, ControllerState) : outputs held until t_{k+1}, next state.
         """
-        prm, arm = self.params, self.arm
-        theta = np.asarray(theta, dtype=float)
-        dtheta = np.asarray(dtheta, dtype=float)
-        f = np.asarray(f, dtype=float)
-        q = np.concatenate([theta, delta])
-        dq = np.concatenate([dtheta, ddelta])
-        full = arm.terms(q, dq)
-        rig = self._rigid(theta, dtheta)
-        u_s, xi, p_c, dp_c, p_d, f_d = self._slow(state, full, rig, dtheta, dq, f)
+        prm = self.params
+        full, rig, f, (u_s, xi, p_c, dp_c, p_d, f_d) = self._evaluate(
+            state, theta, dtheta, delta, ddelta, f)
         if prm.fast_control:
             dz_f, z_f = self._fast_variables(full, rig, u_s, delta, ddelta, f)
             u_f = self.K1 @ dz_f + self.K2 @ z_f
@@ -319,3 +310,9 @@ class CompositeController:
         tau = full.g[:2] + full.J[:, :2].T @ f + u_s + u_f
         out = ControlOutput(tau, u_s, u_f, p_d, f_d, full.p)
         return out, ControllerState(state.k + 1, xi, p_c, dp_c)
+
+    def step_state(self, state: ControllerState, x, f):
+        """:meth:`step` with the measurements taken from a plant state x = [q; dq]
+        (2n,) (the controller's model has the plant's number of modes)."""
+        n = self.arm.n_q
+        return self.step(state, x[:2], x[n:n + 2], x[2:n], x[n + 2:], f)

@@ -50,7 +50,7 @@ class DesignPoint(NamedTuple):
 
 class LoopMatrices(NamedTuple):
     """A0 (N, N), B_u (N, 2), C (2m, N) of the reduced sampled loop at one equilibrium;
-    X_star the fixed point (full coordinates)."""
+    X_star the fixed point (full coordinates of :class:`SampledLoop`)."""
     A0: np.ndarray
     B_u: np.ndarray
     C: np.ndarray
@@ -100,59 +100,32 @@ def loop_matrices(plant: Plant, prm: ControllerParams, point: DesignPoint,
     traj = replace(prm.trajectory, p_goal=tuple(p_d), f_goal=tuple(map(float, f_eq)))
     ctrl = CompositeController(plant.arm, replace(prm, fast_control=True, K1=zero, K2=zero,
                                                   trajectory=traj))
-    L = SampledLoop(plant, ctrl, h_int=h_int)
-    X = L.case_fixed_point(p_eq, f_eq)
+    L = SampledLoop(plant, ctrl, h_int=h_int, delay=point.delay)
+    X = L.case_fixed_point(p_eq, f_eq)        # with a delay, the torque is appended
     T, keep = L.reduction()
-    nx, n = plant.n_x, plant.arm.n_q
+    A = T @ L.jacobian(X) @ T.T
+    nx = plant.n_x
     x, cs = L.unpack(X)
-    f = plant.outputs(x)[2]
-    out, _ = ctrl.step(cs, x[:2], x[n:n + 2], x[2:n], x[n + 2:], f)
-    dl = int(point.delay)
-    if not 0 <= dl <= L.nsub:
-        raise ValueError(f"delay = {dl} plant steps must be in [0, {L.nsub}]")
-
-    def advance(xx, tau_prev, tau_new):
-        if dl:
-            xx = plant.advance(xx, tau_prev, h_int, dl)
-        return plant.advance(xx, tau_new, h_int, L.nsub - dl) if dl < L.nsub else xx
-
-    def phi(Z):
-        """One sample of the loop with the delayed torque: Z = [X; tau_prev]."""
-        xx, cc = L.unpack(Z[:-2])
-        ff = plant.outputs(xx)[2]
-        o, cc = ctrl.step(cc, xx[:2], xx[n:n + 2], xx[2:n], xx[n + 2:], ff)
-        return np.concatenate([L.pack(advance(xx, Z[-2:], o.tau), cc), o.tau])
-
-    Z = np.concatenate([X, out.tau])
+    tau = ctrl.step_state(cs, x, plant.outputs(x)[2])[0].tau
     eps = 1e-6
-    cols = []
-    for i in range(Z.size):
-        e = np.zeros(Z.size)
-        e[i] = 1e-7 * max(1.0, abs(Z[i]))
-        cols.append((phi(Z + e) - phi(Z - e)) / (2 * e[i]))
-    A = np.column_stack(cols)
-    Tz = np.eye(Z.size)
-    Tz[:X.size, :X.size] = T
-    A = Tz @ A @ Tz.T
-    B = np.zeros((Z.size, 2))
+    B = np.zeros((X.size, 2))
     for j in range(2):
         e = np.zeros(2)
         e[j] = eps
-        B[:nx, j] = (advance(x, out.tau, out.tau + e)
-                     - advance(x, out.tau, out.tau - e)) / (2 * eps)
-    B[X.size:] = np.eye(2)                    # the new torque is next sample's tau_prev
+        B[:nx, j] = (L.advance(x, tau, tau + e) - L.advance(x, tau, tau - e)) / (2 * eps)
+    if L.delay:
+        B[nx + 6:] = np.eye(2)                # the new torque is next sample's tau_prev
 
     def fast_vars(Xr):
         xx, cc = L.unpack(T.T @ Xr)
         ff = plant.outputs(xx)[2]
+        n = plant.arm.n_q
         return np.concatenate(ctrl.fast_variables(cc, xx[:2], xx[n:n + 2], xx[2:n],
                                                   xx[n + 2:], ff))
 
     Xr = T @ X
     C = np.column_stack([(fast_vars(Xr + eps * e) - fast_vars(Xr - eps * e)) / (2 * eps)
                          for e in np.eye(X.size)])
-    C = np.hstack([C, np.zeros((C.shape[0], 2))])
-    keep = keep + ([X.size, X.size + 1] if dl else [])
     return LoopMatrices(A[np.ix_(keep, keep)], B[keep], C[:, keep], X)
 
 

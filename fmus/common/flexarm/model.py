@@ -348,8 +348,8 @@ class FlexibleArm:
         return 0.5 * float(dq @ self.mass_matrix(q) @ dq)
 
     # ------------------------------------------------------------ rigid equivalent
-    def rigid_terms(self, theta, dtheta) -> RigidTerms:
-        """Overbar terms at delta = 0, ddelta = 0 (eqns 11-14, 18).
+    def overbar_terms(self, theta, dtheta) -> DynamicsTerms:
+        """:meth:`terms` at delta = 0, ddelta = 0 (the "overbar" of eqns 12-14, 18).
 
         theta, dtheta : (2,) joint angles [rad] and rates [rad/s].
         """
@@ -357,7 +357,15 @@ class FlexibleArm:
         dq = np.zeros(self.n_q)
         q[:2] = theta
         dq[:2] = dtheta
-        t = self.terms(q, dq)
+        return self.terms(q, dq)
+
+    def rigid_terms(self, theta, dtheta) -> RigidTerms:
+        """Overbar terms at delta = 0, ddelta = 0 (eqns 11-14), with the blocks of
+        H = B_bar^-1 (eqn 11).
+
+        theta, dtheta : (2,) joint angles [rad] and rates [rad/s].
+        """
+        t = self.overbar_terms(theta, dtheta)
         H = np.linalg.inv(t.B)
         return RigidTerms(
             B=t.B, H_tt=H[:2, :2], H_td=H[:2, 2:], H_dd=H[2:, 2:], B_tt=t.B[:2, :2].copy(),
