@@ -118,7 +118,7 @@ class Plant:
     def observe(self, x):
         """(p, dp, f, energy) of state x from one evaluation of the dynamics terms:
         tip position (2,) [m], velocity (2,) [m/s], contact force (2,) [N], total
-        energy [J] (as :meth:`energy`)."""
+        energy [J]: kinetic + gravity + link elastic + contact spring."""
         n = self.arm.n_q
         q, dq = x[:n], x[n:]
         t = self.arm.terms(q, dq)
@@ -128,8 +128,4 @@ class Plant:
 
     def energy(self, x) -> float:
         """Total energy [J]: kinetic + gravity + link elastic + contact spring."""
-        n = self.arm.n_q
-        q, dq = x[:n], x[n:]
-        Ug, Ue = self.arm.potential_energy(q)
-        return (self.arm.kinetic_energy(q, dq) + Ug + Ue
-                + contact_energy(self.arm.tip_position(q), self.contact))
+        return self.observe(x)[3]
