@@ -26,13 +26,33 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 
-__all__ = ["FmuInstance", "CoSimulation", "CoSimResult", "connections", "SimulationError"]
+__all__ = ["FmuInstance", "CoSimulation", "CoSimResult", "connections", "SimulationError",
+           "parse_value"]
 
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 
 
 class SimulationError(RuntimeError):
     """A co-simulation that could not be set up (bad parameter name or value)."""
+
+
+def parse_value(type_name: str, name: str, raw):
+    """A value for an FMI variable of type 'Real', 'Integer' or 'Boolean' (Boolean:
+    true/false/1/0); ValueError naming the variable when ``raw`` does not fit."""
+    if type_name == "Boolean":
+        s = str(raw).strip().lower()
+        if s not in ("1", "0", "true", "false"):
+            raise ValueError(f"{name} = {raw!r} is not a Boolean (true/false/1/0)")
+        return s in ("1", "true")
+    try:
+        x = float(raw)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} = {raw!r} is not a number") from None
+    if type_name == "Integer":
+        if x != int(x):
+            raise ValueError(f"{name} = {raw!r} is not an integer")
+        return int(x)
+    return x
 
 
 def _ascii_safe_tempdir() -> str:
@@ -89,22 +109,13 @@ class FmuInstance:
                 valid = ", ".join(self.names("parameter"))
                 raise SimulationError(f"{self.name} has no parameter '{name}' "
                                       f"(parameters: {valid})")
-            if v.type == "Real":
-                try:
-                    self.slave.setReal([v.valueReference], [float(value)])
-                except (TypeError, ValueError):
-                    raise SimulationError(f"{self.name}.{name} = {value!r} is not a number") \
-                        from None
-            elif v.type == "Integer":
-                if float(value) != int(float(value)):
-                    raise SimulationError(f"{self.name}.{name} = {value!r} is not an integer")
-                self.slave.setInteger([v.valueReference], [int(float(value))])
-            elif v.type == "Boolean":
-                s = str(value).strip().lower()
-                if s not in ("1", "0", "true", "false"):
-                    raise SimulationError(f"{self.name}.{name} = {value!r} is not a Boolean "
-                                          "(true/false/1/0)")
-                self.slave.setBoolean([v.valueReference], [s in ("1", "true")])
+            try:
+                x = parse_value(v.type, name, value)
+            except ValueError as exc:
+                raise SimulationError(f"{self.name}.{exc}") from None
+            setter = {"Real": self.slave.setReal, "Integer": self.slave.setInteger,
+                      "Boolean": self.slave.setBoolean}[v.type]
+            setter([v.valueReference], [x])
 
     def call(self, fn, *args):
         """Call an FMU function, remembering a fatal status: after fmi2Fatal FMI 2

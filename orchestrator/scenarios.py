@@ -53,19 +53,10 @@ def parse_overrides(items: Iterable[str]) -> Tuple[Dict[str, str], Dict[str, str
 def table_values(table, overrides: Dict[str, object]) -> Dict[str, object]:
     """Every variable's value: the table's start values with ``overrides`` applied
     (converted to the variable's type), as the FMU would hold them."""
-    conv = {"Real": float, "Integer": lambda x: int(float(x)),
-            "Boolean": lambda x: str(x).strip().lower() in ("1", "true")}
+    from .master import parse_value
+
     vals = {v.name: v.start for v in table}
     for v in table:
         if v.name in overrides:
-            raw = overrides[v.name]
-            if v.type == "Boolean" and str(raw).strip().lower() not in ("1", "0", "true",
-                                                                         "false"):
-                raise ValueError(f"{v.name} = {raw!r} is not a Boolean (true/false/1/0)")
-            try:
-                vals[v.name] = conv[v.type](raw)
-            except (TypeError, ValueError):
-                raise ValueError(f"{v.name} = {raw!r} is not a number") from None
-            if v.type == "Integer" and float(raw) != vals[v.name]:
-                raise ValueError(f"{v.name} = {raw!r} is not an integer")
+            vals[v.name] = parse_value(v.type, v.name, overrides[v.name])
     return vals
