@@ -103,17 +103,12 @@ def _cosim(args, fast_control=True):
 
 
 def cmd_run(args) -> int:
-    from flexarm import interface
-
     from .results import plot_case, summarize, write_csv, write_summary
-    from .scenarios import table_values
 
     args.progress = True
-    res, plant_set, ctrl_set, _ = _cosim(args, not args.no_fast_control)
+    res, _, _, (_, _, _, pv, cv) = _cosim(args, not args.no_fast_control)
     out = Path(args.out or f"out/{args.case}{'_no_fast' if args.no_fast_control else ''}")
     out.mkdir(parents=True, exist_ok=True)
-    pv = table_values(interface.PLANT_TABLE, plant_set)
-    cv = table_values(interface.CONTROLLER_TABLE, ctrl_set)
     summary = summarize(res, pv, cv, args.case)
     files = [write_csv(res, out / "results.csv"), write_summary(summary, out / "summary.json")]
     files += plot_case(res, out, args.case)

@@ -16,7 +16,7 @@ import csv
 import itertools
 import time
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
@@ -41,12 +41,6 @@ def parse_grid(items: Sequence[str]) -> Dict[str, List[str]]:
     return grid
 
 
-def _split(combo: Dict[str, str]) -> Tuple[Dict[str, str], Dict[str, str]]:
-    plant = {k.split(".", 1)[1]: v for k, v in combo.items() if k.startswith("plant.")}
-    ctrl = {k.split(".", 1)[1]: v for k, v in combo.items() if k.startswith("controller.")}
-    return plant, ctrl
-
-
 def run_one(case: str, combo: Dict[str, str], plant_fmu: str, controller_fmu: str,
             t_end: float, fast_control: bool = True, cache: Optional[dict] = None
             ) -> Dict[str, object]:
@@ -54,25 +48,21 @@ def run_one(case: str, combo: Dict[str, str], plant_fmu: str, controller_fmu: st
 
     The FMU pair is created once per dask worker (or per ``cache`` dict outside dask)
     and reset between runs."""
-    from flexarm import interface
-
-    from .master import CoSimulation
     from .reference import build_inprocess
     from .results import summarize
-    from .scenarios import scenario, table_values
+    from .scenarios import parse_overrides, scenario
 
     row: Dict[str, object] = dict(combo)
     t0 = time.perf_counter()
     try:
         plant_set, ctrl_set = scenario(case, fast_control)
-        over_p, over_c = _split(combo)
+        over_p, over_c = parse_overrides(f"{k}={v}" for k, v in combo.items())
         plant_set.update(over_p)
         ctrl_set.update(over_c)
-        build_inprocess(plant_set, ctrl_set)              # validates every value
+        *_, pv, cv = build_inprocess(plant_set, ctrl_set)  # validates every value
         sim = _worker_sim(plant_fmu, controller_fmu, plant_set, ctrl_set, cache)
         res = sim.run(t_end)
-        s = summarize(res, table_values(interface.PLANT_TABLE, plant_set),
-                      table_values(interface.CONTROLLER_TABLE, ctrl_set), case)
+        s = summarize(res, pv, cv, case)
         ss = s["steady_state_last_1s"]
         fnorm = max(float(np.linalg.norm(s["equilibrium_eqn25"]["f_inf"])), 1e-12)
         stable = (res.error is None and np.isfinite(ss["max_force_error"])
