@@ -4,7 +4,6 @@ tests/c_host/fmi2_host.c is a minimal C co-simulation host (dlopen, no Python). 
 compiled here, run in a clean environment plus what `python -m orchestrator fmu-env`
 prints, and must reproduce fmpy's results exactly.
 """
-import os
 import shutil
 import subprocess
 import sys

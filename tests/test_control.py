@@ -1,6 +1,5 @@
 """Control laws of sections 3-5 as functions: identities, discretization, equilibria."""
 import itertools
-from dataclasses import replace
 
 import numpy as np
 import pytest

@@ -3,7 +3,6 @@ import math
 from dataclasses import replace
 
 import numpy as np
-import pytest
 
 from flexarm import ArmParams, FlexibleArm, LinkParams
 from conftest import random_states

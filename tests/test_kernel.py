@@ -1,6 +1,5 @@
 """The compiled kernel equals the numpy reference (model.py, plant.py) to round-off."""
 import ctypes
-from dataclasses import replace
 
 import numpy as np
 import pytest

@@ -13,7 +13,6 @@ from typing import NamedTuple
 import numpy as np
 from scipy.optimize import root
 
-from .contact import contact_force
 from .control import CompositeController, ControllerState
 from .plant import Plant
 from .statics import static_equilibrium

@@ -25,7 +25,6 @@ __all__ = ["ARM_VARS", "CONTACT_VARS", "PLANT_TABLE", "CONTROLLER_TABLE", "FAST_
            "invalid_parameters"]
 
 _A, _L1, _L2, _C = ArmParams(), LinkParams(), LinkParams(), ContactParams()
-_P = dict(causality="parameter")
 
 ARM_VARS: Tuple[Var, ...] = (
     *vector("l", (_L1.length, _L2.length), "parameter", "l_i, length of link {i}",

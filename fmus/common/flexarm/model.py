@@ -47,7 +47,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import _ckernel
-from .modes import LinkModes, clamped_mass_modes
+from .modes import clamped_mass_modes
 from .params import ArmParams
 
 __all__ = ["FlexibleArm", "DynamicsTerms", "RigidTerms"]
