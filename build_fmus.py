@@ -42,9 +42,10 @@ PYTHONPATH=&lt;site-packages with numpy and scipy&gt;</pre>
 <p><code>python -m orchestrator fmu-env</code> prints these lines for the current
 environment.  Extract the FMU to a path of plain ASCII characters (no <code>#</code>,
 <code>+</code> or non-ASCII): the pythonfmu wrapper fails on others.</p>
-<p>pythonfmu 0.7 finalizes its embedded interpreter from a library destructor at
-process exit; in a C host this crashes now and then (after fmi2FreeInstance, with the
-results complete): write your results before the process exits.</p>
+<p>pythonfmu 0.7's exit-time library destructor touches freed memory; now and then this
+aborts the host process at exit (after all FMI calls, with the results complete), in
+Python and C hosts alike.  Write your results before the process exits; leaving with
+<code>_exit</code> once they are written avoids it.</p>
 <p>Status codes: pythonfmu cannot return fmi2Error, and it turns a Python exception into
 fmi2Fatal, after which freeing the instance crashes the host.  So these FMUs never
 raise.  An invalid parameter is logged at error level at exitInitializationMode, naming

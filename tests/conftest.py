@@ -47,3 +47,22 @@ def plant_fmu(fmu_dir):
 @pytest.fixture(scope="session")
 def controller_fmu(fmu_dir):
     return str(fmu_dir / "CompositeController.fmu")
+
+
+def pytest_sessionfinish(session, exitstatus):
+    session.config._flexarm_exitstatus = int(exitstatus)
+
+
+def pytest_unconfigure(config):
+    """Leave without C-level exit handlers: this process loads pythonfmu 0.7 FMUs, whose
+    library destructor touches freed memory at exit and now and then aborts a process
+    whose tests all passed (see orchestrator/__main__.py).  Pytest has finished and
+    reported by now."""
+    import os
+    import sys
+
+    status = getattr(config, "_flexarm_exitstatus", None)
+    if status is not None:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
