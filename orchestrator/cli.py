@@ -30,8 +30,8 @@ FMU_NAMES = ("FlexArmPlant.fmu", "CompositeController.fmu")
 
 
 def ensure_fmus(fmu_dir: Path, quiet: bool = False) -> tuple[Path, Path]:
-    """The two FMUs in fmu_dir, (re)built with build_fmus.py when missing or older than
-    the sources of this checkout."""
+    """The two FMUs in fmu_dir, (re)built when missing or older than the sources of this
+    checkout."""
     fmu_dir = Path(fmu_dir)
     paths = tuple(fmu_dir / n for n in FMU_NAMES)
     sources = [p for p in (ROOT / "fmus").rglob("*") if p.suffix in (".py", ".c")]
@@ -46,9 +46,8 @@ def ensure_fmus(fmu_dir: Path, quiet: bool = False) -> tuple[Path, Path]:
         return paths
     if not quiet:
         print(f"building the FMUs into {fmu_dir} ...", file=sys.stderr)
-    sys.path.insert(0, str(ROOT))
-    import build_fmus
-    build_fmus.build(fmu_dir)
+    from flexarm_fmi.build import build_fmus
+    build_fmus(fmu_dir, ROOT / "fmus")
     return paths
 
 
@@ -216,28 +215,23 @@ def cmd_sweep(args) -> int:
 
 
 def fmu_environment() -> dict:
-    """What a C/C++ FMI host needs to run these pythonfmu FMUs with this Python."""
-    import site
-    import sysconfig
+    """The environment variables that point the FMUs' native layer at this Python
+    (FLEXARM_LIBPYTHON is None when this Python has no shared libpython)."""
+    from flexarm_fmi.build import python_environment
 
-    libdir = Path(sysconfig.get_config_var("LIBDIR") or "")
-    name = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY")
-    lib = libdir / name if name else None
-    paths = [p for p in site.getsitepackages() if Path(p).exists()]
-    env = {"LD_PRELOAD": str(lib) if lib and lib.exists() else None,
-           "PYTHONHOME": sys.base_prefix,
-           "PYTHONPATH": os.pathsep.join(paths)}
-    return env
+    env = python_environment()
+    return {"FLEXARM_LIBPYTHON": env["libpython"] or None,
+            "FLEXARM_PYTHONHOME": env["home"], "FLEXARM_PYTHONPATH": env["pythonpath"]}
 
 
 def cmd_fmu_env(args) -> int:
     env = fmu_environment()
-    if env["LD_PRELOAD"] is None:
+    if env["FLEXARM_LIBPYTHON"] is None:
         print("error: this Python has no shared libpython (built without "
               "--enable-shared); a C host cannot embed it", file=sys.stderr)
         return 1
-    print("# environment for a C/C++ FMI host (fmusim, FMU checkers, OMSimulator) running")
-    print("# the flexarm FMUs with this Python; the FMUs bundle flexarm themselves")
+    print("# A C/C++ FMI host needs nothing: the FMUs record the Python they were built")
+    print("# with.  To run FMUs built elsewhere with this Python, export:")
     for k, v in env.items():
         print(f"export {k}={v}")
     return 0

@@ -55,20 +55,6 @@ def parse_value(type_name: str, name: str, raw):
     return x
 
 
-def _ascii_safe_tempdir() -> str:
-    """A new extraction folder whose path pythonfmu can handle (plain ASCII, no '#' or
-    '+'; its wrapper fails on others)."""
-    import tempfile
-
-    d = tempfile.mkdtemp(prefix="flexarm_fmu_")
-    if not d.isascii() or "#" in d or "+" in d or "%" in d:
-        shutil.rmtree(d, ignore_errors=True)
-        raise SimulationError(f"the temporary folder {d!r} is not plain ASCII without "
-                              "'#', '+' or '%'; the pythonfmu wrapper cannot load FMUs "
-                              "from there: set TMPDIR to such a path")
-    return d
-
-
 class FmuInstance:
     """One instantiated FMU: its FMU2Slave, value references and captured log."""
 
@@ -78,7 +64,7 @@ class FmuInstance:
 
         self.name = instance_name
         self.md = read_model_description(path)
-        self.unzip_dir = extract(path, unzipdir=_ascii_safe_tempdir())
+        self.unzip_dir = extract(path)
         self.vars = {v.name: v for v in self.md.modelVariables}
         self.vr = {n: v.valueReference for n, v in self.vars.items()}
         self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip_dir,
@@ -96,7 +82,6 @@ class FmuInstance:
         self._callbacks = cb                     # keep alive while the FMU lives
         self.slave.instantiate(callbacks=cb, loggingOn=True)
         self.alive = True
-        self.fatal = False
 
     def names(self, causality: str) -> List[str]:
         return [v.name for v in self.md.modelVariables if v.causality == causality]
@@ -117,23 +102,13 @@ class FmuInstance:
                       "Boolean": self.slave.setBoolean}[v.type]
             setter([v.valueReference], [x])
 
-    def call(self, fn, *args):
-        """Call an FMU function, remembering a fatal status: after fmi2Fatal FMI 2
-        allows no further call (pythonfmu has dropped the Python object; terminating or
-        freeing it crashes), so such an instance is abandoned, not freed."""
-        try:
-            return fn(*args)
-        except FMICallException as exc:
-            if getattr(exc, "status", None) == 4:
-                self.fatal = True
-            raise
-
     def free(self) -> None:
-        if self.alive and not self.fatal:
+        """Terminate (where the FMU's state allows it) and free the instance."""
+        if self.alive:
             try:
                 self.slave.terminate()
             except FMICallException:
-                pass
+                pass                     # e.g. after fmi2Error: freeing still works
             self.slave.freeInstance()
         self.alive = False
         shutil.rmtree(self.unzip_dir, ignore_errors=True)
@@ -195,15 +170,16 @@ class CoSimulation:
         try:
             self.plant.set(plant_params or {})
             self.controller.set(controller_params or {})
-            T_s = self.controller.slave.getReal([self.controller.vr["T_s"]])[0]
+            # getReal is not allowed before initialization: the value set, else the start
+            T_s = float((controller_params or {}).get("T_s", self.controller.vars["T_s"].start))
             self.n_sub = int(round(T_s / self.h_plant))
             if self.n_sub < 1 or abs(self.n_sub * self.h_plant - T_s) > 1e-9 * T_s:
                 raise SimulationError(f"h_plant = {self.h_plant} s must divide the "
                                       f"controller's T_s = {T_s} s")
             for fmu in (self.plant, self.controller):
-                fmu.call(fmu.slave.setupExperiment, None, 0.0)
-                fmu.call(fmu.slave.enterInitializationMode)
-                fmu.call(fmu.slave.exitInitializationMode)
+                fmu.slave.setupExperiment(None, 0.0)
+                fmu.slave.enterInitializationMode()
+                fmu.slave.exitInitializationMode()
         except FMICallException as exc:
             raise SimulationError(self._message(exc)) from None
         errors = [m for m in self.log if "[ERROR]" in m or "[FATAL]" in m]
@@ -216,11 +192,12 @@ class CoSimulation:
         of instances serves many runs, e.g. in a sweep)."""
         self.log.clear()
         for fmu in (self.plant, self.controller):
-            fmu.call(fmu.slave.reset)
+            fmu.slave.reset()
         self._initialize(plant_params, controller_params)
 
     def _message(self, exc: Exception) -> str:
-        errors = [m for m in self.log if "[ERROR]" in m or "[FATAL]" in m]
+        errors = [m for m in self.log if "[ERROR]" in m or "[FATAL]" in m
+                  or "[DISCARD]" in m]
         return f"{exc}" + (f": {errors[-1]}" if errors else "")
 
     def run(self, t_end: float, output_interval: Optional[float] = None,
@@ -255,7 +232,7 @@ class CoSimulation:
                 i0 = k * n_sub                        # t_k = i0 h (integer counting)
                 # 1-3: controller first: sample the plant at t_k, hold tau over T_s
                 c.slave.setReal(in_c, [y_p[j] for j in from_p])
-                c.call(c.slave.doStep, i0 * h, n_sub * h)
+                c.slave.doStep(i0 * h, n_sub * h)
                 y_c = c.slave.getReal(c_vr)
                 p.slave.setReal(in_p, [y_c[j] for j in from_c])
                 if i0 % every == 0:
@@ -264,7 +241,7 @@ class CoSimulation:
                 # at the next sample
                 for j in range(n_sub):
                     i = i0 + j + 1
-                    p.call(p.slave.doStep, (i - 1) * h, h)
+                    p.slave.doStep((i - 1) * h, h)
                     if i % every == 0 or j == n_sub - 1:
                         y_p = p.slave.getReal(p_vr)
                         if i % every == 0:

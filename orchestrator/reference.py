@@ -2,7 +2,7 @@
 only, no FMUs) and a high-accuracy integration of the plant (scipy solve_ivp, DOP853,
 rtol 1e-10) with the control held over each sample.
 
-Parameters are taken by FMI name and converted with flexarm.interface, the same
+Parameters are taken by FMI name and converted with flexarm_fmi.tables, the same
 conversion the FMUs use.
 """
 from __future__ import annotations
@@ -11,9 +11,11 @@ from typing import Dict
 
 from scipy.integrate import solve_ivp
 
-from flexarm import FlexibleArm, Plant, interface
+from flexarm import FlexibleArm, Plant
 from flexarm.closedloop import ClosedLoopResult, simulate_closed_loop
 from flexarm.control import CompositeController
+
+from flexarm_fmi import tables
 
 from .scenarios import table_values
 
@@ -24,16 +26,16 @@ def build_inprocess(plant_over: Dict, ctrl_over: Dict):
     """(plant, controller, x0, plant values, controller values) from FMI-name overrides.
 
     Raises ValueError naming a parameter outside its range."""
-    pv = table_values(interface.PLANT_TABLE, plant_over)
-    cv = table_values(interface.CONTROLLER_TABLE, ctrl_over)
-    for table, vals in ((interface.PLANT_TABLE, pv), (interface.CONTROLLER_TABLE, cv)):
-        msgs = interface.invalid_parameters(table, vals)
+    pv = table_values(tables.PLANT_TABLE, plant_over)
+    cv = table_values(tables.CONTROLLER_TABLE, ctrl_over)
+    for table, vals in ((tables.PLANT_TABLE, pv), (tables.CONTROLLER_TABLE, cv)):
+        msgs = tables.invalid_parameters(table, vals)
         if msgs:
             raise ValueError("; ".join(msgs))
-    plant = Plant(FlexibleArm(interface.arm_params(pv)), interface.contact_params(pv))
-    ctrl = CompositeController(FlexibleArm(interface.arm_params(cv)),
-                               interface.controller_params(cv))
-    return plant, ctrl, interface.plant_initial_state(plant, pv), pv, cv
+    plant = Plant(FlexibleArm(tables.arm_params(pv)), tables.contact_params(pv))
+    ctrl = CompositeController(FlexibleArm(tables.arm_params(cv)),
+                               tables.controller_params(cv))
+    return plant, ctrl, tables.plant_initial_state(plant, pv), pv, cv
 
 
 def run_inprocess(plant, ctrl, x0, t_end: float, h_int: float) -> ClosedLoopResult:

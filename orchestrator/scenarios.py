@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Dict, Iterable, Tuple
 
-from flexarm.interface import CONTROLLER_TABLE, PLANT_TABLE
+from flexarm_fmi.tables import CONTROLLER_TABLE, PLANT_TABLE
 from flexarm.presets import SLOW
 
 __all__ = ["CASES", "scenario", "parse_overrides", "table_values"]

@@ -1,3 +1,9 @@
+import shutil
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -27,10 +33,6 @@ def random_states(arm, count, seed=0, defl=0.1):
 @pytest.fixture(scope="session")
 def fmu_dir(tmp_path_factory):
     """Both FMUs, built once per session in a subprocess (as a user would)."""
-    import subprocess
-    import sys
-    from pathlib import Path
-
     out = tmp_path_factory.mktemp("fmus")
     root = Path(__file__).resolve().parents[1]
     res = subprocess.run([sys.executable, str(root / "build_fmus.py"), "--out", str(out)],
@@ -49,20 +51,58 @@ def controller_fmu(fmu_dir):
     return str(fmu_dir / "CompositeController.fmu")
 
 
-def pytest_sessionfinish(session, exitstatus):
-    session.config._flexarm_exitstatus = int(exitstatus)
+HERE = Path(__file__).resolve().parent
 
 
-def pytest_unconfigure(config):
-    """Leave without C-level exit handlers: this process loads pythonfmu 0.7 FMUs, whose
-    library destructor touches freed memory at exit and now and then aborts a process
-    whose tests all passed (see orchestrator/__main__.py).  Pytest has finished and
-    reported by now."""
-    import os
-    import sys
+def _fmu_names(md):
+    return {v.name: v.valueReference for v in md.modelVariables}
 
-    status = getattr(config, "_flexarm_exitstatus", None)
-    if status is not None:
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(status)
+
+@pytest.fixture(scope="session")
+def host_binary(tmp_path_factory):
+    if shutil.which("cc") is None or not sys.platform.startswith("linux"):
+        pytest.skip("needs a C compiler on Linux")
+    exe = tmp_path_factory.mktemp("host") / "fmi2_host"
+    import fmpy
+
+    inc = Path(fmpy.__file__).parent / "c-code"
+    subprocess.run(["cc", "-O1", "-Wall", "-I", str(inc), str(HERE / "c_host" / "fmi2_host.c"),
+                    "-o", str(exe), "-ldl", "-lm"], check=True)
+    return str(exe)
+
+
+@pytest.fixture(scope="session")
+def extracted(plant_fmu, controller_fmu, tmp_path_factory):
+    """kind -> (folder, model identifier, GUID, name -> value reference)."""
+    base = tmp_path_factory.mktemp("unzip") / "dir with space #+ é"
+    out = {}
+    for kind, path in (("plant", plant_fmu), ("controller", controller_fmu)):
+        d = base / kind
+        zipfile.ZipFile(path).extractall(d)
+        from fmpy import read_model_description
+
+        md = read_model_description(path)
+        out[kind] = (str(d), md.coSimulation.modelIdentifier, md.guid, _fmu_names(md))
+    return out
+
+
+def _run_script(host: str, fmu, script: str, env=None, timeout=120):
+    """(statuses, values per line, stderr, exit status) of a script in one process."""
+    d, model, guid, _ = fmu
+    if host == "fmpy":
+        cmd = [sys.executable, str(HERE / "fmi_script.py"), d, model, guid]
+    else:
+        cmd = [host, d, model, guid]
+        env = env or {"PATH": "/usr/bin:/bin"}           # nothing inherited from Python
+    res = subprocess.run(cmd, input=script, capture_output=True, text=True, timeout=timeout,
+                         env=env)
+    lines = [ln.split() for ln in res.stdout.splitlines()]
+    return [int(ln[1]) for ln in lines], [ln[2:] for ln in lines], res.stderr, res.returncode
+
+
+
+@pytest.fixture(scope="session")
+def run_fmi():
+    """run_fmi(host, fmu, script) -> (statuses, values, stderr, exit status): a script of
+    FMI calls in a fresh process; host is the C host's path or "fmpy"."""
+    return _run_script

@@ -1,8 +1,10 @@
 """The two FMUs on their own: modelDescription, standalone runs through fmpy, state,
-bad input, several instances, step-size independence, self-containment."""
+bad input, several instances, step-size independence, self-containment.  (Host
+mistakes, status by status, are in test_fmi_misuse.py.)"""
 import subprocess
 import sys
 import zipfile
+from pathlib import Path
 from xml.etree import ElementTree as ET
 
 import numpy as np
@@ -17,6 +19,8 @@ from flexarm.closedloop import contact_equilibrium
 from flexarm.control import CompositeController
 from flexarm.presets import case_params
 from orchestrator.master import FmuInstance
+
+pytestmark = pytest.mark.integration
 
 PLANT_OUT = ["theta[1]", "theta[2]", "delta[1]", "delta[2]", "delta[3]", "delta[4]",
              "dtheta[1]", "dtheta[2]", "ddelta[1]", "ddelta[2]", "ddelta[3]", "ddelta[4]",
@@ -52,14 +56,42 @@ def test_validate_and_model_description(request, name):
             assert v.unit in units, v.name
     with zipfile.ZipFile(path) as z:
         doc = z.read("documentation/index.html").decode()
-        assert "LD_PRELOAD" in doc and "numpy" in doc
+        assert "FLEXARM_LIBPYTHON" in doc and "numpy" in doc and "LD_PRELOAD" in doc
         assert any(n.startswith("resources/flexarm/_lib/") for n in z.namelist())
+        assert "resources/flexarm_fmi/slave.py" in z.namelist()
         root = ET.fromstring(z.read("modelDescription.xml"))
-    # physical bounds reach the XML
-    bounds = {sv.get("name"): sv.find("Real").attrib for sv in root.iter("ScalarVariable")
-              if sv.find("Real") is not None}
-    key = "k_e" if name == "plant_fmu" else "T_s"
-    assert bounds[key]["min"] == "0.0"
+    # physical bounds reach the XML, Integers included
+    bounds = {sv.get("name"): sv[0].attrib for sv in root.iter("ScalarVariable")}
+    if name == "plant_fmu":
+        assert bounds["k_e"]["min"] == "0.0" and bounds["h_int"]["min"] == "1e-06"
+    else:
+        assert bounds["T_s"]["min"] == "0.0001" and bounds["T_s"]["max"] == "0.1"
+        assert (bounds["scheme"]["min"], bounds["scheme"]["max"]) == ("1", "2")
+        assert (bounds["fast_gains"]["min"], bounds["fast_gains"]["max"]) == ("0", "3")
+    # every output and calculated parameter is an initial unknown, computed by the FMU
+    svs = list(root.iter("ScalarVariable"))
+    computed = [i + 1 for i, sv in enumerate(svs)
+                if sv.get("causality") in ("output", "calculatedParameter")]
+    unknowns = [int(u.get("index")) for u in root.find("ModelStructure/InitialUnknowns")]
+    assert unknowns == computed and computed
+    assert all(svs[i - 1].get("initial") == "calculated" for i in computed)
+
+
+@pytest.mark.parametrize("name", ["plant_fmu", "controller_fmu"])
+def test_binary_links_no_python(request, name, tmp_path):
+    """The native layer loads libpython itself: no DT_NEEDED entry, no undefined
+    Python symbol (a C host needs no LD_PRELOAD)."""
+    path = request.getfixturevalue(name)
+    md = read_model_description(path)
+    zipfile.ZipFile(path).extractall(tmp_path)
+    so = tmp_path / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
+    dyn = subprocess.run(["readelf", "-d", "-W", str(so)], capture_output=True, text=True)
+    syms = subprocess.run(["nm", "-D", "--undefined-only", str(so)], capture_output=True,
+                          text=True)
+    if dyn.returncode or syms.returncode:
+        pytest.skip("needs binutils (readelf, nm)")
+    assert "libpython" not in dyn.stdout
+    assert not [ln for ln in syms.stdout.splitlines() if " Py" in ln or " _Py" in ln]
 
 
 def test_plant_held_at_static_equilibrium(plant_fmu):
@@ -138,35 +170,48 @@ def test_state_round_trip_is_bit_identical(plant_fmu, controller_fmu):
         fmu.free()
 
 
-def test_bad_parameter_is_reported_with_its_range(plant_fmu, controller_fmu):
-    """The error is logged at exitInitializationMode; every doStep is then refused with
-    fmi2Discard (pythonfmu cannot return fmi2Error, and its fmi2Fatal path crashes the
-    host on freeInstance, so the FMUs never raise)."""
+def test_bad_parameter_is_an_error_naming_its_range(plant_fmu, controller_fmu):
+    """A value outside the declared range is refused by fmi2SetReal; one that is in range
+    but physically inconsistent by fmi2ExitInitializationMode; both with fmi2Error and a
+    message naming the variable."""
     for path, params, text in ((plant_fmu, {"k_e": -5.0}, "k_e = -5.0 is outside the "
                                 "valid range [0.0, inf)"),
                                (controller_fmu, {"T_s": 0.5}, "T_s = 0.5 is outside the "
-                                "valid range (0.0, 0.1]"),
-                               (plant_fmu, {"n[1]": 0.6}, "must be a unit vector")):
-        fmu, log = _open(path, "bad", params)
+                                "valid range [0.0001, 0.1]")):
+        log = []
+        fmu = FmuInstance(path, "bad", log)
+        with pytest.raises(FMICallException, match="error"):
+            fmu.set(params)
         assert any("[ERROR]" in m and text in m for m in log), log
-        with pytest.raises(FMICallException, match="discard"):
-            fmu.call(fmu.slave.doStep, 0.0, 1e-3)
         fmu.free()
-
-
-def test_nan_input_and_divergence_stop_with_a_message(plant_fmu):
-    fmu, log = _open(plant_fmu)
-    fmu.slave.setReal([fmu.vr["tau[1]"]], [float("nan")])
-    with pytest.raises(FMICallException, match="discard"):
-        fmu.call(fmu.slave.doStep, 0.0, 1e-3)
-    assert any("tau" in m and "not finite" in m for m in log)
+    log = []
+    fmu = FmuInstance(plant_fmu, "bad", log)
+    fmu.set({"n[1]": 0.6})
+    fmu.slave.setupExperiment(startTime=0.0)
+    fmu.slave.enterInitializationMode()
+    with pytest.raises(FMICallException, match="error"):
+        fmu.slave.exitInitializationMode()
+    assert any("[ERROR]" in m and "must be a unit vector" in m for m in log), log
     fmu.free()
+
+
+def test_divergence_is_discarded_at_the_first_bad_step(plant_fmu):
     fmu, log = _open(plant_fmu)                        # 1e6 N m: the arm flies apart
     fmu.slave.setReal([fmu.vr["tau[1]"], fmu.vr["tau[2]"]], [1e6, -1e6])
-    with pytest.raises(FMICallException):
-        for i in range(2000):
-            fmu.call(fmu.slave.doStep, i * 1e-3, 1e-3)
-    assert any("diverged" in m for m in log), log
+    with pytest.raises(FMICallException, match="discard"):
+        fmu.slave.doStep(0.0, 1e-3)
+    assert any("[DISCARD]" in m and "diverged" in m for m in log), log
+    fmu.free()
+    fmu, log = _open(plant_fmu)                        # 60 N m: a deflection limit
+    fmu.slave.setReal([fmu.vr["tau[1]"], fmu.vr["tau[2]"]], [60.0, -60.0])
+    steps = 0
+    with pytest.raises(FMICallException, match="discard"):
+        for steps in range(1, 5000):
+            fmu.slave.doStep((steps - 1) * 1e-3, 1e-3)
+    assert steps > 1
+    assert any("deflected by" in m and "of its length" in m for m in log), log
+    w = np.abs(_get(fmu, ["delta[1]", "delta[2]"]))
+    assert w.max() < 1.0                                 # stopped near the limit
     fmu.free()
 
 

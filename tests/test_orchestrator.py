@@ -140,12 +140,12 @@ def test_cli_bench_prints_the_three_timings(tmp_path, fmu_dir):
         assert text in res.stdout
 
 
-def test_unsafe_temporary_folder_is_refused(tmp_path, fmu_dir):
-    bad = tmp_path / "tmp#1"
-    bad.mkdir()
-    env = dict(os.environ, FLEXARM_FMU_DIR=str(fmu_dir), TMPDIR=str(bad))
+def test_fmus_run_from_a_folder_with_any_characters(tmp_path, fmu_dir):
+    odd = tmp_path / "tmp #1+ é"
+    odd.mkdir()
+    env = dict(os.environ, FLEXARM_FMU_DIR=str(fmu_dir), TMPDIR=str(odd))
     res = subprocess.run([sys.executable, "-m", "orchestrator", "run", "case1", "--t-end",
-                          "0.1"], cwd=tmp_path, env=env, capture_output=True, text=True,
-                         timeout=120)
-    assert res.returncode == 2
-    assert "not plain ASCII" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+                          "0.1", "--out", "o"], cwd=tmp_path, env=env, capture_output=True,
+                         text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert (tmp_path / "o" / "results.csv").exists()

@@ -75,11 +75,19 @@ def test_ssp_runs_in_libcosim(ssp_case1):
     assert d.max() < 1e-8                  # the same loop, to round-off
 
 
-def test_fmu_env_prints_a_usable_environment(tmp_path, fmu_dir):
+def test_fmu_env_prints_a_usable_environment(tmp_path, fmu_dir, host_binary, extracted,
+                                             run_fmi):
+    """The printed variables point the native layer at this Python: with them and
+    nothing else (a wrong recorded home would fail), the C host runs the plant."""
     res = _cli(["fmu-env"], tmp_path, fmu_dir)
     assert res.returncode == 0, res.stderr
     env = dict(line.split(" ", 1)[1].split("=", 1) for line in res.stdout.splitlines()
                if line.startswith("export "))
-    assert set(env) == {"LD_PRELOAD", "PYTHONHOME", "PYTHONPATH"}
-    assert os.path.exists(env["LD_PRELOAD"]) and "libpython3" in env["LD_PRELOAD"]
-    assert any(os.path.exists(os.path.join(p, "numpy")) for p in env["PYTHONPATH"].split(":"))
+    assert set(env) == {"FLEXARM_LIBPYTHON", "FLEXARM_PYTHONHOME", "FLEXARM_PYTHONPATH"}
+    assert os.path.exists(env["FLEXARM_LIBPYTHON"]) and "libpython3" in env["FLEXARM_LIBPYTHON"]
+    assert any(os.path.exists(os.path.join(p, "numpy"))
+               for p in env["FLEXARM_PYTHONPATH"].split(":"))
+    st, _, err, rc = run_fmi(host_binary, extracted["plant"],
+                             "inst\nsetup 0\nenter\nexit\nstep 0 0.01\n",
+                             env={"PATH": "/usr/bin:/bin", **env})
+    assert rc == 0 and st == [0] * 5, err

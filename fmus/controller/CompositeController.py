@@ -1,137 +1,106 @@
 """FMI 2.0 co-simulation slave: the discrete composite force/position controller of
 Siciliano & Villani (2000), sampled at T_s.  A thin adapter over
-flexarm.control.CompositeController (bundled in resources/)."""
-import copy
+flexarm.control.CompositeController; the FMI state machine and value access are in the
+native layer (flexarm_fmi/fmi2native.c), the common lifecycle in flexarm_fmi.slave.Slave."""
+import math
 
 import numpy as np
-from pythonfmu import Fmi2Slave
-from pythonfmu.default_experiment import DefaultExperiment
-from pythonfmu.enums import Fmi2Status
 
 import flexarm
-from flexarm import FlexibleArm, interface
+from flexarm import FlexibleArm
 from flexarm.control import CompositeController as ControlLaw, ControllerState
-from flexarm.fmi_support import get_reals, parameters_of, register
+from flexarm_fmi import tables
+from flexarm_fmi.slave import DISCARD, FmiError, Slave
 
-_INPUTS = ("theta", 2), ("dtheta", 2), ("delta", 4), ("ddelta", 4), ("f", 2)
-_OUTPUTS = ("tau", "u_s", "u_f", "p_d", "f_d", "p")
+#: Most samples one doStep may take (bounds the work of a call).
+MAX_SAMPLES = 20_000
+
+_IN = tuple(f"{n}[{i}]" for n, k in (("theta", 2), ("dtheta", 2), ("delta", 4),
+                                     ("ddelta", 4), ("f", 2)) for i in range(1, k + 1))
+_OUT_NAMES = ("tau", "u_s", "u_f", "p_d", "f_d", "p")
+_OUT = tuple(f"{n}[{i}]" for n in _OUT_NAMES for i in (1, 2))
 
 
-class CompositeController(Fmi2Slave):
-    author = "flexarm developers"
-    description = ("Discrete composite controller: static-torque compensation (eqn 7), "
+class CompositeController(Slave):
+    TABLE = tables.CONTROLLER_TABLE
+    DESCRIPTION = ("Discrete composite controller: static-torque compensation (eqn 7), "
                    "parallel force/position control (scheme 1, eqns 20-21, or scheme 2, "
                    "eqns 27-31) and fast control on z = K delta (eqn 19), sampled at T_s. "
                    "Siciliano & Villani, IEE Proc. CTA 147 (2000).")
-    version = flexarm.__version__
-    license = "MIT"
-    default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.005)
+    DEFAULT_EXPERIMENT = (0.0, 10.0, 0.005)
 
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self.values = {}
-        self._names, self._reals = register(self, interface.CONTROLLER_TABLE, self.values)
+    def __init__(self, *args):
+        super().__init__(*args)
+        off = {v.name: self._info[self.vr[v.name], 2] for v in self.TABLE}
+        self._in = np.array([off[n] for n in _IN], dtype=np.intp)
+        self._out = np.array([off[n] for n in _OUT], dtype=np.intp)
         self.law = None
-        self._built_from = None
-        self._error = None
-        self._start_time = 0.0
-        self._configure()
+        self.state = None
 
-    def _build(self):
-        params = parameters_of(interface.CONTROLLER_TABLE, self.values)
-        if params == self._built_from:
-            return
-        msgs = interface.invalid_parameters(interface.CONTROLLER_TABLE, self.values)
-        if msgs:
-            raise ValueError("; ".join(msgs))
-        self.law = ControlLaw(FlexibleArm(interface.arm_params(self.values)),
-                              interface.controller_params(self.values))
-        self._built_from = params
-        self._error = None
-
-    def _configure(self):
-        self._build()
-        T_s = self.law.params.T_s
-        k0 = int(np.ceil(self._start_time / T_s - 1e-9))
-        self.state = self.law.initial_state()._replace(k=k0)
-
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self._start_time = float(start_time)
-
-    def exit_initialization_mode(self):
-        # No exception may leave an FMI call (pythonfmu: fmi2Fatal, then a crash on
-        # freeInstance).  A bad parameter is logged; doStep then refuses.
-        try:
-            self._configure()
-        except (ValueError, RuntimeError, np.linalg.LinAlgError) as exc:
-            self._error = f"invalid parameters: {exc}"
-            self.log(self._error, Fmi2Status.error)
-            return
-        # preview of the first sample (pure function, the state does not advance)
-        meas = self._inputs()
-        if meas is not None:
-            try:
-                self._publish(self.law.step(self.state, *meas)[0])
-            except (np.linalg.LinAlgError, FloatingPointError, ValueError):
-                pass                  # e.g. inputs still at a singular configuration
+    def configure(self, values):
+        arm = FlexibleArm(tables.arm_params(values))
+        prm = tables.controller_params(values)
+        tables.check_reach(arm, prm.trajectory)
+        self.law = ControlLaw(arm, prm)
 
     def _inputs(self):
-        v = self.values
-        arrs = [np.array([v[f"{name}[{i}]"] for i in range(1, n + 1)]) for name, n in _INPUTS]
-        for (name, _), a in zip(_INPUTS, arrs):
-            if not np.all(np.isfinite(a)):
-                self.log(f"input {name} = {a.tolist()} is not finite; valid range "
-                         "(-inf, inf)", Fmi2Status.error)
-                return None
-        return arrs
+        x = self.real[self._in]
+        return x[0:2], x[2:4], x[4:8], x[8:12], x[12:14]
 
     def _publish(self, out):
-        v = self.values
-        for name in _OUTPUTS:
-            for i, val in enumerate(getattr(out, name), 1):
-                v[f"{name}[{i}]"] = float(val)
+        self.real[self._out] = np.concatenate([getattr(out, n) for n in _OUT_NAMES])
 
-    def do_step(self, current_time, step_size):
+    def initialize(self):
+        T_s = self.law.params.T_s
+        k0 = int(math.ceil(self.start_time / T_s - 1e-9))
+        self.state = self.law.initial_state()._replace(k=k0)
+        # the first sample's outputs for the present inputs (the state does not advance)
+        try:
+            self._publish(self.law.step(self.state, *self._inputs())[0])
+        except (np.linalg.LinAlgError, FloatingPointError, ValueError):
+            pass                      # e.g. inputs not yet set: a singular configuration
+
+    def publish(self):
+        self.flags[0] = 0             # outputs are held from the last sample
+
+    def step(self, t, h):
         """Sample at every t_k = k T_s in [t, t + h); hold the last sample's outputs."""
-        if self._error:
-            self.log(f"cannot step: {self._error}", Fmi2Status.error)
-            return False
         T_s = self.law.params.T_s
         tol = 1e-9 * T_s
-        while self.state.k * T_s < current_time - tol:       # the master started later
-            self.state = self.state._replace(k=self.state.k + 1)
-        while self.state.k * T_s < current_time + step_size - tol:
-            meas = self._inputs()
-            if meas is None:
-                return False
+        k = max(self.state.k, int(math.ceil((t - tol) / T_s)))
+        k_end = int(math.ceil((t + h - tol) / T_s))
+        if k_end - k > MAX_SAMPLES:
+            raise FmiError(f"a step of {h!r} s holds {k_end - k} samples of T_s = {T_s!r} "
+                           f"s, more than {MAX_SAMPLES} per doStep; use a smaller "
+                           "communication step")
+        state = self.state._replace(k=k)
+        meas = self._inputs()
+        while state.k < k_end:
             try:
-                out, self.state = self.law.step(self.state, *meas)
+                out, state = self.law.step(state, *meas)
             except (np.linalg.LinAlgError, FloatingPointError, ValueError) as exc:
-                self.log(f"control law failed at t = {self.state.k * T_s} s: {exc!r} "
-                         "(a singular Jacobian means the arm is at a kinematic "
-                         "singularity)", Fmi2Status.error)
-                return False
+                self.log(f"the control law failed at t = {state.k * T_s:.9g} s: {exc} (a "
+                         "singular Jacobian means the arm is at a kinematic singularity)",
+                         DISCARD)
+                return DISCARD
             if not np.all(np.isfinite(out.tau)):
-                self.log(f"control law gave tau = {out.tau.tolist()} at t = "
-                         f"{(self.state.k - 1) * T_s} s", Fmi2Status.error)
-                return False
+                self.log(f"the control law gave tau = {out.tau.tolist()} at t = "
+                         f"{(state.k - 1) * T_s:.9g} s", DISCARD)
+                return DISCARD
             self._publish(out)
-        return True
+        self.state = state
+        return None
 
-    def get_real(self, vrs):
-        if self._reals.issuperset(vrs):                  # fast path: plain lookups
-            return get_reals(self.values, self._names, vrs)
-        return super().get_real(vrs)                     # raises for a non-Real
-
-    def _get_fmu_state(self):
+    def internal_state(self):
         s = self.state
-        return {"values": copy.deepcopy(self.values), "start": self._start_time,
-                "state": [s.k, s.xi.tolist(), s.p_c.tolist(), s.dp_c.tolist()]}
+        return np.concatenate([[s.k], s.xi, s.p_c, s.dp_c, [self.start_time]])
 
-    def _set_fmu_state(self, state):
-        self.values.clear()
-        self.values.update(copy.deepcopy(state["values"]))
-        self._start_time = state["start"]
-        self._build()
-        k, xi, p_c, dp_c = state["state"]
-        self.state = ControllerState(int(k), np.array(xi), np.array(p_c), np.array(dp_c))
+    def restore_internal(self, arr):
+        if arr.shape != (8,) or arr[0] != int(arr[0]):
+            raise FmiError("the state is not a controller state (8 values, integer k)")
+        self.state = ControllerState(int(arr[0]), arr[1:3].copy(), arr[3:5].copy(),
+                                     arr[5:7].copy())
+        self.start_time = float(arr[7])
+
+
+CompositeController.VERSION = flexarm.__version__

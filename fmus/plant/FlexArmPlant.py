@@ -1,121 +1,106 @@
 """FMI 2.0 co-simulation slave: the flexible two-link arm in contact with a compliant
-plane (Siciliano & Villani 2000, eqns 1-6, 23).  A thin adapter over flexarm.Plant: the
-physics, the variable table and the parameter conversion live in the flexarm package
-bundled in resources/."""
-import copy
+plane (Siciliano & Villani 2000, eqns 1-6, 23).  A thin adapter over flexarm.Plant; the
+FMI state machine and value access are in the native layer (flexarm_fmi/fmi2native.c),
+the common lifecycle in flexarm_fmi.slave.Slave."""
 import math
 
 import numpy as np
-from pythonfmu import Fmi2Slave
-from pythonfmu.default_experiment import DefaultExperiment
-from pythonfmu.enums import Fmi2Status
 
 import flexarm
-from flexarm import FlexibleArm, Plant, interface
-from flexarm.fmi_support import get_reals, parameters_of, register
+from flexarm import FlexibleArm, Plant
+from flexarm_fmi import tables
+from flexarm_fmi.slave import DISCARD, FmiError, Slave
+
+#: Most RK4 substeps one doStep may take (bounds the work of a call).
+MAX_SUBSTEPS = 100_000
+#: RK4's stability limit on the imaginary axis is 2.83; h_int omega_max stays below this.
+RK4_LIMIT = 2.5
+
+_OUT = tuple(f"{n}[{i}]" for n, k in (("theta", 2), ("delta", 4), ("dtheta", 2),
+                                      ("ddelta", 4), ("p", 2), ("dp", 2), ("f", 2))
+             for i in range(1, k + 1)) + ("energy",)
+_CALC = tuple(f"{n}[{i}]" for n, k in (("k", 4), ("m", 2), ("d", 2), ("f_n", 4))
+              for i in range(1, k + 1)) + ("epsilon",)
 
 
-class FlexArmPlant(Fmi2Slave):
-    author = "flexarm developers"
-    description = ("Planar two-link flexible arm (clamped-mass assumed modes, 2 per link), "
+class FlexArmPlant(Slave):
+    TABLE = tables.PLANT_TABLE
+    DESCRIPTION = ("Planar two-link flexible arm (clamped-mass assumed modes, 2 per link), "
                    "hubs, payload, gravity, unilateral compliant contact; RK4 at h_int. "
                    "Siciliano & Villani, IEE Proc. CTA 147 (2000).")
-    version = flexarm.__version__
-    license = "MIT"
-    default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.001)
+    DEFAULT_EXPERIMENT = (0.0, 10.0, 0.001)
 
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self.values = {}
-        self._names, self._reals = register(self, interface.PLANT_TABLE, self.values)
+    def __init__(self, *args):
+        super().__init__(*args)
+        off = {v.name: self._info[self.vr[v.name], 2] for v in self.TABLE}
+        self._out = np.array([off[n] for n in _OUT], dtype=np.intp)
+        self._calc = np.array([off[n] for n in _CALC], dtype=np.intp)
+        self._tau = np.array([off["tau[1]"], off["tau[2]"]], dtype=np.intp)
         self.plant = None
-        self._built_from = None
-        self._error = None
-        self._configure()
+        self.x = None
 
-    # ---------------------------------------------------------------- lifecycle
-    def _build(self):
-        """(Re)build the model from the parameters; raises ValueError naming the bad one."""
-        params = parameters_of(interface.PLANT_TABLE, self.values)
-        if params == self._built_from:
-            return
-        msgs = interface.invalid_parameters(interface.PLANT_TABLE, self.values)
-        if msgs:
-            raise ValueError("; ".join(msgs))
-        self.plant = Plant(FlexibleArm(interface.arm_params(self.values)),
-                           interface.contact_params(self.values))
-        self._built_from = params
-        self._error = None
-        arm, v = self.plant.arm, self.values
-        for name, arr in (("k", arm.K), ("m", [lk.mass for lk in arm.params.links]),
-                          ("d", [lk.d for lk in arm.params.links]),
-                          ("f_n", np.concatenate([mo.freq_hz for mo in arm.modes]))):
-            for i, val in enumerate(arr, 1):
-                v[f"{name}[{i}]"] = float(val)
-        v["epsilon"] = float(arm.epsilon)
+    def configure(self, values):
+        arm = FlexibleArm(tables.arm_params(values))
+        if not (np.all(np.isfinite(arm.K)) and np.all(arm.K > 0)
+                and math.isfinite(arm.epsilon)):
+            raise ValueError(f"the link parameters give no valid modes (K = "
+                             f"{arm.K.tolist()}); check l, rho, EI")
+        omega = max(float(mo.omega.max()) for mo in arm.modes)
+        h_int = values["h_int"]
+        if h_int * omega > RK4_LIMIT:
+            raise ValueError(f"h_int = {h_int!r} s is too large for the fastest mode "
+                             f"({omega / (2 * math.pi):.4g} Hz): RK4 needs h_int <= "
+                             f"{RK4_LIMIT / omega:.3g} s")
+        self.plant = Plant(arm, tables.contact_params(values))
+        freq = np.concatenate([mo.freq_hz for mo in arm.modes])
+        self.real[self._calc] = np.concatenate(
+            [arm.K, [lk.mass for lk in arm.params.links], [lk.d for lk in arm.params.links],
+             freq, [arm.epsilon]])
 
-    def _configure(self):
-        self._build()
-        self.x = interface.plant_initial_state(self.plant, self.values)
-        self._publish()
+    def initialize(self):
+        self.x = tables.plant_initial_state(self.plant, self.values())
+        why = self.plant.invalid_state(self.x)
+        if why:
+            raise FmiError(f"the initial state is outside the model's validity: {why}")
+        self.publish()
 
-    def exit_initialization_mode(self):
-        # No exception may leave an FMI call: pythonfmu turns it into fmi2Fatal and then
-        # crashes on freeInstance.  A bad parameter is logged; doStep then refuses.
-        try:
-            self._configure()
-        except (ValueError, RuntimeError) as exc:
-            self._error = f"invalid parameters: {exc}"
-            self.log(self._error, Fmi2Status.error)
-
-    def do_step(self, current_time, step_size):
-        if self._error:
-            self.log(f"cannot step: {self._error}", Fmi2Status.error)
-            return False
-        v = self.values
-        t1, t2 = v["tau[1]"], v["tau[2]"]
-        if not (math.isfinite(t1) and math.isfinite(t2)):
-            self.log(f"input tau = {[t1, t2]} is not finite; valid range (-inf, inf) "
-                     f"N.m, at t = {current_time}", Fmi2Status.error)
-            return False
-        tau = np.array([t1, t2])
-        n = max(1, math.ceil(step_size / v["h_int"] - 1e-9))
-        try:
-            self.x = self.plant.advance(self.x, tau, step_size / n, n)
-        except (FloatingPointError, ValueError, np.linalg.LinAlgError) as exc:
-            self.log(f"{exc} in the step from t = {current_time} s (tau = {tau.tolist()}); "
-                     "the simulation diverged", Fmi2Status.error)
-            return False
-        self._stale = True            # outputs are computed when a host reads them
-        return True
-
-    _OUT = tuple(f"{n}[{i}]" for n, k in (("theta", 2), ("delta", 4), ("dtheta", 2),
-                                          ("ddelta", 4), ("p", 2), ("dp", 2), ("f", 2))
-                 for i in range(1, k + 1)) + ("energy",)
-
-    def _publish(self):
-        """Copy the state and what follows from it into the output variables."""
+    def publish(self):
         p, dp, f, energy = self.plant.observe(self.x)
-        vec = np.concatenate([self.x, p, dp, f, [energy]])
-        self.values.update(zip(self._OUT, vec.tolist()))
-        self._stale = False
+        self.real[self._out] = np.concatenate([self.x, p, dp, f, [energy]])
+        self.flags[0] = 0
 
-    # ---------------------------------------------------------------- FMU state
-    def get_real(self, vrs):
-        if self._stale:
-            self._publish()
-        if self._reals.issuperset(vrs):                  # fast path: plain lookups
-            return get_reals(self.values, self._names, vrs)
-        return super().get_real(vrs)                     # raises for a non-Real
+    def step(self, t, h):
+        h_int = self["h_int"]
+        n = max(1, math.ceil(h / h_int - 1e-9))
+        if n > MAX_SUBSTEPS:
+            raise FmiError(f"a step of {h!r} s needs {n} RK4 substeps of h_int = "
+                           f"{h_int!r} s, more than {MAX_SUBSTEPS} per doStep; use a "
+                           "smaller communication step")
+        tau = self.real[self._tau]
+        try:
+            x = self.plant.advance(self.x, tau, h / n, n)
+            why = self.plant.invalid_state(x)
+        except (FloatingPointError, ValueError, np.linalg.LinAlgError) as exc:
+            x, why = None, str(exc)
+        if why:
+            self.log(f"the simulation diverged in the step from t = {t:.9g} s "
+                     f"(tau = {tau.tolist()} N.m): {why}", DISCARD)
+            if x is not None and np.all(np.isfinite(x)):
+                self.x = x                    # outputs show where it went
+            self.flags[0] = 1
+            return DISCARD
+        self.x = x
+        self.flags[0] = 1                     # outputs are computed when a host reads them
+        return None
 
-    def _get_fmu_state(self):
-        if self._stale:
-            self._publish()
-        return {"values": copy.deepcopy(self.values), "x": self.x.tolist()}
+    def internal_state(self):
+        return self.x
 
-    def _set_fmu_state(self, state):
-        self.values.clear()
-        self.values.update(copy.deepcopy(state["values"]))
-        self._build()
-        self.x = np.array(state["x"], dtype=float)
-        self._stale = False
+    def restore_internal(self, arr):
+        if arr.shape != (self.plant.n_x,):
+            raise FmiError(f"the state has {arr.size} values, the plant needs "
+                           f"{self.plant.n_x}")
+        self.x = arr
+
+
+FlexArmPlant.VERSION = flexarm.__version__

@@ -20,7 +20,11 @@ from .contact import contact_energy, contact_force
 from .model import FlexibleArm
 from .params import ArmParams, ContactParams
 
-__all__ = ["Plant"]
+__all__ = ["Plant", "MAX_DEFLECTION"]
+
+#: Largest tip deflection of a link, as a fraction of its length, inside the model's
+#: validity (the case studies stay below 0.08).
+MAX_DEFLECTION = 0.3
 
 
 @dataclass(frozen=True, eq=False)
@@ -129,3 +133,26 @@ class Plant:
     def energy(self, x) -> float:
         """Total energy [J]: kinetic + gravity + link elastic + contact spring."""
         return self.observe(x)[3]
+
+    def tip_deflections(self, x) -> np.ndarray:
+        """w_i(l_i) = phi_i(l_i)^T delta_i, the deflection of each link's tip (2,) [m]."""
+        m1 = self.arm.params.link1.n_modes
+        d = np.asarray(x)[2:self.arm.n_q]
+        mo1, mo2 = self.arm.modes
+        return np.array([mo1.phi_e @ d[:m1], mo2.phi_e @ d[m1:]])
+
+    def invalid_state(self, x, max_deflection: float = MAX_DEFLECTION):
+        """None while x is inside the model's validity, else why not: a non-finite
+        value, or a link tip deflected by more than ``max_deflection`` times the link
+        length (the assumed-modes model of small deflections no longer holds)."""
+        if not np.all(np.isfinite(x)):
+            return "the state is not finite"
+        w = self.tip_deflections(x)
+        lengths = np.array([lk.length for lk in self.arm.params.links])
+        bad = np.abs(w) > max_deflection * lengths
+        if bad.any():
+            i = int(np.argmax(bad))
+            return (f"the tip of link {i + 1} is deflected by {w[i]:.4g} m, more than "
+                    f"{max_deflection:g} of its length {lengths[i]:g} m (small-deflection "
+                    "model no longer valid)")
+        return None

@@ -12,17 +12,19 @@ from typing import Dict, List, Tuple
 
 import numpy as np
 
-from .closedloop import initial_plant_state
-from .control import ControllerParams
-from .fmi_support import Var, check_range, vector
-from .params import ArmParams, ContactParams, LinkParams
-from .plant import Plant
-from .presets import DESIGNED_GAINS, SLOW
-from .trajectory import Trajectory
+from flexarm.closedloop import initial_plant_state
+from flexarm.control import ControllerParams
+from flexarm.params import ArmParams, ContactParams, LinkParams
+from flexarm.plant import Plant
+from flexarm.presets import DESIGNED_GAINS, SLOW
+from flexarm.statics import rigid_inverse_kinematics
+from flexarm.trajectory import Trajectory
+
+from .variables import Var, check_range, vector
 
 __all__ = ["ARM_VARS", "CONTACT_VARS", "PLANT_TABLE", "CONTROLLER_TABLE", "FAST_GAINS",
            "arm_params", "contact_params", "controller_params", "plant_initial_state",
-           "invalid_parameters"]
+           "invalid_parameters", "check_reach"]
 
 _A, _L1, _L2, _C = ArmParams(), LinkParams(), LinkParams(), ContactParams()
 
@@ -93,7 +95,8 @@ PLANT_TABLE: Tuple[Var, ...] = (
             "delta(0), component {i} (explicit start; default: the paper's printed state)",
             unit="m"),
     Var("h_int", "parameter", 1e-3, "internal RK4 step; a communication step is split "
-        "into ceil(step / h_int) equal substeps", unit="s", min=0.0, max=0.1, lo_open=True),
+        "into ceil(step / h_int) equal substeps (at most MAX_SUBSTEPS per doStep)",
+        unit="s", min=1e-6, max=0.1),
     *vector("k", (0.0,) * 4, "calculatedParameter", "k_ij, modal stiffness {i} (matrix K, "
             "eqn 5)", unit="N/m"),
     *vector("f_n", (0.0,) * 4, "calculatedParameter", "natural frequency of clamped-mass "
@@ -145,8 +148,8 @@ CONTROLLER_TABLE: Tuple[Var, ...] = (
         min=0.0),
     Var("k_A", "parameter", 0.7813, "k_A (eqn 31)", unit="N.s2/m", min=0.0, lo_open=True),
     Var("k_V", "parameter", 13.75, "k_V (eqn 31)", unit="N.s/m", min=0.0, lo_open=True),
-    Var("T_s", "parameter", 0.005, "sampling period of the controller", unit="s", min=0.0,
-        max=0.1, lo_open=True),
+    Var("T_s", "parameter", 0.005, "sampling period of the controller (at most "
+        "MAX_SAMPLES samples per doStep)", unit="s", min=1e-4, max=0.1),
     *vector("p_start", _T.p_start, "parameter", "start of p_d, component {i}", unit="m"),
     *vector("p_goal", _T.p_goal, "parameter", "end of p_d, component {i}", unit="m"),
     Var("t_move", "parameter", _T.t_move, "duration of the quintic p_d", unit="s", min=0.0),
@@ -233,3 +236,14 @@ def controller_params(values: Dict[str, object]) -> ControllerParams:
         trajectory=traj, fast_gains="designed" if src == "custom" else src,
         z_s_at_state=bool(values["z_s_at_state"]), **K)
     return prm
+
+
+def check_reach(arm, trajectory: Trajectory) -> None:
+    """ValueError naming p_start or p_goal when it lies outside the undeformed arm's
+    workspace (the controller would chase a point it cannot reach)."""
+    for name in ("p_start", "p_goal"):
+        p = getattr(trajectory, name)
+        try:
+            rigid_inverse_kinematics(arm, p)
+        except ValueError as exc:
+            raise ValueError(f"{name} = {list(p)}: {exc}") from None

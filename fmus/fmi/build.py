@@ -1,0 +1,325 @@
+"""Build the flexarm FMUs (FMI 2.0 co-simulation, binary for this platform).
+
+Each FMU holds
+- ``binaries/<platform>/<Model>.so``: the native layer ``fmi2native.c``, compiled here
+  with the system C compiler; it records this build's GUID, the slave's module and class
+  and where this Python lives (libpython, home, site-packages);
+- ``resources/``: the slave script, the ``flexarm`` package (with its C kernel compiled
+  into ``flexarm/_lib``) and the Python half of the FMI layer (``flexarm_fmi``);
+- ``modelDescription.xml`` and ``documentation/index.html``, generated from the slave's
+  variable table.
+
+:func:`build_fmus` is the entry point (``build_fmus.py`` and the orchestrator call it).
+"""
+from __future__ import annotations
+
+import hashlib
+import html
+import importlib.util
+import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+import tempfile
+import uuid
+import zipfile
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Dict, List, Optional
+from xml.etree import ElementTree as ET
+
+import flexarm
+
+from . import tables
+from .variables import UNITS
+
+__all__ = ["build_fmus", "build_fmu", "FMUS", "python_environment", "BuildError"]
+
+HERE = Path(__file__).resolve().parent
+PKG_FLEXARM = Path(flexarm.__file__).resolve().parent
+
+#: model name -> (slave script relative to the project's fmus/ folder, variable table)
+FMUS = {
+    "FlexArmPlant": ("plant/FlexArmPlant.py", tables.PLANT_TABLE),
+    "CompositeController": ("controller/CompositeController.py", tables.CONTROLLER_TABLE),
+}
+
+_NAMESPACE = uuid.UUID("5b1f2d8e-6c4e-4d55-9a7e-2f1e0c3b9a11")
+
+
+class BuildError(RuntimeError):
+    """The FMUs could not be built (no compiler, a compile error)."""
+
+
+def _platform_dir() -> str:
+    bits = "64" if sys.maxsize > 2 ** 32 else "32"
+    if sys.platform.startswith("linux"):
+        return "linux" + bits
+    if sys.platform == "darwin":
+        return "darwin" + bits
+    raise BuildError(f"building the native FMI layer is not supported on {sys.platform}")
+
+
+def python_environment() -> Dict[str, str]:
+    """Where this Python lives, as the native layer records it: libpython (shared
+    library), home (sys.base_prefix) and the site-packages with numpy and scipy."""
+    lib = ""
+    libdir = sysconfig.get_config_var("LIBDIR") or ""
+    for name in (sysconfig.get_config_var("INSTSONAME"), sysconfig.get_config_var("LDLIBRARY")):
+        if name and name.endswith((".so", ".dylib")) or (name and ".so." in name):
+            cand = Path(libdir) / name
+            if cand.exists():
+                lib = str(cand)
+                break
+    import numpy
+    import scipy
+    paths = []
+    for p in (sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"],
+              str(Path(numpy.__file__).resolve().parents[1]),
+              str(Path(scipy.__file__).resolve().parents[1])):
+        if p not in paths:
+            paths.append(p)
+    return {"libpython": lib, "home": sys.base_prefix, "pythonpath": ":".join(paths)}
+
+
+def _c_string(s: str) -> str:
+    return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def _fmi_headers() -> Path:
+    import fmpy
+    inc = Path(fmpy.__file__).resolve().parent / "c-code"
+    if not (inc / "fmi2Functions.h").exists():
+        raise BuildError(f"the FMI 2.0 headers are not in {inc}")
+    return inc
+
+
+def compile_native(dest: Path, model: str, cls: str, guid: str) -> Path:
+    """Compile fmi2native.c into dest (the FMU's shared library); returns its path."""
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if not cc:
+        raise BuildError("no C compiler found (cc or $CC): the FMUs' native FMI layer is "
+                         "compiled at build time")
+    env = python_environment()
+    dest.mkdir(parents=True, exist_ok=True)
+    out = dest / (model + (".dylib" if sys.platform == "darwin" else ".so"))
+    defs = {"FLEXARM_GUID": guid, "FLEXARM_MODULE": model, "FLEXARM_CLASS": cls,
+            "FLEXARM_LIBPYTHON": env["libpython"], "FLEXARM_PYTHONHOME": env["home"],
+            "FLEXARM_PYTHONPATH": env["pythonpath"]}
+    cmd = [cc, "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-std=c99",
+           "-D_GNU_SOURCE", "-Wall", "-Werror=implicit-function-declaration", "-I", str(_fmi_headers()),
+           *(f"-D{k}={_c_string(v)}" for k, v in defs.items()),
+           str(HERE / "fmi2native.c"), "-o", str(out), "-lm", "-ldl", "-pthread"]
+    if sys.platform.startswith("linux"):
+        cmd.append("-Wl,--no-undefined")       # no Python symbol is linked
+    res = subprocess.run(cmd, capture_output=True, text=True)
+    if res.returncode != 0:
+        raise BuildError(f"compiling the native FMI layer failed:\n{res.stderr}")
+    return out
+
+
+def _stage_resources(res: Path, script: Path) -> None:
+    """The slave script and both packages (sources, flexarm's compiled kernel)."""
+    from flexarm import _ckernel
+
+    res.mkdir(parents=True)
+    shutil.copy2(script, res / script.name)
+    for src, name in ((PKG_FLEXARM, "flexarm"), (HERE, "flexarm_fmi")):
+        out = res / name
+        out.mkdir()
+        for f in src.iterdir():
+            if (f.suffix == ".py" and f.name != "build.py") or (name == "flexarm" and f.suffix == ".c"):
+                shutil.copy2(f, out / f.name)
+    try:
+        _ckernel.compile_kernel(res / "flexarm" / "_lib")
+    except RuntimeError as exc:
+        print(f"warning: {exc}; the FMUs will run the numpy path", file=sys.stderr)
+
+
+def _guid(model: str, res: Path) -> str:
+    h = hashlib.sha256(model.encode())
+    for f in sorted(res.rglob("*")):
+        if f.is_file():
+            h.update(str(f.relative_to(res)).encode())
+            h.update(f.read_bytes())
+    h.update((HERE / "fmi2native.c").read_bytes())
+    return str(uuid.uuid5(_NAMESPACE, h.hexdigest()))
+
+
+def _fmt(x) -> str:
+    if isinstance(x, bool):
+        return "true" if x else "false"
+    if isinstance(x, int):
+        return str(x)
+    return repr(float(x))
+
+
+def model_description(model: str, cls, table, guid: str) -> bytes:
+    """modelDescription.xml for the slave class ``cls`` and its variable ``table``."""
+    root = ET.Element("fmiModelDescription", {
+        "fmiVersion": "2.0", "modelName": model, "guid": guid,
+        "description": cls.DESCRIPTION, "author": "flexarm developers",
+        "version": flexarm.__version__, "license": "MIT",
+        "generationTool": f"flexarm_fmi {flexarm.__version__}",
+        "generationDateAndTime": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "variableNamingConvention": "structured", "numberOfEventIndicators": "0"})
+    ET.SubElement(root, "CoSimulation", {
+        "modelIdentifier": model, "needsExecutionTool": "false",
+        "canHandleVariableCommunicationStepSize": "true", "canInterpolateInputs": "false",
+        "maxOutputDerivativeOrder": "0", "canRunAsynchronuously": "false",
+        "canBeInstantiatedOnlyOncePerProcess": "false",
+        "canNotUseMemoryManagementFunctions": "true", "canGetAndSetFMUstate": "true",
+        "canSerializeFMUstate": "true", "providesDirectionalDerivative": "false"})
+    units = sorted({v.unit or "1" for v in table if v.type == "Real"})
+    defs = ET.SubElement(root, "UnitDefinitions")
+    for u in units:
+        el = ET.SubElement(defs, "Unit", name=u)
+        if UNITS[u]:
+            ET.SubElement(el, "BaseUnit", {k: str(e) for k, e in UNITS[u].items()})
+    cats = ET.SubElement(root, "LogCategories")
+    for name, text in (("logStatusWarning", "messages with fmi2Warning"),
+                       ("logStatusDiscard", "messages with fmi2Discard"),
+                       ("logStatusError", "messages with fmi2Error (always reported)"),
+                       ("logStatusFatal", "messages with fmi2Fatal (always reported)"),
+                       ("logAll", "all messages")):
+        ET.SubElement(cats, "Category", name=name, description=text)
+    t0, t1, dt = cls.DEFAULT_EXPERIMENT
+    ET.SubElement(root, "DefaultExperiment", startTime=_fmt(t0), stopTime=_fmt(t1),
+                  stepSize=_fmt(dt))
+    mv = ET.SubElement(root, "ModelVariables")
+    outputs, unknowns = [], []
+    for i, v in enumerate(table):
+        attrs = {"name": v.name, "valueReference": str(i), "description": v.description,
+                 "causality": v.causality, "variability": v.fmi_variability}
+        computed = v.causality in ("output", "calculatedParameter")
+        if computed:
+            attrs["initial"] = "calculated"
+            unknowns.append(i + 1)
+            if v.causality == "output":
+                outputs.append(i + 1)
+        sv = ET.SubElement(mv, "ScalarVariable", attrs)
+        ta = {}
+        if v.type == "Real":
+            ta["unit"] = v.unit or "1"
+        if v.min is not None and v.type != "Boolean":
+            ta["min"] = _fmt(v.min if v.type == "Real" else int(v.min))
+        if v.max is not None and v.type != "Boolean":
+            ta["max"] = _fmt(v.max if v.type == "Real" else int(v.max))
+        if not computed:
+            ta["start"] = _fmt(bool(v.start) if v.type == "Boolean" else
+                               int(v.start) if v.type == "Integer" else float(v.start))
+        ET.SubElement(sv, v.type, ta)
+    ms = ET.SubElement(root, "ModelStructure")
+    out_el = ET.SubElement(ms, "Outputs")
+    for i in outputs:
+        ET.SubElement(out_el, "Unknown", index=str(i))
+    iu = ET.SubElement(ms, "InitialUnknowns")
+    for i in unknowns:
+        ET.SubElement(iu, "Unknown", index=str(i))
+    ET.indent(root)
+    return ET.tostring(root, encoding="utf-8", xml_declaration=True)
+
+
+_HOST_NOTE = """
+<h2>What a host needs</h2>
+<p>The model runs as Python code (numpy, scipy) behind a native FMI 2.0 layer of its
+own (<code>binaries/</code>, compiled from <code>flexarm_fmi/fmi2native.c</code>).
+In a Python host (fmpy, libcosimpy) the FMU uses the host's interpreter.  In any other
+host the FMU loads the Python it was built with, recorded at build time:</p>
+<pre>{env}</pre>
+<p>Override with the environment variables <code>FLEXARM_LIBPYTHON</code> (path of
+libpython3.x.so), <code>FLEXARM_PYTHONHOME</code> and <code>FLEXARM_PYTHONPATH</code>
+(':'-separated folders with numpy and scipy); <code>python -m orchestrator fmu-env</code>
+prints them for the current environment.  No LD_PRELOAD is needed, extraction folders may
+contain any characters, and the interpreter is never finalized, so nothing runs at
+process exit.</p>
+<h2>Status codes</h2>
+<p>Every call checks the FMI 2.0 co-simulation state machine; an illegal call, an unknown
+value reference or a wrong type, a parameter outside its range (set or at
+exitInitializationMode, also physical consistency: reach, modes, RK4 step), a fixed
+parameter set after initialization, a step size that is not finite and positive, a
+communication point that is not the FMU's time, a step whose work exceeds the bound
+given in the variable descriptions, or a foreign, truncated or corrupted FMU state
+returns fmi2Error with a message naming the call; the instance then allows getters,
+fmi2SetFMUstate, fmi2Terminate, fmi2Reset and fmi2FreeInstance.  A simulation that
+leaves the model's validity (non-finite values, a link tip deflected by more than 0.3 of
+its length) returns fmi2Discard on the first such step, with a message.  Error and fatal
+messages are always logged; others when logging is on.</p>
+"""
+
+
+def _documentation(model: str, cls, table, doc: Path) -> None:
+    rows = "\n".join(
+        f"<tr><td><code>{html.escape(v.name)}</code></td><td>{v.causality}</td>"
+        f"<td>{v.unit or ''}</td><td>{'' if v.min is None else v.min}</td>"
+        f"<td>{'' if v.max is None else v.max}</td><td>{html.escape(str(v.start))}</td>"
+        f"<td>{html.escape(v.description)}</td></tr>" for v in table)
+    env = python_environment()
+    env_text = "\n".join(f"{k}: {html.escape(v)}" for k, v in env.items())
+    doc.mkdir(parents=True)
+    (doc / "index.html").write_text(f"""<!DOCTYPE html>
+<html><head><meta charset="utf-8"><title>{model}</title></head><body>
+<h1>{model} {flexarm.__version__}</h1>
+<p>{html.escape(cls.DESCRIPTION)}</p>
+<p>Reference: B. Siciliano, L. Villani, Parallel force and position control of flexible
+manipulators, IEE Proc. Control Theory Appl. 147(6), 2000. Model and control laws:
+the flexarm package in <code>resources/flexarm</code>.</p>
+<h2>Variables</h2>
+<table border="1" cellspacing="0" cellpadding="3">
+<tr><th>name</th><th>causality</th><th>unit</th><th>min</th><th>max</th><th>start</th>
+<th>description</th></tr>
+{rows}
+</table>
+{_HOST_NOTE.format(env=env_text)}
+</body></html>
+""", encoding="utf-8")
+
+
+def _load_slave_class(script: Path, model: str, res: Path):
+    """The slave class, imported from the staged copy (as the FMU will)."""
+    spec = importlib.util.spec_from_file_location(f"_flexarm_build_{model}", script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return getattr(module, model)
+
+
+def build_fmu(model: str, script: Path, out: Path) -> Path:
+    """Build one FMU ``out/<model>.fmu`` from its slave script; returns its path."""
+    table = dict(FMUS)[model][1]
+    out.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="flexarm_build_") as td:
+        root = Path(td) / model
+        res = root / "resources"
+        _stage_resources(res, script)
+        guid = _guid(model, res)
+        cls = _load_slave_class(script, model, res)
+        compile_native(root / "binaries" / _platform_dir(), model, model, guid)
+        (root / "modelDescription.xml").write_bytes(model_description(model, cls, table, guid))
+        _documentation(model, cls, table, root / "documentation")
+        fmu = out / f"{model}.fmu"
+        tmp = fmu.with_suffix(".fmu.tmp")
+        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+            for f in sorted(root.rglob("*")):
+                if f.is_file() and "__pycache__" not in f.parts:
+                    z.write(f, f.relative_to(root).as_posix())
+        tmp.replace(fmu)
+    return fmu
+
+
+def build_fmus(out, fmus_dir: Optional[Path] = None) -> List[Path]:
+    """Build both FMUs into ``out``; ``fmus_dir`` holds plant/ and controller/ (default:
+    the slave scripts shipped with this package, else the checkout's fmus/)."""
+    base = Path(fmus_dir) if fmus_dir else _slave_scripts_dir()
+    return [build_fmu(m, base / rel, Path(out).resolve()) for m, (rel, _) in FMUS.items()]
+
+
+def _slave_scripts_dir() -> Path:
+    shipped = HERE / "slaves"
+    if (shipped / "plant").is_dir():
+        return shipped
+    checkout = HERE.parent
+    if (checkout / "plant" / "FlexArmPlant.py").exists():
+        return checkout
+    raise BuildError("the slave scripts (plant/FlexArmPlant.py, "
+                     "controller/CompositeController.py) are not found")

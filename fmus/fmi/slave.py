@@ -1,0 +1,249 @@
+"""Python half of the native FMI 2.0 layer (``fmi2native.c``): the base class of the
+two slaves.
+
+The native layer owns the FMI state machine and the value access; this class owns the
+values and the lifecycle that both FMUs share:
+
+- one buffer per base type (``real`` float64, ``integer`` int32 for Integer and Boolean),
+  read and written by the native layer directly; the value reference of a variable is its
+  index in :attr:`Slave.TABLE`;
+- the variable table in the form the native layer checks calls against
+  (``_info``: type, flags, offset per value reference; ``_range``: min, max);
+- ``fmi_*`` methods called by the native layer, each returning an FMI status as an int
+  (0 OK, 1 Warning, 2 Discard, 3 Error) and never raising: an exception becomes
+  fmi2Error with its message logged;
+- a model rebuilt only when its parameters changed (:meth:`configure`), also for reads of
+  outputs and calculated parameters in Initialization Mode.
+
+A subclass sets ``TABLE`` and implements :meth:`configure`, :meth:`initialize`,
+:meth:`step`, :meth:`publish`, :meth:`internal_state` and :meth:`restore_internal`.
+"""
+from __future__ import annotations
+
+import ctypes
+import math
+from typing import Dict, Tuple
+
+import numpy as np
+
+from .variables import Var
+
+__all__ = ["Slave", "FmiError", "OK", "WARNING", "DISCARD", "ERROR"]
+
+OK, WARNING, DISCARD, ERROR = 0, 1, 2, 3
+
+# flags of the native table (fmi2native.c)
+_SET_INST, _SET_INIT, _SET_STEP, _LO_OPEN, _HAS_MIN, _HAS_MAX, _COMPUTED, _PARAM = (
+    1, 2, 4, 8, 16, 32, 64, 128)
+_TYPES = {"Real": 0, "Integer": 1, "Boolean": 2}
+
+_LOGGER = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_int, ctypes.c_char_p,
+                           ctypes.c_char_p)
+
+
+class FmiError(Exception):
+    """An error to report as fmi2Error with this message (the instance enters Error)."""
+
+
+def _flags(v: Var) -> int:
+    f = 0
+    if v.causality == "parameter":
+        f |= _SET_INST | _SET_INIT | _PARAM
+        if v.fmi_variability == "tunable":
+            f |= _SET_STEP
+    elif v.causality == "input":
+        f |= _SET_INST | _SET_INIT | _SET_STEP
+    else:
+        f |= _COMPUTED
+    if v.min is not None:
+        f |= _HAS_MIN | (_LO_OPEN if v.lo_open else 0)
+    if v.max is not None:
+        f |= _HAS_MAX
+    return f
+
+
+class Slave:
+    """Base class of a co-simulation slave driven by ``fmi2native.c``.
+
+    Parameters (passed by the native layer): instance name, the FMU's resources folder,
+    the address of the native logger and of the native instance (0, 0 for use without
+    the native layer, e.g. in tests).
+    """
+
+    TABLE: Tuple[Var, ...] = ()
+
+    def __init__(self, instance_name: str, resources: str = "", log_address: int = 0,
+                 component: int = 0):
+        self.instance_name = instance_name
+        self.resources = resources
+        self._component = component
+        self._logger = _LOGGER(log_address) if log_address else None
+        table = self.TABLE
+        self.vr: Dict[str, int] = {v.name: i for i, v in enumerate(table)}
+        info = np.zeros((len(table), 3), dtype=np.int32)
+        rng = np.zeros((len(table), 2))
+        n = {"Real": 0, "Integer": 0}
+        for i, v in enumerate(table):
+            store = "Real" if v.type == "Real" else "Integer"
+            info[i] = (_TYPES[v.type], _flags(v), n[store])
+            n[store] += 1
+            rng[i] = (-math.inf if v.min is None else v.min,
+                      math.inf if v.max is None else v.max)
+        self._info, self._range = info, rng
+        self.real = np.zeros(n["Real"])
+        self.integer = np.zeros(n["Integer"], dtype=np.int32)
+        self.flags = np.zeros(2, dtype=np.int32)          # [0]: computed values stale
+        #: name -> (buffer, offset) for by-name access
+        self._where = {v.name: (self.real if v.type == "Real" else self.integer, info[i, 2])
+                       for i, v in enumerate(table)}
+        self._params = [v for v in table if v.causality == "parameter"]
+        self._p_real = np.array([info[self.vr[v.name], 2] for v in self._params
+                                 if v.type == "Real"], dtype=np.intp)
+        self._p_int = np.array([info[self.vr[v.name], 2] for v in self._params
+                                if v.type != "Real"], dtype=np.intp)
+        # what the native layer reads once (fmi2native.c: take_layout)
+        self._n_vars = len(table)
+        self._n_real, self._n_integer = n["Real"], n["Integer"]
+        self._addr_info, self._addr_range = info.ctypes.data, rng.ctypes.data
+        self._addr_real, self._addr_integer = self.real.ctypes.data, self.integer.ctypes.data
+        self._addr_flags = self.flags.ctypes.data
+        self._names_blob = b"".join(v.name.encode() + b"\0" for v in table)
+        self._load_starts()
+
+    # ------------------------------------------------------------------ values
+    def _load_starts(self) -> None:
+        for v in self.TABLE:
+            self[v.name] = v.start
+        self.mode = "instantiated"
+        self.start_time = 0.0
+        self._built_from = None
+        self.flags[0] = 1
+
+    def __getitem__(self, name: str):
+        buf, i = self._where[name]
+        x = buf[i]
+        return float(x) if buf is self.real else int(x)
+
+    def __setitem__(self, name: str, value) -> None:
+        buf, i = self._where[name]
+        buf[i] = value
+
+    def values(self) -> Dict[str, object]:
+        """Every variable by name (Booleans as bool)."""
+        out = {}
+        for v in self.TABLE:
+            x = self[v.name]
+            out[v.name] = bool(x) if v.type == "Boolean" else x
+        return out
+
+    def _parameter_key(self) -> bytes:
+        return self.real[self._p_real].tobytes() + self.integer[self._p_int].tobytes()
+
+    def log(self, message: str, status: int = OK, category: str = "") -> None:
+        """Send a message to the host's logger (no-op without the native layer)."""
+        if self._logger is not None:
+            self._logger(self._component, status, category.encode(), message.encode())
+
+    # ------------------------------------------------------------------ subclass API
+    def configure(self, values: Dict[str, object]) -> None:
+        """Build the model from the parameter values; raise ValueError naming the bad
+        parameter and its valid range."""
+        raise NotImplementedError
+
+    def initialize(self) -> None:
+        """Set the initial internal state from the configured model (and publish)."""
+        raise NotImplementedError
+
+    def step(self, t: float, h: float) -> int:
+        """Advance from t to t + h; return OK, or DISCARD after logging why."""
+        raise NotImplementedError
+
+    def publish(self) -> None:
+        """Write outputs and calculated parameters into the buffers."""
+        raise NotImplementedError
+
+    def internal_state(self) -> np.ndarray:
+        """The internal state not held in the buffers, as float64."""
+        raise NotImplementedError
+
+    def restore_internal(self, arr: np.ndarray) -> None:
+        """Inverse of :meth:`internal_state` (the model is configured)."""
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ helpers
+    def _ensure_configured(self) -> bool:
+        """Rebuild the model if the parameters changed since the last build; returns
+        whether it was rebuilt."""
+        key = self._parameter_key()
+        if key == self._built_from:
+            return False
+        self._built_from = None
+        try:
+            self.configure(self.values())
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            raise FmiError(f"invalid parameters: {exc}") from None
+        self._built_from = key
+        return True
+
+    def _guard(self, what: str, fn, *args) -> int:
+        try:
+            r = fn(*args)
+            return OK if r is None else int(r)
+        except FmiError as exc:
+            self.log(f"{what}: {exc}", ERROR)
+        except Exception as exc:                          # noqa: BLE001 (FMI boundary)
+            self.log(f"{what}: {type(exc).__name__}: {exc}", ERROR)
+        return ERROR
+
+    # ------------------------------------------------------------------ FMI (native)
+    def fmi_setup_experiment(self, start: float, stop_defined: int, stop: float) -> int:
+        self.start_time = float(start)
+        return OK
+
+    def fmi_enter_initialization_mode(self) -> int:
+        self.mode = "initialization"
+        return OK
+
+    def _refresh(self) -> None:
+        if self.mode == "initialization":
+            if self._ensure_configured() or self.flags[0]:
+                self.initialize()
+        else:
+            self.publish()
+        self.flags[0] = 0
+
+    def fmi_refresh(self) -> int:
+        return self._guard("values", self._refresh)
+
+    def _exit_init(self) -> None:
+        self.mode = "initialization"
+        if self._ensure_configured() or self.flags[0]:
+            self.initialize()
+        self.flags[0] = 0
+        self.mode = "step"
+
+    def fmi_exit_initialization_mode(self) -> int:
+        return self._guard("fmi2ExitInitializationMode", self._exit_init)
+
+    def fmi_do_step(self, t: float, h: float) -> int:
+        return self._guard(f"fmi2DoStep at t = {t:.9g} s", self.step, t, h)
+
+    def fmi_reset(self) -> int:
+        return self._guard("fmi2Reset", self._load_starts)
+
+    def fmi_get_state(self) -> bytes:
+        """Internal state as bytes (the native layer copies the buffers itself)."""
+        return np.ascontiguousarray(self.internal_state(), dtype=np.float64).tobytes()
+
+    def _set_state(self, data: bytes, time: float) -> None:
+        arr = np.frombuffer(data, dtype=np.float64).copy()
+        if not np.all(np.isfinite(arr)):
+            raise FmiError("the state holds non-finite values")
+        self.mode = "initialization"          # rebuild from the restored parameters
+        self._ensure_configured()
+        self.restore_internal(arr)
+        self.mode = "step"
+        self.flags[0] = 1
+
+    def fmi_set_state(self, data: bytes, time: float) -> int:
+        return self._guard("fmi2SetFMUstate", self._set_state, data, time)

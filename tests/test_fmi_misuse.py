@@ -1,0 +1,192 @@
+"""Host mistakes and hostile inputs: every case runs in a fresh process, through the C
+host (tests/c_host/fmi2_host.c: dlopen, clean environment, no LD_PRELOAD) and through
+fmpy (tests/fmi_script.py), with the FMUs extracted into a folder whose name has a
+space, '#', '+' and a non-ASCII letter.  Each case gives the status every call must
+return (0 OK, 2 Discard, 3 Error; -1: no instance) and a text the log must contain.
+The process must end normally (exit status 0) in every case.
+"""
+from __future__ import annotations
+
+import pytest
+
+pytestmark = pytest.mark.integration
+
+INIT = "inst\nsetup 0\nenter\nexit\n"
+OK4 = [0, 0, 0, 0]
+
+#: per FMU: a fixed Real parameter with a good and a bad value, an input, an output, a
+#: Boolean parameter, a calculated parameter (or None), an Integer parameter (or None)
+NAMES = {
+    "plant": dict(param="k_e", good="100", bad="-5", range="[0.0, inf)", inp="tau[1]",
+                  out="p[1]", boolean="static_start", calc="k[1]", integer=None),
+    "controller": dict(param="T_s", good="0.002", bad="0.5", range="[0.0001, 0.1]",
+                       inp="theta[1]", out="tau[1]", boolean="fast_control", calc=None,
+                       integer="scheme"),
+}
+
+# (id, FMUs, script, expected statuses, text in the log)
+CASES = [
+    ("happy_path", "both", INIT + "step 0 0.001\nstep 0.001 0.001\ngetr {out}\nterm\nfree\n",
+     OK4 + [0, 0, 0, 0, 0], None),
+    # ---- the state machine
+    ("doStep_before_initialization", "both", "inst\nstep 0 0.001\nterm\nfree\n", [0, 3, 0, 0],
+     "fmi2DoStep is not allowed in state Instantiated"),
+    ("doStep_in_initialization_mode_then_reset", "both",
+     "inst\nsetup 0\nenter\nstep 0 0.001\nreset\nsetup 0\nenter\nexit\nstep 0 0.001\n",
+     [0, 0, 0, 3, 0, 0, 0, 0, 0], "fmi2DoStep is not allowed in state InitializationMode"),
+    ("doStep_after_terminate", "both", INIT + "term\nstep 0 0.001\nfree\n", OK4 + [0, 3, 0],
+     "fmi2DoStep is not allowed in state Terminated"),
+    ("getReal_before_initialization", "both", "inst\ngetr {out}\n", [0, 3],
+     "fmi2GetReal is not allowed in state Instantiated"),
+    ("exitInitializationMode_twice", "both", INIT + "exit\n", OK4 + [3],
+     "fmi2ExitInitializationMode is not allowed in state StepComplete"),
+    ("terminate_twice", "both", INIT + "term\nterm\n", OK4 + [0, 3],
+     "fmi2Terminate is not allowed in state Terminated"),
+    ("setupExperiment_after_initialization", "both", INIT + "setup 0\n", OK4 + [3],
+     "fmi2SetupExperiment is not allowed"),
+    ("instantiate_with_a_wrong_GUID", "both", "inst_guid {{0000}}\nstep 0 1\n", [3, -1],
+     "does not match this FMU's"),
+    ("instantiate_for_model_exchange", "both", "inst_me\n", [3], "co-simulation only"),
+    # ---- value references, types, causality, variability, ranges
+    ("setReal_unknown_value_reference", "both", "inst\nsetr 99999 1\n", [0, 3],
+     "unknown value reference 99999"),
+    ("getReal_unknown_value_reference", "both", INIT + "getr 99999\n", OK4 + [3],
+     "unknown value reference 99999"),
+    ("setReal_on_a_Boolean", "both", "inst\nsetr {boolean} 1\n", [0, 3],
+     "is a Boolean variable, not Real"),
+    ("setInteger_on_a_Real", "both", "inst\nseti {param} 1\n", [0, 3],
+     "is a Real variable, not Integer"),
+    ("setReal_on_an_output", "both", "inst\nsetr {out} 1\n", [0, 3],
+     "computed by the FMU and cannot be set"),
+    ("setReal_on_a_calculated_parameter", "plant", "inst\nsetr {calc} 1\n", [0, 3],
+     "computed by the FMU and cannot be set"),
+    ("fixed_parameter_after_initialization", "both", INIT + "setr {param} {good}\n",
+     OK4 + [3], "is a fixed parameter: set it before fmi2ExitInitializationMode"),
+    ("parameter_out_of_range", "both", "inst\nsetr {param} {bad}\n", [0, 3],
+     "outside the valid range {range}"),
+    ("parameter_nan", "both", "inst\nsetr {param} nan\n", [0, 3], "outside the valid range"),
+    ("input_nan", "both", INIT + "setr {inp} nan\n", OK4 + [3], "outside the valid range"),
+    ("input_inf", "both", INIT + "setr {inp} inf\n", OK4 + [3], "outside the valid range"),
+    ("Integer_out_of_range", "controller", "inst\nseti {integer} 3\n", [0, 3],
+     "scheme = 3 is outside the valid range [1, 2]"),
+    ("T_s_below_its_bound", "controller", "inst\nsetr {T_s} 1e-9\n", [0, 3],
+     "T_s = 1e-09 is outside the valid range [0.0001, 0.1]"),
+    ("h_int_below_its_bound", "plant", "inst\nsetr {h_int} 1e-12\n", [0, 3],
+     "h_int = 1e-12 is outside the valid range [1e-06, 0.1]"),
+    ("h_int_too_large_for_RK4", "plant", "inst\nsetr {h_int} 0.05\nsetup 0\nenter\nexit\n",
+     [0, 0, 0, 0, 3], "too large for the fastest mode"),
+    ("link_length_1e300", "both", "inst\nsetr {l[1]} 1e300\nsetup 0\nenter\nexit\nterm\nfree\n",
+     [0, 0, 0, 0, 3, 0, 0], "invalid parameters"),
+    ("link_length_1e-300", "both", "inst\nsetr {l[1]} 1e-300\nsetup 0\nenter\nexit\n",
+     [0, 0, 0, 0, 3], "invalid parameters"),
+    ("start_beyond_reach", "plant", "inst\nsetr {p_start[1]} 5\nsetr {p_start[2]} 5\nsetup 0\n"
+     "enter\nexit\n", [0, 0, 0, 0, 0, 3], "outside the workspace"),
+    ("goal_beyond_reach", "controller", "inst\nsetr {p_goal[1]} 5\nsetr {p_goal[2]} 5\nsetup 0\n"
+     "enter\nexit\n", [0, 0, 0, 0, 0, 3], "p_goal = [5.0, 5.0]"),
+    # ---- doStep arguments
+    ("step_size_zero", "both", INIT + "step 0 0\n", OK4 + [3],
+     "communicationStepSize = 0.0 must be finite and > 0"),
+    ("step_size_negative", "both", INIT + "step 0 -0.001\n", OK4 + [3], "must be finite and > 0"),
+    ("step_size_nan", "both", INIT + "step 0 nan\n", OK4 + [3], "must be finite and > 0"),
+    ("step_size_inf", "both", INIT + "step 0 inf\n", OK4 + [3], "must be finite and > 0"),
+    ("step_size_1e300", "both", INIT + "step 0 1e300\n", OK4 + [3], "per doStep"),
+    ("step_size_1e7", "both", INIT + "step 0 1e7\n", OK4 + [3], "per doStep"),
+    ("communication_point_jumps_forward", "both", INIT + "step 1e7 0.001\n", OK4 + [3],
+     "= 10000000.0 is not the FMU's time 0.0"),
+    ("communication_point_goes_back", "both",
+     INIT + "step 0 0.001\nstep 0.001 0.001\nstep 0 0.001\n", OK4 + [0, 0, 3],
+     "is not the FMU's time 0.002"),
+    ("communication_point_nan", "both", INIT + "step nan 0.001\n", OK4 + [3],
+     "is not the FMU's time"),
+    ("diverging_plant_is_discarded", "plant",
+     INIT + "setr {tau[1]} 1e12\nstep 0 0.001\nrstatus\ngetr {theta[1]}\nstep 0.001 0.001\n"
+     "term\nfree\n", OK4 + [0, 2, 0, 0, 3, 0, 0], "the simulation diverged"),
+    # ---- FMU states
+    ("state_round_trip", "both", INIT + "step 0 0.001\ngets\nser\ndeser\nsets\nstep 0.001 0.001\n"
+     "getr {out}\n", OK4 + [0] * 7, None),
+    ("state_corrupted", "both", INIT + "gets\nser\nmangle flip\ndeser\n", OK4 + [0, 0, 0, 3],
+     "checksum does not match"),
+    ("state_truncated", "both", INIT + "gets\nser\nmangle truncate\ndeser\n", OK4 + [0, 0, 0, 3],
+     "not a valid state"),
+    ("state_padded", "both", INIT + "gets\nser\nmangle grow\ndeser\n", OK4 + [0, 0, 0, 3],
+     "its length does not match"),
+    ("state_empty", "both", INIT + "gets\nser\nmangle empty\ndeser\n", OK4 + [0, 0, 0, 3],
+     "too short"),
+    ("state_garbage", "both", INIT + "mangle garbage\ndeser\n", OK4 + [0, 3],
+     "not a flexarm FMU state"),
+    ("state_of_the_other_FMU", "both", INIT + "load {foreign}\ndeser\n", OK4 + [0, 3],
+     "saved by another FMU"),
+    ("setFMUstate_with_a_foreign_pointer", "both", INIT + "sets_bogus\n", OK4 + [3],
+     "not a state of this instance"),
+    ("freeFMUstate_with_a_foreign_pointer", "both", INIT + "frees_bogus\n", OK4 + [3],
+     "not a state of this instance"),
+    ("freeFMUstate_twice", "both", INIT + "gets\nfrees\nfrees_stale\nfree\n",
+     OK4 + [0, 0, 3, 0], "not a state of this instance"),
+    ("restore_a_state_after_fmi2Error", "both",
+     INIT + "step 0 0.001\ngets\nstep 0.001 0.001\nstep 5 0.001\nsets\nstep 0.001 0.001\n",
+     OK4 + [0, 0, 0, 3, 0, 0], "is not the FMU's time"),
+    ("resume_from_a_saved_state_in_a_new_instance", "both",
+     "inst\nload {saved}\ndeser\nsets\nstep 0.004 0.001\ngetr {out}\n", [0] * 6, None),
+]
+
+
+@pytest.fixture(scope="module")
+def saved_states(host_binary, extracted, run_fmi, tmp_path_factory):
+    """A serialized state of each FMU at t = 0.004 s."""
+    d = tmp_path_factory.mktemp("states")
+    out = {}
+    for kind in ("plant", "controller"):
+        path = d / f"{kind}.state"
+        st, _, err, rc = run_fmi(host_binary, extracted[kind],
+                                    INIT + "step 0 0.004\ngets\nser\nsave " + str(path) + "\n")
+        assert rc == 0 and st == OK4 + [0, 0, 0, 0], err
+        out[kind] = str(path)
+    return out
+
+
+def _params():
+    for cid, which, script, expected, text in CASES:
+        for kind in (("plant", "controller") if which == "both" else (which,)):
+            for host in ("c", "fmpy"):
+                yield pytest.param(cid, kind, host, script, expected, text,
+                                   id=f"{cid}-{kind}-{host}")
+
+
+@pytest.mark.parametrize("cid,kind,host,script,expected,text", list(_params()))
+def test_misuse(cid, kind, host, script, expected, text, host_binary, extracted,
+                saved_states, run_fmi):
+    fmu = extracted[kind]
+    names = dict(fmu[3])
+    other = "controller" if kind == "plant" else "plant"
+    subst = {**{k: (str(names[v]) if v in names else v) for k, v in NAMES[kind].items()
+                if v is not None}, **{k: str(v) for k, v in names.items()},
+             "foreign": saved_states[other], "saved": saved_states[kind]}
+    text = text.format(**NAMES[kind]) if text else None
+    body = script.replace("{{", "\x00").replace("}}", "\x01")
+    for key in sorted(subst, key=len, reverse=True):
+        body = body.replace("{" + key + "}", subst[key])
+    body = body.replace("\x00", "{").replace("\x01", "}")
+    statuses, _, err, rc = run_fmi(host_binary if host == "c" else "fmpy", fmu, body)
+    assert rc == 0, f"the host process ended with {rc}:\n{err}"
+    assert statuses == expected, err
+    if text:
+        assert text in err, err
+
+
+def test_outputs_in_initialization_mode_follow_the_parameters(host_binary, extracted, run_fmi):
+    """Outputs and calculated parameters read in Initialization Mode reflect the
+    parameters set so far (masters that exchange values during initialization)."""
+    vr = extracted["plant"][3]
+    st, vals, err, rc = run_fmi(host_binary, extracted["plant"],
+                                   f"inst\nsetr {vr['p_start[2]']} -0.6\nsetr {vr['EI[1]']} 20\n"
+                                   f"setup 0\nenter\ngetr {vr['p[2]']} {vr['k[1]']}\n"
+                                   f"setr {vr['EI[1]']} 10\ngetr {vr['k[1]']}\n")
+    assert rc == 0 and st == [0] * 8, err
+    p2, k1_stiff = map(float, vals[5])
+    assert abs(p2 + 0.6) < 1e-9
+    assert abs(float(vals[7][0]) - 38.787) < 1e-3 and k1_stiff > 70.0
+    vr = extracted["controller"][3]
+    st, vals, err, rc = run_fmi(host_binary, extracted["controller"],
+                                   f"inst\nsetr {vr['p_start[2]']} -0.6\nsetup 0\nenter\n"
+                                   f"getr {vr['p_d[2]']}\n")
+    assert rc == 0 and st == [0] * 5 and float(vals[4][0]) == -0.6, err
