@@ -14,6 +14,7 @@ failing FMU call ends the run with one readable message; what was recorded stays
 """
 from __future__ import annotations
 
+import ctypes
 import shutil
 import time
 from ctypes import byref
@@ -24,7 +25,7 @@ import numpy as np
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2ValueReference)
 
 __all__ = ["FmuInstance", "CoSimulation", "CoSimResult", "connections", "SimulationError",
            "parse_value"]
@@ -112,6 +113,10 @@ class FmuInstance:
             self.slave.freeInstance()
         self.alive = False
         shutil.rmtree(self.unzip_dir, ignore_errors=True)
+
+
+def _vr_array(vrs):
+    return (fmi2ValueReference * len(vrs))(*vrs)
 
 
 def connections(source: FmuInstance, target: FmuInstance) -> List[Tuple[str, str]]:
@@ -223,30 +228,46 @@ class CoSimulation:
         n_rows = n_steps // every + 1
         P = np.full((n_rows, len(p_out)), np.nan)
         C = np.full((n_rows, len(c_out)), np.nan)
-        y_p = p.slave.getReal(p_vr)                  # plant outputs at t_0
-        P[0] = y_p
+        # the loop calls fmpy's bound FMI functions with arrays made once (fmpy's
+        # getReal/setReal build new ctypes arrays on every call)
+        pc, cc = p.slave.component, c.slave.component
+        p_do, c_do = p.slave.fmi2DoStep, c.slave.fmi2DoStep
+        p_get, c_get = p.slave.fmi2GetReal, c.slave.fmi2GetReal
+        p_set, c_set = p.slave.fmi2SetReal, c.slave.fmi2SetReal
+        vr_p, y_p = _vr_array(p_vr), (ctypes.c_double * len(p_vr))()
+        vr_c, y_c = _vr_array(c_vr), (ctypes.c_double * len(c_vr))()
+        vr_in_c, u_c = _vr_array(in_c), (ctypes.c_double * len(in_c))()
+        vr_in_p, u_p = _vr_array(in_p), (ctypes.c_double * len(in_p))()
+        y_p_np, y_c_np = np.ctypeslib.as_array(y_p), np.ctypeslib.as_array(y_c)
+        u_c_np, u_p_np = np.ctypeslib.as_array(u_c), np.ctypeslib.as_array(u_p)
+        from_p, from_c = np.array(from_p, dtype=np.intp), np.array(from_c, dtype=np.intp)
+        n_pv, n_cv, n_uc, n_up = len(p_vr), len(c_vr), len(in_c), len(in_p)
         error, last = None, 0
         wall = time.perf_counter()
         try:
+            p_get(pc, vr_p, n_pv, y_p)                # plant outputs at t_0
+            P[0] = y_p_np
             for k in range(n_samples):
                 i0 = k * n_sub                        # t_k = i0 h (integer counting)
                 # 1-3: controller first: sample the plant at t_k, hold tau over T_s
-                c.slave.setReal(in_c, [y_p[j] for j in from_p])
-                c.slave.doStep(i0 * h, n_sub * h)
-                y_c = c.slave.getReal(c_vr)
-                p.slave.setReal(in_p, [y_c[j] for j in from_c])
+                u_c_np[:] = y_p_np[from_p]
+                c_set(cc, vr_in_c, n_uc, u_c)
+                c_do(cc, i0 * h, n_sub * h, 1)
+                c_get(cc, vr_c, n_cv, y_c)
+                u_p_np[:] = y_c_np[from_c]
+                p_set(pc, vr_in_p, n_up, u_p)
                 if i0 % every == 0:
-                    C[i0 // every] = y_c
+                    C[i0 // every] = y_c_np
                 # 4-5: the plant in n_sub steps of h; read it where it is recorded and
                 # at the next sample
                 for j in range(n_sub):
                     i = i0 + j + 1
-                    p.slave.doStep((i - 1) * h, h)
+                    p_do(pc, (i - 1) * h, h, 1)
                     if i % every == 0 or j == n_sub - 1:
-                        y_p = p.slave.getReal(p_vr)
+                        p_get(pc, vr_p, n_pv, y_p)
                         if i % every == 0:
-                            P[i // every] = y_p
-                            C[i // every] = y_c       # held until the next sample
+                            P[i // every] = y_p_np
+                            C[i // every] = y_c_np    # held until the next sample
                 last = i0 + n_sub
                 if progress is not None:
                     progress((k + 1) / n_samples)

@@ -38,11 +38,14 @@ def test_cosimulation_equals_inprocess(case1_runs):
     f_co, p_co = co.vector("plant.f", 2), co.vector("plant.p", 2)
     tau_co = co.vector("controller.tau", 2)
     assert len(co.time) == len(ref.t) == 2001
-    np.testing.assert_allclose(co.time, ref.t, atol=1e-12)
-    np.testing.assert_allclose(f_co, ref.f, atol=1e-9)
-    np.testing.assert_allclose(p_co, ref.p, atol=1e-9)
-    np.testing.assert_allclose(tau_co, ref.tau, atol=1e-9)
-    np.testing.assert_allclose(co.vector("plant.theta", 2), ref.x[:, :2], atol=1e-9)
+    # the same computation to the last bit: the FMUs (the plant's native fast path
+    # included) run the package's code on the same numbers
+    np.testing.assert_array_equal(co.time, ref.t)
+    np.testing.assert_array_equal(f_co, ref.f)
+    np.testing.assert_array_equal(p_co, ref.p)
+    np.testing.assert_array_equal(tau_co, ref.tau)
+    np.testing.assert_array_equal(co.vector("plant.theta", 2), ref.x[:, :2])
+    np.testing.assert_array_equal(co.vector("plant.delta", 4), ref.x[:, 2:6])
 
 
 def test_default_integrator_against_high_accuracy_reference(case1_runs):

@@ -288,6 +288,7 @@ typedef struct {
     double *real;
     int32_t *integer;
     int32_t *flags;               /* [0]: computed values stale */
+    const uint64_t *native;       /* doStep's fast path: {function, context} or {0, 0} */
     StateBlob *states;
 } Instance;
 
@@ -407,10 +408,10 @@ static PyObject *get_attr(PyObject *o, const char *name) {
 static int take_layout(Instance *I, char *err, size_t n) {
     static const char *attrs[] = {"_n_vars", "_addr_info", "_addr_range", "_addr_real",
                                   "_addr_integer", "_addr_flags", "_names_blob",
-                                  "_n_real", "_n_integer"};
-    PyObject *o[9] = {0};
+                                  "_n_real", "_n_integer", "_addr_native"};
+    PyObject *o[10] = {0};
     int ok = 1;
-    for (int i = 0; i < 9 && ok; i++) {
+    for (int i = 0; i < 10 && ok; i++) {
         o[i] = get_attr(I->slave, attrs[i]);
         if (!o[i]) { fetch_error(err, n); ok = 0; }
     }
@@ -423,6 +424,7 @@ static int take_layout(Instance *I, char *err, size_t n) {
         I->flags = py.LongAsVoidPtr(o[5]);
         I->n_real = (size_t)py.LongAsLong(o[7]);
         I->n_int = (size_t)py.LongAsLong(o[8]);
+        I->native = py.LongAsVoidPtr(o[9]);
         const char *blob = py.BytesAsString(o[6]);       /* kept alive by the slave */
         if (py.ErrOccurred() || !blob || !I->info || !I->range || !I->flags) {
             snprintf(err, n, "the slave's layout is incomplete");
@@ -437,7 +439,7 @@ static int take_layout(Instance *I, char *err, size_t n) {
             }
         }
     }
-    for (int i = 0; i < 9; i++) if (o[i]) py.DecRef(o[i]);
+    for (int i = 0; i < 10; i++) if (o[i]) py.DecRef(o[i]);
     return ok;
 }
 
@@ -834,6 +836,16 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                     repr(t, b1, sizeof b1), repr(I->time, b2, sizeof b2));
     if (!isfinite(t + h))
         return fail(I, "fmi2DoStep: t + h = %s is not finite", repr(t + h, b1, sizeof b1));
+    if (I->native && I->native[0]) {
+        /* the slave's native fast path: 0 when it took the step, else the Python step
+         * (the reference) repeats it and reports */
+        int (*fast)(void *, double, double) = (int (*)(void *, double, double))(uintptr_t)
+            I->native[0];
+        if (fast((void *)(uintptr_t)I->native[1], I->time, h) == 0) {
+            I->time = I->time + h;
+            return fmi2OK;
+        }
+    }
     fmi2Status s = call_slave(I, "fmi_do_step", "dd", I->time, h);
     if (s == fmi2OK || s == fmi2Warning) {
         I->time = I->time + h;

@@ -93,6 +93,11 @@ class Slave:
         self.real = np.zeros(n["Real"])
         self.integer = np.zeros(n["Integer"], dtype=np.int32)
         self.flags = np.zeros(2, dtype=np.int32)          # [0]: computed values stale
+        #: optional native fast path of doStep: [address of int f(void *ctx, double t,
+        #: double h), address of ctx]; f returns 0 when it took the step, else the
+        #: native layer calls fmi_do_step (see set_native_step)
+        self._native = np.zeros(2, dtype=np.uint64)
+        self._native_ctx = None
         #: name -> (buffer, offset) for by-name access
         self._where = {v.name: (self.real if v.type == "Real" else self.integer, info[i, 2])
                        for i, v in enumerate(table)}
@@ -107,11 +112,23 @@ class Slave:
         self._addr_info, self._addr_range = info.ctypes.data, rng.ctypes.data
         self._addr_real, self._addr_integer = self.real.ctypes.data, self.integer.ctypes.data
         self._addr_flags = self.flags.ctypes.data
+        self._addr_native = self._native.ctypes.data
         self._names_blob = b"".join(v.name.encode() + b"\0" for v in table)
         self._load_starts()
 
     # ------------------------------------------------------------------ values
+    def set_native_step(self, fast) -> None:
+        """Register (function address, context) as doStep's native fast path, or None
+        to remove it.  The context is kept alive here."""
+        self._native[:] = 0
+        self._native_ctx = None
+        if fast is not None:
+            fn, ctx = fast
+            self._native_ctx = ctx
+            self._native[:] = (fn, ctypes.addressof(ctx))
+
     def _load_starts(self) -> None:
+        self.set_native_step(None)
         for v in self.TABLE:
             self[v.name] = v.start
         self.mode = "instantiated"
@@ -178,6 +195,7 @@ class Slave:
         if key == self._built_from:
             return False
         self._built_from = None
+        self.set_native_step(None)            # it points into the model being replaced
         try:
             self.configure(self.values())
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
@@ -186,13 +204,15 @@ class Slave:
         return True
 
     def _guard(self, what: str, fn, *args) -> int:
+        """fn(*args) as an FMI status; an exception is logged as fmi2Error, prefixed with
+        ``what.format(*args)``."""
         try:
             r = fn(*args)
             return OK if r is None else int(r)
         except FmiError as exc:
-            self.log(f"{what}: {exc}", ERROR)
+            self.log(f"{what.format(*args)}: {exc}", ERROR)
         except Exception as exc:                          # noqa: BLE001 (FMI boundary)
-            self.log(f"{what}: {type(exc).__name__}: {exc}", ERROR)
+            self.log(f"{what.format(*args)}: {type(exc).__name__}: {exc}", ERROR)
         return ERROR
 
     # ------------------------------------------------------------------ FMI (native)
@@ -226,7 +246,7 @@ class Slave:
         return self._guard("fmi2ExitInitializationMode", self._exit_init)
 
     def fmi_do_step(self, t: float, h: float) -> int:
-        return self._guard(f"fmi2DoStep at t = {t:.9g} s", self.step, t, h)
+        return self._guard("fmi2DoStep at t = {0:.9g} s", self.step, t, h)
 
     def fmi_reset(self) -> int:
         return self._guard("fmi2Reset", self._load_starts)

@@ -35,9 +35,12 @@ class FlexArmPlant(Slave):
         off = {v.name: self._info[self.vr[v.name], 2] for v in self.TABLE}
         self._out = np.array([off[n] for n in _OUT], dtype=np.intp)
         self._calc = np.array([off[n] for n in _CALC], dtype=np.intp)
-        self._tau = np.array([off["tau[1]"], off["tau[2]"]], dtype=np.intp)
+        t1 = off["tau[1]"]
+        assert off["tau[2]"] == t1 + 1
+        self._tau = self.real[t1:t1 + 2]          # a view: the torques the host set
         self.plant = None
         self.x = None
+        self._advance = None
 
     def configure(self, values):
         arm = FlexibleArm(tables.arm_params(values))
@@ -52,13 +55,17 @@ class FlexArmPlant(Slave):
                              f"({omega / (2 * math.pi):.4g} Hz): RK4 needs h_int <= "
                              f"{RK4_LIMIT / omega:.3g} s")
         self.plant = Plant(arm, tables.contact_params(values))
+        self._h_int = h_int
+        self._substeps = {}                   # communication step -> RK4 substeps
         freq = np.concatenate([mo.freq_hz for mo in arm.modes])
         self.real[self._calc] = np.concatenate(
             [arm.K, [lk.mass for lk in arm.params.links], [lk.d for lk in arm.params.links],
              freq, [arm.epsilon]])
 
     def initialize(self):
-        self.x = tables.plant_initial_state(self.plant, self.values())
+        self.x = np.ascontiguousarray(tables.plant_initial_state(self.plant, self.values()),
+                                      dtype=float)
+        self._use_buffer()
         why = self.plant.invalid_state(self.x)
         if why:
             raise FmiError(f"the initial state is outside the model's validity: {why}")
@@ -70,27 +77,25 @@ class FlexArmPlant(Slave):
         self.flags[0] = 0
 
     def step(self, t, h):
-        h_int = self["h_int"]
-        n = max(1, math.ceil(h / h_int - 1e-9))
-        if n > MAX_SUBSTEPS:
-            raise FmiError(f"a step of {h!r} s needs {n} RK4 substeps of h_int = "
-                           f"{h_int!r} s, more than {MAX_SUBSTEPS} per doStep; use a "
-                           "smaller communication step")
-        tau = self.real[self._tau]
+        n = self._substeps.get(h)
+        if n is None:
+            n = max(1, math.ceil(h / self._h_int - 1e-9))
+            if n > MAX_SUBSTEPS:
+                raise FmiError(f"a step of {h!r} s needs {n} RK4 substeps of h_int = "
+                               f"{self._h_int!r} s, more than {MAX_SUBSTEPS} per doStep; "
+                               "use a smaller communication step")
+            if len(self._substeps) < 64:
+                self._substeps[h] = n
         try:
-            x = self.plant.advance(self.x, tau, h / n, n)
-            why = self.plant.invalid_state(x)
+            self._advance(h / n, n)
+            why = self.plant.invalid_state(self.x)
         except (FloatingPointError, ValueError, np.linalg.LinAlgError) as exc:
-            x, why = None, str(exc)
-        if why:
-            self.log(f"the simulation diverged in the step from t = {t:.9g} s "
-                     f"(tau = {tau.tolist()} N.m): {why}", DISCARD)
-            if x is not None and np.all(np.isfinite(x)):
-                self.x = x                    # outputs show where it went
-            self.flags[0] = 1
-            return DISCARD
-        self.x = x
+            why = str(exc)
         self.flags[0] = 1                     # outputs are computed when a host reads them
+        if why:                               # x: the last finite state, for the outputs
+            self.log(f"the simulation diverged in the step from t = {t:.9g} s "
+                     f"(tau = {self._tau.tolist()} N.m): {why}", DISCARD)
+            return DISCARD
         return None
 
     def internal_state(self):
@@ -100,7 +105,15 @@ class FlexArmPlant(Slave):
         if arr.shape != (self.plant.n_x,):
             raise FmiError(f"the state has {arr.size} values, the plant needs "
                            f"{self.plant.n_x}")
-        self.x = arr
+        self.x = arr.copy()
+        self._use_buffer()
+
+    def _use_buffer(self):
+        """Steppers on self.x for this plant: the Python one (reference, messages) and
+        the kernel's native fast path, taken by fmi2DoStep without entering Python."""
+        self._advance = self.plant.stepper(self.x, self._tau)
+        self.set_native_step(self.plant.native_step(self.x, self._tau, self._h_int,
+                                                    MAX_SUBSTEPS, self.flags))
 
 
 FlexArmPlant.VERSION = flexarm.__version__

@@ -28,7 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["load_kernel", "library_name", "compile_kernel", "ModelStruct", "pack_model"]
+__all__ = ["load_kernel", "library_name", "compile_kernel", "ModelStruct", "pack_model",
+           "StepContext"]
 
 _HERE = Path(__file__).resolve().parent
 _SOURCE = _HERE / "_kernel.c"
@@ -50,6 +51,17 @@ class ModelStruct(ctypes.Structure):
         ("K", ctypes.c_double * (2 * MAXM)), ("D", ctypes.c_double * (2 * MAXM)),
         ("k_e", ctypes.c_double), ("nx", ctypes.c_double), ("ny", ctypes.c_double),
         ("pox", ctypes.c_double), ("poy", ctypes.c_double),
+    ]
+
+
+class StepContext(ctypes.Structure):
+    """Mirror of ``step_ctx_t`` in _kernel.c (see :meth:`flexarm.Plant.native_step`)."""
+    _fields_ = [
+        ("M", ctypes.c_void_p), ("x", ctypes.c_void_p), ("tau", ctypes.c_void_p),
+        ("stale", ctypes.c_void_p), ("h_int", ctypes.c_double),
+        ("max_substeps", ctypes.c_double), ("tip1", ctypes.c_double * MAXN),
+        ("tip2", ctypes.c_double * MAXN), ("w1_max", ctypes.c_double),
+        ("w2_max", ctypes.c_double),
     ]
 
 
@@ -75,11 +87,6 @@ def pack_model(arm, contact=None) -> ModelStruct:
         s.nx, s.ny = (float(v) for v in contact.n)
         s.pox, s.poy = (float(v) for v in contact.p_o)
     return s
-
-
-def dptr(a: np.ndarray) -> int:
-    """Address of a C-contiguous float64 array's data (the kernel takes void*)."""
-    return a.ctypes.data
 
 
 def _source_hash() -> str:
@@ -117,7 +124,7 @@ def compile_kernel(out_dir: Path) -> Path:
 
 def _bind(path: Path):
     lib = ctypes.CDLL(str(path))
-    vp = ctypes.c_void_p                 # arrays passed by address (fast; see dptr)
+    vp = ctypes.c_void_p                 # arrays passed by address (ndarray.ctypes.data)
     mptr = ctypes.POINTER(ModelStruct)
     lib.flexarm_derivative.argtypes = [mptr, vp, vp, vp]
     lib.flexarm_derivative.restype = ctypes.c_int
@@ -125,6 +132,8 @@ def _bind(path: Path):
     lib.flexarm_rk4.restype = ctypes.c_int
     lib.flexarm_terms.argtypes = [mptr, vp]
     lib.flexarm_terms.restype = None
+    lib.flexarm_step_checked.argtypes = [vp, ctypes.c_double, ctypes.c_double]
+    lib.flexarm_step_checked.restype = ctypes.c_int
     return lib
 
 

@@ -193,3 +193,38 @@ int flexarm_rk4(const model_t *M, double *x, const double *tau, double h, int ns
     }
     return 0;
 }
+
+/* One communication step for a co-simulation slave (flexarm_fmi's native fast path):
+ * ceil(h / h_int - 1e-9) RK4 substeps of x with tau held, then the model's validity
+ * check of Plant.invalid_state (tip deflections).  Returns 0 when the step was taken and
+ * x is valid.  Otherwise x is restored and -1 returned: the caller then takes the
+ * reference path (FlexArmPlant.step), which repeats the step and reports why. */
+typedef struct {
+    const model_t *M;
+    double *x;
+    const double *tau;
+    int *stale;                 /* set to 1: the outputs must be computed again */
+    double h_int, max_substeps;
+    double tip1[MAXN], tip2[MAXN], w1_max, w2_max;
+} step_ctx_t;
+
+int flexarm_step_checked(void *ctx, double t, double h) {
+    step_ctx_t *S = (step_ctx_t *)ctx;
+    const int N = 2 * S->M->n;
+    double x0[2 * MAXN], nd = ceil(h / S->h_int - 1e-9);
+    (void)t;
+    if (!(nd <= S->max_substeps)) return -1;
+    int n = nd < 1.0 ? 1 : (int)nd;
+    memcpy(x0, S->x, sizeof(double) * N);
+    int err = flexarm_rk4(S->M, S->x, S->tau, h / n, n);
+    if (!err) {
+        double w1 = dot(S->tip1, S->x, S->M->n), w2 = dot(S->tip2, S->x, S->M->n);
+        if (!(fabs(w1) <= S->w1_max && fabs(w2) <= S->w2_max)) err = 3;
+    }
+    if (err) {
+        memcpy(S->x, x0, sizeof(double) * N);
+        return -1;
+    }
+    *S->stale = 1;
+    return 0;
+}

@@ -75,6 +75,10 @@ def simulate_closed_loop(plant: Plant, ctrl: CompositeController, t_end: float,
     """Run the sampled closed loop for t_end [s]; stops early (``error`` set) if the
     plant diverges.
 
+    Row k holds the plant at t_k and the controller outputs computed at t_k; the last
+    row (t_end) holds those of the last sample, as a co-simulation master that stops at
+    t_end records them.
+
     ``advance(x, tau)`` integrates the plant over one sample with tau held; default:
     T_s / h_int RK4 steps of h_int (what the plant FMU does with 1 ms steps), the new
     torque reaching the plant ``delay`` steps late (see :func:`sample_advance`; the
@@ -100,11 +104,12 @@ def simulate_closed_loop(plant: Plant, ctrl: CompositeController, t_end: float,
     xs = np.full((N + 1, plant.n_x), np.nan)
     error = None
     for k in range(N + 1):
-        f = plant.outputs(x)[2]
-        out, cs = ctrl.step_state(cs, x, f)
+        p, _, f = plant.outputs(x)
+        if k < N or N == 0:           # no sample at t_end: its row holds the last one
+            out, cs = ctrl.step_state(cs, x, f)
         xs[k] = x
-        rec["f"][k] = f
-        for name in ("p", "tau", "u_s", "u_f", "p_d", "f_d"):
+        rec["f"][k], rec["p"][k] = f, p
+        for name in ("tau", "u_s", "u_f", "p_d", "f_d"):
             rec[name][k] = getattr(out, name)
         if k == N:
             break

@@ -27,6 +27,11 @@ __all__ = ["Plant", "MAX_DEFLECTION"]
 MAX_DEFLECTION = 0.3
 
 
+def _diverged(err: int):
+    why = "non-finite state" if err == 1 else "inertia matrix not positive definite"
+    raise FloatingPointError(f"plant integration diverged: {why}")
+
+
 @dataclass(frozen=True, eq=False)
 class Plant:
     """Arm in contact with the plane (eqns 5 and 23); immutable, no hidden state."""
@@ -42,6 +47,12 @@ class Plant:
                            _ckernel.pack_model(self.arm, self.contact) if lib else None)
         object.__setattr__(self, "_struct_ref",
                            ctypes.byref(self._struct) if lib else None)
+        # rows of phi_i(l_i) over q: tip deflections as one product
+        rows = np.zeros((2, self.arm.n_q))
+        m1 = self.arm.params.link1.n_modes
+        rows[0, 2:2 + m1] = self.arm.modes[0].phi_e
+        rows[1, 2 + m1:] = self.arm.modes[1].phi_e
+        object.__setattr__(self, "_tip_rows", rows)
 
     @property
     def backend(self) -> str:
@@ -96,9 +107,47 @@ class Plant:
                     break
                 y = z
         if err:
-            why = "non-finite state" if err == 1 else "inertia matrix not positive definite"
-            raise FloatingPointError(f"plant integration diverged: {why}")
+            _diverged(err)
         return y
+
+    def stepper(self, x: np.ndarray, tau: np.ndarray):
+        """``step(h, n_steps)``: :meth:`advance` in place on the buffers ``x`` (2n,) and
+        ``tau`` (2,) (float64, C-contiguous, kept alive by the caller), for callers that
+        step often (one RK4 step per FMI call).  Raises like :meth:`advance`; ``x`` then
+        holds the last finite state (compiled kernel) or the start (numpy path)."""
+        if self._lib is None:
+            def step(h: float, n_steps: int = 1) -> None:
+                x[:] = self.advance(x, tau, h, n_steps)
+            return step
+        fn, model = self._lib.flexarm_rk4, self._struct_ref
+        xp, tp = x.ctypes.data, tau.ctypes.data
+
+        def step(h: float, n_steps: int = 1) -> None:
+            err = fn(model, xp, tp, h, n_steps)
+            if err:
+                _diverged(err)
+        return step
+
+    def native_step(self, x: np.ndarray, tau: np.ndarray, h_int: float, max_substeps: int,
+                    stale: np.ndarray, max_deflection: float = MAX_DEFLECTION):
+        """(address of the kernel's ``flexarm_step_checked``, its context) for a native
+        caller, or None without the compiled kernel.  The function advances the buffer
+        ``x`` by a communication step h in ceil(h / h_int) RK4 substeps with the torques
+        in ``tau``, sets ``stale[0] = 1`` and returns 0, or returns -1 with x unchanged
+        when the step needs more than ``max_substeps`` or :meth:`invalid_state` would
+        object.  The caller keeps the buffers and the context alive."""
+        if self._lib is None:
+            return None
+        ctx = _ckernel.StepContext()
+        ctx.M = ctypes.addressof(self._struct)
+        ctx.x, ctx.tau, ctx.stale = x.ctypes.data, tau.ctypes.data, stale.ctypes.data
+        ctx.h_int, ctx.max_substeps = float(h_int), float(max_substeps)
+        ctx.tip1[:self.arm.n_q] = self._tip_rows[0].tolist()
+        ctx.tip2[:self.arm.n_q] = self._tip_rows[1].tolist()
+        ctx.w1_max = max_deflection * self.arm.l1
+        ctx.w2_max = max_deflection * self.arm.l2
+        fn = ctypes.cast(self._lib.flexarm_step_checked, ctypes.c_void_p).value
+        return fn, ctx
 
     def simulate(self, x0, tau, t_end: float, h: float = 1e-3) -> np.ndarray:
         """Fixed-step RK4 from x0 over [0, t_end] with constant tau.
@@ -136,23 +185,20 @@ class Plant:
 
     def tip_deflections(self, x) -> np.ndarray:
         """w_i(l_i) = phi_i(l_i)^T delta_i, the deflection of each link's tip (2,) [m]."""
-        m1 = self.arm.params.link1.n_modes
-        d = np.asarray(x)[2:self.arm.n_q]
-        mo1, mo2 = self.arm.modes
-        return np.array([mo1.phi_e @ d[:m1], mo2.phi_e @ d[m1:]])
+        return self._tip_rows @ np.asarray(x)[:self.arm.n_q]
 
     def invalid_state(self, x, max_deflection: float = MAX_DEFLECTION):
         """None while x is inside the model's validity, else why not: a non-finite
         value, or a link tip deflected by more than ``max_deflection`` times the link
         length (the assumed-modes model of small deflections no longer holds)."""
+        w1, w2 = (self._tip_rows @ x[:self.arm.n_q]).tolist()
+        l1, l2 = self.arm.l1, self.arm.l2
+        if abs(w1) <= max_deflection * l1 and abs(w2) <= max_deflection * l2 \
+                and np.isfinite(x).all():
+            return None                                   # the common case, cheaply
         if not np.all(np.isfinite(x)):
             return "the state is not finite"
-        w = self.tip_deflections(x)
-        lengths = np.array([lk.length for lk in self.arm.params.links])
-        bad = np.abs(w) > max_deflection * lengths
-        if bad.any():
-            i = int(np.argmax(bad))
-            return (f"the tip of link {i + 1} is deflected by {w[i]:.4g} m, more than "
-                    f"{max_deflection:g} of its length {lengths[i]:g} m (small-deflection "
-                    "model no longer valid)")
-        return None
+        i, w, l = (0, w1, l1) if abs(w1) > max_deflection * l1 else (1, w2, l2)
+        return (f"the tip of link {i + 1} is deflected by {w:.4g} m, more than "
+                f"{max_deflection:g} of its length {l:g} m (small-deflection model no "
+                "longer valid)")
