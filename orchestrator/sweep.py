@@ -3,7 +3,7 @@
     python -m orchestrator sweep case1 --grid plant.k_e=20,50,100,200 \\
         --grid controller.k_F=10,30 [--scheduler ADDRESS] [--workers 2]
 
-Runs go to dask worker *processes* (never threads: every pythonfmu FMU in one
+Runs go to dask worker *processes* (never threads: every FMU's Python code in one
 interpreter shares the GIL and the module cache): a local cluster by default, or an
 existing dask.distributed scheduler.  Each worker keeps one pair of FMU instances and
 resets them between runs.  A run that fails is recorded with its error and the sweep

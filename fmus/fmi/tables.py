@@ -14,7 +14,7 @@ import numpy as np
 
 from flexarm.closedloop import initial_plant_state
 from flexarm.control import ControllerParams
-from flexarm.params import ArmParams, ContactParams, LinkParams
+from flexarm.params import ArmParams, ContactParams, LinkParams, field_range
 from flexarm.plant import Plant
 from flexarm.presets import DESIGNED_GAINS, SLOW
 from flexarm.statics import rigid_inverse_kinematics
@@ -28,42 +28,49 @@ __all__ = ["ARM_VARS", "CONTACT_VARS", "PLANT_TABLE", "CONTROLLER_TABLE", "FAST_
 
 _A, _L1, _L2, _C = ArmParams(), LinkParams(), LinkParams(), ContactParams()
 
+
+def _rng(cls, name: str) -> dict:
+    """unit, min, max, lo_open of a dataclass field: ranges are stated there, once."""
+    r = field_range(cls, name)
+    return dict(unit=r.unit, min=r.lo, max=r.hi, lo_open=r.lo_open)
+
+
 ARM_VARS: Tuple[Var, ...] = (
     *vector("l", (_L1.length, _L2.length), "parameter", "l_i, length of link {i}",
-            unit="m", min=0.0, lo_open=True),
+            **_rng(LinkParams, "length")),
     *vector("rho", (_L1.rho, _L2.rho), "parameter", "rho_i, linear density of link {i}",
-            unit="kg/m", min=0.0, lo_open=True),
+            **_rng(LinkParams, "rho")),
     *vector("EI", (_L1.EI, _L2.EI), "parameter", "(EI)_i, flexural rigidity of link {i}",
-            unit="N.m2", min=0.0, lo_open=True),
+            **_rng(LinkParams, "EI")),
     *vector("D", (0.0,) * 4, "parameter",
             "D, link damping (diagonal, eqn 5), mode {i} (order delta11 delta12 delta21 "
-            "delta22)", unit="N.s/m", min=0.0),
-    *vector("m_h", (_A.m_h1, _A.m_h2), "parameter", "m_h{i}, mass of hub {i}", unit="kg",
-            min=0.0),
+            "delta22)", **_rng(LinkParams, "damping")),
+    *vector("m_h", (_A.m_h1, _A.m_h2), "parameter", "m_h{i}, mass of hub {i}",
+            **_rng(ArmParams, "m_h1")),
     *vector("J_h", (_A.J_h1, _A.J_h2), "parameter", "J_h{i}, inertia of hub {i}",
-            unit="kg.m2", min=0.0),
+            **_rng(ArmParams, "J_h1")),
     Var("J_h2_rotor", "parameter", _A.J_h2_rotor,
-        "share of J_h2 on the rotor (link 2 side); the rest rides link 1's tip", unit="1",
-        min=0.0, max=1.0),
-    Var("m_p", "parameter", _A.m_p, "m_p, payload mass", unit="kg", min=0.0),
-    Var("J_p", "parameter", _A.J_p, "J_p, payload inertia", unit="kg.m2", min=0.0),
+        "share of J_h2 on the rotor (link 2 side); the rest rides link 1's tip",
+        **_rng(ArmParams, "J_h2_rotor")),
+    Var("m_p", "parameter", _A.m_p, "m_p, payload mass", **_rng(ArmParams, "m_p")),
+    Var("J_p", "parameter", _A.J_p, "J_p, payload inertia", **_rng(ArmParams, "J_p")),
     Var("J_modes_1", "parameter", _A.J_modes_1,
         "tip rotary inertia of link 1's clamped-mass modes (0.13383 reproduces the "
-        "paper's K)", unit="kg.m2", min=0.0),
+        "paper's K)", **_rng(ArmParams, "J_modes_1")),
     Var("J_modes_1_computed", "parameter", False,
         "true: compute link 1's modal tip inertia from the present parameters instead of "
         "J_modes_1", type="Boolean"),
-    Var("g0", "parameter", _A.g0, "gravity acceleration, acting along -y", unit="m/s2",
-        min=0.0),
+    Var("g0", "parameter", _A.g0, "gravity acceleration, acting along -y",
+        **_rng(ArmParams, "g0")),
 )
 
 CONTACT_VARS: Tuple[Var, ...] = (
     Var("k_e", "parameter", _C.k_e, "k_e, contact stiffness of the plane (eqn 23)",
-        unit="N/m", min=0.0),
+        **_rng(ContactParams, "k_e")),
     *vector("n", _C.n, "parameter", "n, unit normal of the contact plane, component {i} "
-            "(eqn 22)", unit="1", min=-1.0, max=1.0),
+            "(eqn 22)", **_rng(ContactParams, "n")),
     *vector("p_o", _C.p_o, "parameter", "p_o, a point of the undeformed plane, component "
-            "{i} (eqn 23)", unit="m"),
+            "{i} (eqn 23)", **_rng(ContactParams, "p_o")),
 )
 
 _Q = "theta[1..2], delta[1..4]"
@@ -114,6 +121,7 @@ FAST_GAINS = {0: "custom", 1: "designed", 2: "paper", 3: "lq"}
 
 _S1 = SLOW[1]
 _T = Trajectory()
+_CP = ControllerParams()
 _K1, _K2 = DESIGNED_GAINS[1]
 CONTROLLER_TABLE: Tuple[Var, ...] = (
     *vector("theta", (0.0, 0.0), "input", "theta_{i}, measured angle of joint {i}",
@@ -136,26 +144,31 @@ CONTROLLER_TABLE: Tuple[Var, ...] = (
     *vector("p", (0.0, 0.0), "output", "p = k(theta, delta), tip position from the "
             "controller's direct kinematics, component {i} (eqn 3)", unit="m"),
     Var("scheme", "parameter", 1, "1: regulation (eqns 20-21); 2: tracking (eqns 27-31)",
-        type="Integer", min=1, max=2),
+        type="Integer", **_rng(ControllerParams, "scheme")),
     Var("fast_control", "parameter", True, "u_f (eqn 19) on; off: slow control only",
         type="Boolean"),
     Var("k_P", "parameter", _S1["k_P"], "k_P, position gain (N/m in scheme 1, 1/s2 in "
-        "scheme 2)", unit="1", min=0.0, lo_open=True),
+        "scheme 2)", **_rng(ControllerParams, "k_P")),
     Var("k_D", "parameter", _S1["k_D"], "k_D, damping gain (N.m.s/rad in scheme 1, 1/s in "
-        "scheme 2)", unit="1", min=0.0),
-    Var("k_F", "parameter", _S1["k_F"], "k_F, force gain (eqn 21)", unit="1", min=0.0),
-    Var("k_I", "parameter", _S1["k_I"], "k_I, force integral gain (eqn 21)", unit="1/s",
-        min=0.0),
-    Var("k_A", "parameter", 0.7813, "k_A (eqn 31)", unit="N.s2/m", min=0.0, lo_open=True),
-    Var("k_V", "parameter", 13.75, "k_V (eqn 31)", unit="N.s/m", min=0.0, lo_open=True),
-    Var("T_s", "parameter", 0.005, "sampling period of the controller (at most "
-        "MAX_SAMPLES samples per doStep)", unit="s", min=1e-4, max=0.1),
-    *vector("p_start", _T.p_start, "parameter", "start of p_d, component {i}", unit="m"),
-    *vector("p_goal", _T.p_goal, "parameter", "end of p_d, component {i}", unit="m"),
-    Var("t_move", "parameter", _T.t_move, "duration of the quintic p_d", unit="s", min=0.0),
-    *vector("f_goal", _T.f_goal, "parameter", "final f_d, component {i}", unit="N"),
-    Var("t_force", "parameter", _T.t_force, "duration of the quintic f_d", unit="s",
-        min=0.0),
+        "scheme 2)", **_rng(ControllerParams, "k_D")),
+    Var("k_F", "parameter", _S1["k_F"], "k_F, force gain (eqn 21)",
+        **_rng(ControllerParams, "k_F")),
+    Var("k_I", "parameter", _S1["k_I"], "k_I, force integral gain (eqn 21)",
+        **_rng(ControllerParams, "k_I")),
+    Var("k_A", "parameter", _CP.k_A, "k_A (eqn 31)", **_rng(ControllerParams, "k_A")),
+    Var("k_V", "parameter", _CP.k_V, "k_V (eqn 31)", **_rng(ControllerParams, "k_V")),
+    Var("T_s", "parameter", _CP.T_s, "sampling period of the controller (at most "
+        "MAX_SAMPLES samples per doStep)", **_rng(ControllerParams, "T_s")),
+    *vector("p_start", _T.p_start, "parameter", "start of p_d, component {i}",
+            **_rng(Trajectory, "p_start")),
+    *vector("p_goal", _T.p_goal, "parameter", "end of p_d, component {i}",
+            **_rng(Trajectory, "p_goal")),
+    Var("t_move", "parameter", _T.t_move, "duration of the quintic p_d",
+        **_rng(Trajectory, "t_move")),
+    *vector("f_goal", _T.f_goal, "parameter", "final f_d, component {i}",
+            **_rng(Trajectory, "f_goal")),
+    Var("t_force", "parameter", _T.t_force, "duration of the quintic f_d",
+        **_rng(Trajectory, "t_force")),
     Var("fast_gains", "parameter", 1, "source of K1, K2: 0 the K1, K2 parameters; 1 "
         "designed for the scheme's preset slow gains; 2 the paper's; 3 LQ on eqn 15 with "
         "q_z, q_dz, r", type="Integer", min=0, max=3),
@@ -165,11 +178,12 @@ CONTROLLER_TABLE: Tuple[Var, ...] = (
     *(Var(f"K2[{i},{j}]", "parameter", _K2[i - 1][j - 1], f"K2, fast gain on z_f, row {i} "
           f"column {j} (eqn 19; used when fast_gains = 0)", unit="1")
       for i in (1, 2) for j in (1, 2, 3, 4)),
-    Var("q_z", "parameter", 1.0, "LQ weight on z_f (fast_gains = 3)", unit="1", min=0.0),
-    Var("q_dz", "parameter", 1.0, "LQ weight on dz_f/dt_f (fast_gains = 3)", unit="1",
-        min=0.0),
-    Var("r", "parameter", 1.0, "LQ weight on u_f (fast_gains = 3)", unit="1", min=0.0,
-        lo_open=True),
+    Var("q_z", "parameter", _CP.q_z, "LQ weight on z_f (fast_gains = 3)",
+        **_rng(ControllerParams, "q_z")),
+    Var("q_dz", "parameter", _CP.q_dz, "LQ weight on dz_f/dt_f (fast_gains = 3)",
+        **_rng(ControllerParams, "q_dz")),
+    Var("r", "parameter", _CP.r, "LQ weight on u_f (fast_gains = 3)",
+        **_rng(ControllerParams, "r")),
     Var("z_s_at_state", "parameter", True, "evaluate eqn 12 at the measured state (true) "
         "or at delta = 0 as in the paper (false)", type="Boolean"),
     *ARM_VARS,

@@ -45,7 +45,7 @@ import numpy as np
 from scipy.linalg import expm, solve_discrete_are
 
 from .model import FlexibleArm
-from .params import _check
+from .params import bounded, check_fields
 from .statics import static_equilibrium
 from .trajectory import Trajectory
 
@@ -79,19 +79,20 @@ class ControllerParams:
     - explicit ``K1``, ``K2`` (2 x m tuples) override all of these.
     """
 
-    scheme: int = 1
+    scheme: int = bounded(1, 1, 2)
     fast_control: bool = True
-    k_P: float = 100.0
-    k_D: float = 4.0
-    k_F: float = 30.0
-    k_I: float = 150.0
-    k_A: float = 0.7813
-    k_V: float = 13.75
-    T_s: float = 0.005
+    k_P: float = bounded(100.0, 0.0, lo_open=True)
+    k_D: float = bounded(4.0, 0.0)
+    k_F: float = bounded(30.0, 0.0)
+    k_I: float = bounded(150.0, 0.0, unit="1/s")
+    k_A: float = bounded(0.7813, 0.0, lo_open=True, unit="N.s2/m")
+    k_V: float = bounded(13.75, 0.0, lo_open=True, unit="N.s/m")
+    #: the lower bound keeps a doStep's work bounded (at most MAX_SAMPLES samples)
+    T_s: float = bounded(0.005, 1e-4, 0.1, unit="s")
     trajectory: Trajectory = field(default_factory=Trajectory)
-    q_z: float = 1.0
-    q_dz: float = 1.0
-    r: float = 1.0
+    q_z: float = bounded(1.0, 0.0)
+    q_dz: float = bounded(1.0, 0.0)
+    r: float = bounded(1.0, 0.0, lo_open=True)
     fast_gains: str = "designed"
     K1: Optional[Tuple[Tuple[float, ...], ...]] = None
     K2: Optional[Tuple[Tuple[float, ...], ...]] = None
@@ -100,12 +101,7 @@ class ControllerParams:
     def __post_init__(self) -> None:
         if self.scheme not in (1, 2):
             raise ValueError(f"scheme = {self.scheme!r} must be 1 (regulation) or 2 (tracking)")
-        for name in ("k_P", "k_A", "k_V", "T_s", "r"):
-            _check(name, getattr(self, name), 0.0, None, lo_open=True)
-        for name in ("k_D", "k_F", "k_I", "q_z", "q_dz"):
-            _check(name, getattr(self, name), 0.0)
-        if self.T_s > 0.1:
-            raise ValueError(f"T_s = {self.T_s!r} is outside the valid range (0, 0.1] s")
+        check_fields(self)
         if (self.K1 is None) != (self.K2 is None):
             raise ValueError("K1 and K2 must be given together")
         if self.fast_gains not in ("designed", "paper", "lq"):

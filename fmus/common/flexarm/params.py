@@ -36,15 +36,59 @@ i.e. J_h2 + m_2 l_2^2 / 3 + J_p + m_p l_2^2 evaluated with the 1991 link mass 0.
 tip *mass* of link 1 is always m_h2 + m_2 + m_p, that of link 2 is m_p with inertia J_p.
 
 All classes are frozen: change a value with :func:`dataclasses.replace`.  Invalid values
-raise ``ValueError`` naming the field and its valid range.
+raise ``ValueError`` naming the field and its valid range.  Each bounded field carries
+its range and unit (:func:`bounded`); the validation here and the FMI variable tables
+(flexarm_fmi.tables) both read them (:func:`field_range`), so a range is stated once.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Optional, Tuple
+from dataclasses import dataclass, field, fields
+from typing import NamedTuple, Optional, Tuple
 
-__all__ = ["LinkParams", "ArmParams", "ContactParams"]
+__all__ = ["LinkParams", "ArmParams", "ContactParams", "bounded", "check_fields",
+           "field_range", "FieldRange"]
+
+
+class FieldRange(NamedTuple):
+    """Valid range of a dataclass field: lo, hi (None: unbounded), lo_open (strict lower
+    bound), unit (SI, FMI notation), default."""
+    lo: Optional[float]
+    hi: Optional[float]
+    lo_open: bool
+    unit: str
+    default: object
+
+
+def bounded(default, lo: Optional[float] = None, hi: Optional[float] = None, *,
+            lo_open: bool = False, unit: str = "1"):
+    """A dataclass field with a valid range [lo, hi] ((lo, hi] with lo_open) and a unit;
+    a tuple value is checked element by element."""
+    return field(default=default, metadata={"range": (lo, hi, lo_open), "unit": unit})
+
+
+def field_range(cls, name: str) -> FieldRange:
+    """The range, unit and default of field ``name`` of dataclass ``cls``."""
+    f = next(f for f in fields(cls) if f.name == name)
+    lo, hi, lo_open = f.metadata["range"]
+    return FieldRange(lo, hi, lo_open, f.metadata["unit"], f.default)
+
+
+def check_fields(obj) -> None:
+    """ValueError naming the first field of ``obj`` outside its range (None passes for
+    an Optional field)."""
+    for f in fields(obj):
+        if "range" not in f.metadata:
+            continue
+        lo, hi, lo_open = f.metadata["range"]
+        v = getattr(obj, f.name)
+        if v is None and "Optional" in str(f.type):
+            continue
+        if isinstance(v, tuple):
+            for j, vj in enumerate(v):
+                _check(f"{f.name}[{j + 1}]", vj, lo, hi, lo_open=lo_open)
+        else:
+            _check(f.name, v, lo, hi, lo_open=lo_open)
 
 
 def _check(name: str, value: float, lo: float | None, hi: float | None = None,
@@ -79,23 +123,19 @@ def _as_tuple(name: str, value, length: int) -> Tuple[float, ...]:
 class LinkParams:
     """One uniform Euler-Bernoulli link (eqn 1) and its assumed-modes expansion (eqn 2)."""
 
-    length: float = 0.5
-    rho: float = 1.0
-    EI: float = 10.0
-    n_modes: int = 2
-    damping: Tuple[float, ...] | float = 0.0
+    length: float = bounded(0.5, 0.0, lo_open=True, unit="m")
+    rho: float = bounded(1.0, 0.0, lo_open=True, unit="kg/m")
+    EI: float = bounded(10.0, 0.0, lo_open=True, unit="N.m2")
+    n_modes: int = bounded(2, 1, 6)
+    damping: Tuple[float, ...] | float = bounded(0.0, 0.0, unit="N.s/m")
 
     def __post_init__(self) -> None:
-        _check("length", self.length, 0.0, None, lo_open=True)
-        _check("rho", self.rho, 0.0, None, lo_open=True)
-        _check("EI", self.EI, 0.0, None, lo_open=True)
-        if not isinstance(self.n_modes, int) or isinstance(self.n_modes, bool) \
-                or not 1 <= self.n_modes <= 6:
+        if not isinstance(self.n_modes, int) or isinstance(self.n_modes, bool):
             raise ValueError(f"n_modes = {self.n_modes!r} must be an integer in [1, 6]")
-        d = _as_tuple("damping", self.damping, self.n_modes)
-        for j, dj in enumerate(d):
-            _check(f"damping[{j + 1}]", dj, 0.0)
-        object.__setattr__(self, "damping", d)
+        object.__setattr__(self, "damping",
+                           _as_tuple("damping", self.damping, self.n_modes)
+                           if 1 <= self.n_modes <= 6 else ())
+        check_fields(self)
 
     @property
     def mass(self) -> float:
@@ -119,26 +159,21 @@ class ArmParams:
 
     link1: LinkParams = field(default_factory=LinkParams)
     link2: LinkParams = field(default_factory=LinkParams)
-    m_h1: float = 1.0
-    m_h2: float = 1.0
-    J_h1: float = 0.1
-    J_h2: float = 0.1
-    J_h2_rotor: float = 0.5
-    m_p: float = 0.1
-    J_p: float = 0.0005
-    J_modes_1: Optional[float] = 0.13383
-    g0: float = 9.81
+    m_h1: float = bounded(1.0, 0.0, unit="kg")
+    m_h2: float = bounded(1.0, 0.0, unit="kg")
+    J_h1: float = bounded(0.1, 0.0, unit="kg.m2")
+    J_h2: float = bounded(0.1, 0.0, unit="kg.m2")
+    J_h2_rotor: float = bounded(0.5, 0.0, 1.0)
+    m_p: float = bounded(0.1, 0.0, unit="kg")
+    J_p: float = bounded(0.0005, 0.0, unit="kg.m2")
+    J_modes_1: Optional[float] = bounded(0.13383, 0.0, unit="kg.m2")
+    g0: float = bounded(9.81, 0.0, unit="m/s2")
 
     def __post_init__(self) -> None:
         for name in ("link1", "link2"):
             if not isinstance(getattr(self, name), LinkParams):
                 raise ValueError(f"{name} must be a LinkParams")
-        for name in ("m_h1", "m_h2", "J_h1", "J_h2", "m_p", "J_p"):
-            _check(name, getattr(self, name), 0.0)
-        _check("J_h2_rotor", self.J_h2_rotor, 0.0, 1.0)
-        if self.J_modes_1 is not None:
-            _check("J_modes_1", self.J_modes_1, 0.0)
-        _check("g0", self.g0, 0.0)
+        check_fields(self)
 
     @property
     def links(self) -> Tuple[LinkParams, LinkParams]:
@@ -170,20 +205,16 @@ class ArmParams:
 class ContactParams:
     """Elastically compliant plane, eqn 23: f = k_e n n^T (p - p_o) while n^T (p - p_o) > 0."""
 
-    k_e: float = 50.0
-    n: Tuple[float, float] = (1.0, 0.0)
-    p_o: Tuple[float, float] = (0.55, 0.0)
+    k_e: float = bounded(50.0, 0.0, unit="N/m")
+    n: Tuple[float, float] = bounded((1.0, 0.0), -1.0, 1.0)
+    p_o: Tuple[float, float] = bounded((0.55, 0.0), unit="m")
 
     def __post_init__(self) -> None:
-        _check("k_e", self.k_e, 0.0)
         n = _as_tuple("n", self.n, 2)
         p_o = _as_tuple("p_o", self.p_o, 2)
-        for j, v in enumerate(n):
-            _check(f"n[{j + 1}]", v, -1.0, 1.0)
-        for j, v in enumerate(p_o):
-            _check(f"p_o[{j + 1}]", v, None)
+        object.__setattr__(self, "n", n)
+        object.__setattr__(self, "p_o", p_o)
+        check_fields(self)
         if abs(math.hypot(*n) - 1.0) > 1e-9:
             raise ValueError(f"n = {n} must be a unit vector (|n| = 1 within 1e-9), "
                              f"its norm is {math.hypot(*n)!r}")
-        object.__setattr__(self, "n", n)
-        object.__setattr__(self, "p_o", p_o)

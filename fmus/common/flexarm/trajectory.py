@@ -7,7 +7,7 @@ from typing import Tuple
 
 import numpy as np
 
-from .params import _as_tuple, _check
+from .params import _as_tuple, bounded, check_fields
 
 __all__ = ["quintic", "Trajectory"]
 
@@ -37,20 +37,16 @@ class Trajectory:
     """p_d(t) from ``p_start`` to ``p_goal`` in ``t_move`` s; f_d(t) from 0 to ``f_goal``
     in ``t_force`` s.  Defaults: section 6."""
 
-    p_start: Tuple[float, float] = (0.55, -0.55)
-    p_goal: Tuple[float, float] = (0.55, -0.35)
-    t_move: float = 5.0
-    f_goal: Tuple[float, float] = (5.0, 0.0)
-    t_force: float = 1.0
+    p_start: Tuple[float, float] = bounded((0.55, -0.55), unit="m")
+    p_goal: Tuple[float, float] = bounded((0.55, -0.35), unit="m")
+    t_move: float = bounded(5.0, 0.0, unit="s")
+    f_goal: Tuple[float, float] = bounded((5.0, 0.0), unit="N")
+    t_force: float = bounded(1.0, 0.0, unit="s")
 
     def __post_init__(self) -> None:
         for name in ("p_start", "p_goal", "f_goal"):
-            v = _as_tuple(name, getattr(self, name), 2)
-            for j, vj in enumerate(v):
-                _check(f"{name}[{j + 1}]", vj, None)
-            object.__setattr__(self, name, v)
-        _check("t_move", self.t_move, 0.0)
-        _check("t_force", self.t_force, 0.0)
+            object.__setattr__(self, name, _as_tuple(name, getattr(self, name), 2))
+        check_fields(self)
 
     def p_d(self, t: float):
         """(p_d, dp_d, ddp_d) at time t, each (2,) [m, m/s, m/s^2]."""
