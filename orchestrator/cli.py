@@ -7,6 +7,7 @@
     python -m orchestrator bench                # wall time, real-time factors
     python -m orchestrator export-ssp case1     # dist/flexarm_case1.ssp (SSP 1.0)
     python -m orchestrator fmu-env              # environment for C/C++ FMI hosts
+    python -m orchestrator params [plant|controller]   # every parameter, unit, range
     python -m orchestrator sweep case1 --grid plant.k_e=20,50,100 --grid controller.k_F=10,30
 
 Errors (unknown parameter, bad value, failing FMU) end with one line on stderr and a
@@ -25,29 +26,41 @@ from typing import List, Optional
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_FMU_DIR = Path(os.environ.get("FLEXARM_FMU_DIR", ROOT / "dist"))
 FMU_NAMES = ("FlexArmPlant.fmu", "CompositeController.fmu")
 
 
+def _checkout() -> bool:
+    """Whether this package runs from a source checkout (not an installed copy)."""
+    return (ROOT / "build_fmus.py").exists() and (ROOT / "fmus" / "fmi").is_dir()
+
+
+def default_fmu_dir() -> Path:
+    """$FLEXARM_FMU_DIR; else the checkout's dist/; else a cache folder of this version
+    and sources ($FLEXARM_CACHE or ~/.cache/flexarm, then fmus/<version>-<digest>)."""
+    env = os.environ.get("FLEXARM_FMU_DIR")
+    if env:
+        return Path(env)
+    if _checkout():
+        return ROOT / "dist"
+    import flexarm
+    from flexarm_fmi.build import source_digest
+    cache = Path(os.environ.get("FLEXARM_CACHE", Path.home() / ".cache" / "flexarm"))
+    return cache / "fmus" / f"{flexarm.__version__}-{source_digest()[:12]}"
+
+
 def ensure_fmus(fmu_dir: Path, quiet: bool = False) -> tuple[Path, Path]:
-    """The two FMUs in fmu_dir, (re)built when missing or older than the sources of this
-    checkout."""
+    """The two FMUs in fmu_dir, (re)built from the sources this package runs from when
+    missing or older than them."""
+    from flexarm_fmi.build import build_fmus, source_files
+
     fmu_dir = Path(fmu_dir)
     paths = tuple(fmu_dir / n for n in FMU_NAMES)
-    sources = [p for p in (ROOT / "fmus").rglob("*") if p.suffix in (".py", ".c")]
-    sources.append(ROOT / "build_fmus.py")
-    newest = max((p.stat().st_mtime for p in sources if p.exists()), default=0.0)
+    newest = max(p.stat().st_mtime for p in source_files())
     if all(p.exists() and p.stat().st_mtime >= newest for p in paths):
-        return paths
-    if not (ROOT / "build_fmus.py").exists():
-        missing = [str(p) for p in paths if not p.exists()]
-        if missing:
-            raise FileNotFoundError(f"FMUs not found: {', '.join(missing)}")
         return paths
     if not quiet:
         print(f"building the FMUs into {fmu_dir} ...", file=sys.stderr)
-    from flexarm_fmi.build import build_fmus
-    build_fmus(fmu_dir, ROOT / "fmus")
+    build_fmus(fmu_dir)
     return paths
 
 
@@ -74,12 +87,17 @@ def _case(args, fast_control=True):
     """(plant parameters, controller parameters, in-process build) of the case with
     the --set overrides; building the in-process models validates every value."""
     from .reference import build_inprocess
-    from .scenarios import parse_overrides, scenario
+    from .scenarios import model_mismatch, parse_overrides, scenario
 
     plant_set, ctrl_set = scenario(args.case, fast_control)
     over_p, over_c = parse_overrides(args.set)
     plant_set.update(over_p)
     ctrl_set.update(over_c)
+    differ = model_mismatch(plant_set, ctrl_set)
+    if differ:
+        print(f"note: {', '.join(differ)} set on one FMU only: the controller's model of "
+              "the arm now differs from the plant (arm.NAME=VALUE sets both)",
+              file=sys.stderr)
     return plant_set, ctrl_set, build_inprocess(plant_set, ctrl_set)
 
 
@@ -109,19 +127,22 @@ def cmd_run(args) -> int:
     out = Path(args.out or f"out/{args.case}{'_no_fast' if args.no_fast_control else ''}")
     out.mkdir(parents=True, exist_ok=True)
     summary = summarize(res, pv, cv, args.case)
-    files = [write_csv(res, out / "results.csv"), write_summary(summary, out / "summary.json")]
-    files += plot_case(res, out, args.case)
+    csv_path = write_csv(res, out / "results.csv")
+    files = [csv_path, csv_path.with_name("results_units.json"),
+             write_summary(summary, out / "summary.json")]
+    files += plot_case(res, out, args.case, not args.no_fast_control)
     ss = summary["steady_state_last_1s"]
     print(f"{args.case}: {res.time[-1]:.3f} s simulated in {res.wall_time:.2f} s "
           f"(real-time factor {summary['real_time_factor']:.0f}); final f = "
           f"{np.round(summary['final']['f'], 4).tolist()} N, p = "
           f"{np.round(summary['final']['p'], 5).tolist()} m; eqn 25: "
-          f"{np.round(summary['equilibrium_eqn25']['p_inf'], 5).tolist()} m; "
-          f"max errors in the last second: force {ss['max_force_error']:.2e} N, "
-          f"position {ss['max_position_error']:.2e} m")
+          + (f"{np.round(summary['equilibrium_eqn25']['p_inf'], 5).tolist()} m"
+             if summary["equilibrium_eqn25"] else "none (k_e = 0: the plane exerts no force)")
+          + (f"; max errors in the last second: force {ss['max_force_error']:.2e} N, "
+             f"position {ss['max_position_error']:.2e} m" if ss else ""))
     print(f"outputs in {out}/: " + ", ".join(f.name for f in files))
     if res.error:
-        print(f"error: {res.error}", file=sys.stderr)
+        print(f"error: {args.case} {res.error}", file=sys.stderr)
         return 1
     return 0
 
@@ -196,9 +217,17 @@ def cmd_sweep(args) -> int:
         raise ValueError("give at least one --grid FMU.NAME=v1,v2,...")
     plant_fmu, ctrl_fmu = ensure_fmus(Path(args.fmu_dir))
     timing: dict = {}
+    bar = _Progress(f"sweep {args.case}")
+
+    def progress(done, total):
+        if bar.on:
+            bar(done / total)
+        elif done == total or done % max(1, total // 10) == 0:
+            print(f"sweep {args.case}: {done}/{total} runs done", file=sys.stderr)
+
     rows = run_sweep(args.case, grid, str(plant_fmu), str(ctrl_fmu), args.t_end,
                      not args.no_fast_control, args.scheduler, args.workers, args.serial,
-                     timing)
+                     timing, progress)
     out = Path(args.out or f"out/sweep_{args.case}")
     out.mkdir(parents=True, exist_ok=True)
     table = write_table(rows, out / "sweep.csv")
@@ -237,26 +266,71 @@ def cmd_fmu_env(args) -> int:
     return 0
 
 
+def cmd_params(args) -> int:
+    """Every FMU parameter with unit, default, range and description."""
+    from flexarm_fmi.tables import CONTROLLER_TABLE, PLANT_TABLE
+    from flexarm_fmi.variables import range_text
+
+    for fmu, table in (("plant", PLANT_TABLE), ("controller", CONTROLLER_TABLE)):
+        if args.fmu not in (None, fmu):
+            continue
+        print(f"{fmu} parameters ({'FlexArmPlant' if fmu == 'plant' else 'CompositeController'}"
+              f"; set with --set {fmu}.NAME=VALUE; arm.NAME sets a physical parameter on "
+              "both):")
+        print(f"  {'name':<20} {'unit':<10} {'default':<12} {'range':<22} description")
+        for v in table:
+            if v.causality != "parameter":
+                continue
+            start = str(v.start).lower() if v.type == "Boolean" else repr(v.start)
+            print(f"  {v.name:<20} {(v.unit or '') if v.type == 'Real' else '':<10} "
+                  f"{start:<12} {range_text(v):<22} {v.description}")
+        print()
+    return 0
+
+
+class _Parser(argparse.ArgumentParser):
+    """Usage errors as one line and exit status 2."""
+
+    def error(self, message):
+        self.exit(2, f"error: {message} (see {self.prog} --help)\n")
+
+
+def _positive(kind):
+    def conv(text):
+        try:
+            x = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not (x > 0 and np.isfinite(x)):
+            raise argparse.ArgumentTypeError(f"{text!r} must be positive")
+        return x
+    conv.__name__ = kind.__name__
+    return conv
+
+
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m orchestrator",
-                                 description="Co-simulation of the paper's case studies "
-                                 "with the flexarm FMUs.")
-    sub = ap.add_subparsers(dest="command")
+    ap = _Parser(prog="python -m orchestrator",
+                 description="Co-simulation of the paper's case studies with the flexarm "
+                 "FMUs.")
+    sub = ap.add_subparsers(dest="command", parser_class=_Parser)
 
     def common(p, case=True):
         if case:
             p.add_argument("case", nargs="?", default="case1", choices=("case1", "case2"))
         p.add_argument("--set", action="append", default=[], metavar="FMU.NAME=VALUE",
                        help="override a parameter, e.g. plant.k_e=100 controller.k_P=50")
-        p.add_argument("--t-end", type=float, default=10.0, help="simulated time [s]")
-        p.add_argument("--h-plant", type=float, default=1e-3, help="plant step [s]")
-        p.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="folder of the FMUs")
+        p.add_argument("--t-end", type=_positive(float), default=10.0,
+                       help="simulated time [s]")
+        p.add_argument("--h-plant", type=_positive(float), default=1e-3,
+                       help="plant step [s]; divides the controller's T_s")
+        p.add_argument("--fmu-dir", default=None, help="folder of the FMUs (default: "
+                       "$FLEXARM_FMU_DIR, the checkout's dist/, or a cache folder)")
 
     p = sub.add_parser("run", help="run a case study through the FMUs")
     common(p)
     p.add_argument("--no-fast-control", action="store_true", help="slow control only")
     p.add_argument("--out", help="output folder (default out/CASE)")
-    p.add_argument("--output-interval", type=float, default=None,
+    p.add_argument("--output-interval", type=_positive(float), default=None,
                    help="recording interval [s], a multiple of the plant step (default "
                    "the controller's T_s)")
     p.set_defaults(func=cmd_run)
@@ -276,11 +350,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--grid", action="append", default=[], metavar="FMU.NAME=v1,v2,...",
                    help="values of one parameter; every combination is run")
     p.add_argument("--scheduler", help="address of an existing dask.distributed scheduler")
-    p.add_argument("--workers", type=int, default=2, help="local worker processes")
+    p.add_argument("--workers", type=_positive(int), default=2,
+                   help="local worker processes")
     p.add_argument("--serial", action="store_true", help="no dask: one run after another")
     p.add_argument("--no-fast-control", action="store_true", help="slow control only")
     p.add_argument("--out", help="output folder (default out/sweep_CASE)")
     p.set_defaults(func=cmd_sweep)
+    p = sub.add_parser("params", help="list every FMU parameter: unit, default, range")
+    p.add_argument("fmu", nargs="?", choices=("plant", "controller"))
+    p.set_defaults(func=cmd_params, t_end=1.0)
     p = sub.add_parser("fmu-env", help="print the environment a C/C++ host needs")
     p.set_defaults(func=cmd_fmu_env, t_end=1.0)
     return ap
@@ -290,11 +368,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     ap = build_parser()
     args = ap.parse_args(argv or ["run", "case1"])
-    if args.t_end <= 0 or not np.isfinite(args.t_end):
-        print(f"error: --t-end {args.t_end} must be a positive number of seconds",
-              file=sys.stderr)
-        return 2
     from .master import SimulationError
+    if hasattr(args, "fmu_dir") and args.fmu_dir is None:
+        args.fmu_dir = str(default_fmu_dir())
     try:
         return args.func(args)
     except (SimulationError, ValueError, FileNotFoundError) as exc:

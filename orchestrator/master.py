@@ -128,12 +128,17 @@ def connections(source: FmuInstance, target: FmuInstance) -> List[Tuple[str, str
 @dataclass
 class CoSimResult:
     """Recorded outputs at t = i h_plant: ``columns`` maps 'plant.x' / 'controller.x'
-    to arrays; ``error`` is None or the message that ended the run."""
+    to arrays, ``units`` each column to its unit; ``error`` is None or the message that
+    ended the run, ``failed_at`` the start [s] of the step that failed, ``diverged``
+    whether it failed because the simulation left the model's validity (fmi2Discard)."""
     time: np.ndarray
     columns: Dict[str, np.ndarray]
     error: Optional[str]
     wall_time: float
     log: List[str] = field(default_factory=list)
+    units: Dict[str, str] = field(default_factory=dict)
+    failed_at: Optional[float] = None
+    diverged: bool = False
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.columns[name]
@@ -187,9 +192,6 @@ class CoSimulation:
                 fmu.slave.exitInitializationMode()
         except FMICallException as exc:
             raise SimulationError(self._message(exc)) from None
-        errors = [m for m in self.log if "[ERROR]" in m or "[FATAL]" in m]
-        if errors:
-            raise SimulationError(errors[-1])
 
     def reset(self, plant_params: Optional[Dict[str, object]] = None,
               controller_params: Optional[Dict[str, object]] = None) -> None:
@@ -200,10 +202,15 @@ class CoSimulation:
             fmu.slave.reset()
         self._initialize(plant_params, controller_params)
 
-    def _message(self, exc: Exception) -> str:
-        errors = [m for m in self.log if "[ERROR]" in m or "[FATAL]" in m
-                  or "[DISCARD]" in m]
-        return f"{exc}" + (f": {errors[-1]}" if errors else "")
+    def _message(self, exc: Exception, who: Optional[str] = None) -> str:
+        """The FMU's own last error message (or the exception's text), prefixed with the
+        instance name."""
+        for m in reversed(self.log):
+            name, _, rest = m.partition(" [")
+            level, _, text = rest.partition("] ")
+            if level in ("ERROR", "FATAL", "DISCARD") and (who is None or name == who):
+                return f"{name}: {text}"
+        return f"{who}: {exc}" if who else str(exc)
 
     def run(self, t_end: float, output_interval: Optional[float] = None,
             progress: Optional[Callable[[float], None]] = None) -> CoSimResult:
@@ -242,7 +249,7 @@ class CoSimulation:
         u_c_np, u_p_np = np.ctypeslib.as_array(u_c), np.ctypeslib.as_array(u_p)
         from_p, from_c = np.array(from_p, dtype=np.intp), np.array(from_c, dtype=np.intp)
         n_pv, n_cv, n_uc, n_up = len(p_vr), len(c_vr), len(in_c), len(in_p)
-        error, last = None, 0
+        error, last, who, t_call, diverged = None, 0, "plant", 0.0, False
         wall = time.perf_counter()
         try:
             p_get(pc, vr_p, n_pv, y_p)                # plant outputs at t_0
@@ -251,10 +258,12 @@ class CoSimulation:
                 i0 = k * n_sub                        # t_k = i0 h (integer counting)
                 # 1-3: controller first: sample the plant at t_k, hold tau over T_s
                 u_c_np[:] = y_p_np[from_p]
+                who, t_call = "controller", i0 * h
                 c_set(cc, vr_in_c, n_uc, u_c)
                 c_do(cc, i0 * h, n_sub * h, 1)
                 c_get(cc, vr_c, n_cv, y_c)
                 u_p_np[:] = y_c_np[from_c]
+                who = "plant"
                 p_set(pc, vr_in_p, n_up, u_p)
                 if i0 % every == 0:
                     C[i0 // every] = y_c_np
@@ -262,7 +271,8 @@ class CoSimulation:
                 # at the next sample
                 for j in range(n_sub):
                     i = i0 + j + 1
-                    p_do(pc, (i - 1) * h, h, 1)
+                    t_call = (i - 1) * h
+                    p_do(pc, t_call, h, 1)
                     if i % every == 0 or j == n_sub - 1:
                         p_get(pc, vr_p, n_pv, y_p)
                         if i % every == 0:
@@ -272,13 +282,19 @@ class CoSimulation:
                 if progress is not None:
                     progress((k + 1) / n_samples)
         except FMICallException as exc:
-            error = f"t = {last * h:.3f} s: {self._message(exc)}"
+            diverged = getattr(exc, "status", None) == 2
+            text = self._message(exc, who)
+            error = text + ("" if "t = " in text else f" (in the step from t = {t_call:.6g} s)")
         wall = time.perf_counter() - wall
         cut = slice(0, last // every + 1)
         cols = {f"plant.{n}": P[cut, j] for j, n in enumerate(p_out)}
         cols.update({f"controller.{n}": C[cut, j] for j, n in enumerate(c_out)})
+        units = {f"{prefix}.{n}": fmu.vars[n].unit or "1"
+                 for prefix, fmu, names in (("plant", p, p_out), ("controller", c, c_out))
+                 for n in names}
         return CoSimResult(np.arange(cut.stop) * (every * h), cols, error, wall,
-                           list(self.log))
+                           list(self.log), units, t_call if error else None,
+                           bool(error) and diverged)
 
     def free(self) -> None:
         """Terminate and free both FMUs (together, also after a failure)."""

@@ -33,8 +33,9 @@ def build_inprocess(plant_over: Dict, ctrl_over: Dict):
         if msgs:
             raise ValueError("; ".join(msgs))
     plant = Plant(FlexibleArm(tables.arm_params(pv)), tables.contact_params(pv))
-    ctrl = CompositeController(FlexibleArm(tables.arm_params(cv)),
-                               tables.controller_params(cv))
+    ctrl_arm, ctrl_prm = FlexibleArm(tables.arm_params(cv)), tables.controller_params(cv)
+    tables.check_reach(ctrl_arm, ctrl_prm.trajectory)        # as the controller FMU does
+    ctrl = CompositeController(ctrl_arm, ctrl_prm)
     return plant, ctrl, tables.plant_initial_state(plant, pv), pv, cv
 
 

@@ -8,11 +8,13 @@ from typing import Dict
 
 import numpy as np
 
-__all__ = ["write_csv", "summarize", "write_summary", "expected_equilibrium", "plot_case"]
+__all__ = ["write_csv", "summarize", "write_summary", "expected_equilibrium", "plot_case",
+           "SUMMARY_UNITS"]
 
 
 def write_csv(result, path: Path) -> Path:
-    """FMI cross-check conventions: comma separated, quoted variable names, time first."""
+    """FMI cross-check conventions: comma separated, quoted variable names, time first.
+    The columns' units go to a sidecar ``<name>_units.json`` beside it."""
     names = list(result.columns)
     data = np.column_stack([result.time] + [result.columns[n] for n in names])
     with open(path, "w", newline="") as fh:
@@ -20,14 +22,20 @@ def write_csv(result, path: Path) -> Path:
         w.writerow(["time"] + names)
         for row in data:
             w.writerow([float(f"{v:.17g}") for v in row])
+    units = {"time": "s", **{n: result.units.get(n, "1") for n in names}}
+    Path(path).with_name(Path(path).stem + "_units.json").write_text(
+        json.dumps(units, indent=1) + "\n")
     return Path(path)
 
 
 def expected_equilibrium(plant_vals: Dict, ctrl_vals: Dict):
-    """(p_inf, f_inf) of eqns 25-26 from the plane and the final set points."""
+    """(p_inf, f_inf) of eqns 25-26 from the plane and the final set points; None when
+    k_e = 0 (the plane exerts no force: no equilibrium with a force along n)."""
     n = np.array([plant_vals["n[1]"], plant_vals["n[2]"]], float)
     p_o = np.array([plant_vals["p_o[1]"], plant_vals["p_o[2]"]], float)
     k_e = float(plant_vals["k_e"])
+    if k_e <= 0.0:
+        return None
     p_d = np.array([ctrl_vals["p_goal[1]"], ctrl_vals["p_goal[2]"]], float)
     f_d = np.array([ctrl_vals["f_goal[1]"], ctrl_vals["f_goal[2]"]], float)
     N = np.outer(n, n)
@@ -45,16 +53,52 @@ def _last_outside(t, err, band):
     return float(t[out[-1] + 1])
 
 
+#: unit of each summary key (see the README's table of keys)
+SUMMARY_UNITS = {
+    "t_end": "s", "diverged_at": "s", "equilibrium_eqn25.p_inf": "m",
+    "equilibrium_eqn25.f_inf": "N", "final.p": "m", "final.f": "N",
+    "steady_state_last_1s.max_force_error": "N",
+    "steady_state_last_1s.max_position_error": "m", "force_error_during_motion": "N",
+    "max_tracking_error_y_during_motion": "m", "settling_time_force_2pct": "s",
+    "settling_time_force_0.1pct": "s", "settling_time_position_2mm": "s",
+    "peak_abs_u_f": "N.m", "t_peak_u_f": "s", "u_f_below_1pct_of_peak_from": "s",
+    "wall_time_s": "s", "real_time_factor": "1",
+}
+
+
+def _versions() -> Dict[str, str]:
+    import platform
+
+    import fmpy
+    import scipy
+
+    import flexarm
+    return {"flexarm": flexarm.__version__, "python": platform.python_version(),
+            "numpy": np.__version__, "scipy": scipy.__version__, "fmpy": fmpy.__version__}
+
+
+def _changed(values: Dict, table) -> Dict:
+    """The parameters of ``values`` that differ from the FMU's defaults."""
+    start = {v.name: v.start for v in table if v.causality == "parameter"}
+    return {k: values[k] for k in start if k in values and values[k] != start[k]
+            and not (isinstance(start[k], bool) and bool(values[k]) == start[k])}
+
+
 def summarize(result, plant_vals: Dict, ctrl_vals: Dict, case: str) -> Dict:
-    """Figures of merit of a run (SI units)."""
+    """Figures of merit of a run (SI units, see SUMMARY_UNITS); on a run that stopped
+    early the figures that need the whole run are None."""
+    from flexarm_fmi.tables import CONTROLLER_TABLE, PLANT_TABLE
+
     t = result.time
     f = result.vector("plant.f", 2)
     p = result.vector("plant.p", 2)
     f_d = result.vector("controller.f_d", 2)
     p_d = result.vector("controller.p_d", 2)
     u_f = result.vector("controller.u_f", 2)
-    p_inf, f_inf = expected_equilibrium(plant_vals, ctrl_vals)
+    eq = expected_equilibrium(plant_vals, ctrl_vals)
+    p_inf, f_inf = eq if eq is not None else (np.full(2, np.nan), np.full(2, np.nan))
     t_end = float(t[-1])
+    done = result.error is None and eq is not None     # figures of the whole run exist
     last = t >= t_end - 1.0
     t_force, t_move = float(ctrl_vals["t_force"]), float(ctrl_vals["t_move"])
     motion = (t >= t_force) & (t <= t_move)
@@ -62,31 +106,44 @@ def summarize(result, plant_vals: Dict, ctrl_vals: Dict, case: str) -> Dict:
     peak = float(ufn.max()) if ufn.size else 0.0
     fnorm = max(float(np.linalg.norm(f_inf)), 1e-12)
     wall = result.wall_time
+
+    def whole(x):
+        return x if done else None
+
     return {
         "case": case,
+        "fast_control": bool(ctrl_vals["fast_control"]),
+        "parameters": {"plant": _changed(plant_vals, PLANT_TABLE),
+                       "controller": _changed(ctrl_vals, CONTROLLER_TABLE)},
+        "versions": _versions(),
         "t_end": t_end,
         "completed": result.error is None,
         "error": result.error,
-        "equilibrium_eqn25": {"p_inf": p_inf.tolist(), "f_inf": f_inf.tolist()},
+        "diverged_at": result.failed_at if result.diverged else None,
+        "equilibrium_eqn25": None if eq is None else {"p_inf": p_inf.tolist(),
+                                                      "f_inf": f_inf.tolist()},
         "final": {"p": p[-1].tolist(), "f": f[-1].tolist()},
-        "steady_state_last_1s": {
+        "steady_state_last_1s": whole({
             "max_force_error": float(np.abs(f[last] - f_inf).max()),
             "max_position_error": float(np.abs(p[last] - p_inf).max()),
-        },
+        }),
         "force_error_during_motion": float(np.abs(f[motion] - f_d[motion]).max())
         if motion.any() else None,
         "max_tracking_error_y_during_motion": float(np.abs(p[t <= t_move, 1]
                                                            - p_d[t <= t_move, 1]).max()),
-        "settling_time_force_2pct": _last_outside(t, np.linalg.norm(f - f_inf, axis=1),
-                                                  0.02 * fnorm),
-        "settling_time_force_0.1pct": _last_outside(t, np.linalg.norm(f - f_inf, axis=1),
-                                                    0.001 * fnorm),
-        "settling_time_position_2mm": _last_outside(t, np.abs(p - p_inf).max(axis=1), 2e-3),
+        "settling_time_force_2pct": whole(_last_outside(
+            t, np.linalg.norm(f - f_inf, axis=1), 0.02 * fnorm)),
+        "settling_time_force_0.1pct": whole(_last_outside(
+            t, np.linalg.norm(f - f_inf, axis=1), 0.001 * fnorm)),
+        "settling_time_position_2mm": whole(_last_outside(t, np.abs(p - p_inf).max(axis=1),
+                                                          2e-3)),
         "peak_abs_u_f": peak,
         "t_peak_u_f": float(t[ufn.argmax()]) if ufn.size else None,
-        "u_f_below_1pct_of_peak_from": _last_outside(t, ufn, 0.01 * peak) if peak > 0 else 0.0,
+        "u_f_below_1pct_of_peak_from": whole(_last_outside(t, ufn, 0.01 * peak)
+                                             if peak > 0 else 0.0),
         "wall_time_s": wall,
         "real_time_factor": t_end / wall if wall > 0 else None,
+        "units": SUMMARY_UNITS,
     }
 
 
@@ -95,8 +152,10 @@ def write_summary(summary: Dict, path: Path) -> Path:
     return Path(path)
 
 
-def plot_case(result, out_dir: Path, case: str) -> list[Path]:
-    """The paper's figures for a case (3-10 for case 1, 11-18 for case 2) as PNG files."""
+def plot_case(result, out_dir: Path, case: str, fast_control: bool = True) -> list[Path]:
+    """The paper's figures for a case (3-10 for case 1, 11-18 for case 2) as PNG files.
+    Each is titled with the case, "no fast control" where it applies, and the failure
+    of a run that stopped early (its data up to that point)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -109,65 +168,68 @@ def plot_case(result, out_dir: Path, case: str) -> list[Path]:
     th, de = v("plant.theta", 2), v("plant.delta", 4)
     u = v("controller.u_s", 2) + v("controller.u_f", 2)
     u_f = v("controller.u_f", 2)
-    label = f"{case}" + ("" if result.error is None else f" (stopped: {result.error[:60]})")
+    what = case + ("" if fast_control else ", no fast control")
+    if result.error is not None:
+        how = "diverged" if result.diverged else "failed"
+        at = "" if result.failed_at is None else f" at t = {result.failed_at:.3f} s"
+        what += f"; {how}{at}"
     out_dir = Path(out_dir)
     figs = []
+    T = "time t [s]"
 
-    def save(fig, name):
+    def save(fig, name, title):
+        fig.suptitle(f"{title}\n({what})", fontsize=10)
         fig.tight_layout()
         path = out_dir / name
         fig.savefig(path, dpi=110)
         plt.close(fig)
         figs.append(path)
 
-    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    fig, ax = plt.subplots(figsize=(6.4, 3.8))
     ax.plot(t, f[:, 0], label="f_x")
     ax.plot(t, f_d[:, 0], "--", label="f_d,x")
     ax.plot(t, f[:, 1], label="f_y")
-    ax.set(title=f"Fig {first}: contact force ({label})", xlabel="time [s]", ylabel="[N]")
+    ax.set(xlabel=T, ylabel="contact force f [N]")
     ax.legend(); ax.grid(alpha=0.3)
-    save(fig, "fig_force.png")
+    save(fig, "fig_force.png", f"Fig {first}: contact force")
 
-    fig, ax = plt.subplots(figsize=(6.4, 3.6))
-    ax.plot(t, (p - p_d)[:, 0] * 1e3, label="x")
-    ax.plot(t, (p - p_d)[:, 1] * 1e3, label="y")
-    ax.set(title=f"Fig {first + 1}: position error p - p_d ({case})", xlabel="time [s]",
-           ylabel="[mm]")
-    ax.legend(); ax.grid(alpha=0.3)
-    save(fig, "fig_position_error.png")
+    fig, axs = plt.subplots(2, 1, figsize=(6.4, 5.0), sharex=True)
+    for i, (ax, c) in enumerate(zip(axs, "xy")):       # each on its own scale
+        ax.plot(t, (p - p_d)[:, i] * 1e3, color=f"C{i}")
+        ax.set(ylabel=f"{c} error p_{c} - p_d,{c} [mm]")
+        ax.grid(alpha=0.3)
+    axs[-1].set_xlabel(T)
+    save(fig, "fig_position_error.png", f"Fig {first + 1}: position error p - p_d")
 
     fig, axs = plt.subplots(2, 1, figsize=(6.4, 5.0), sharex=True)
     for i, ax in enumerate(axs):
         ax.plot(t, th[:, i])
-        ax.set(title=f"Fig {first + 2 + i}: joint angle theta_{i + 1} ({case})",
-               ylabel="[rad]")
+        ax.set(ylabel=f"joint angle theta_{i + 1} [rad]")
         ax.grid(alpha=0.3)
-    axs[-1].set_xlabel("time [s]")
-    save(fig, "fig_joint_angles.png")
+    axs[-1].set_xlabel(T)
+    save(fig, "fig_joint_angles.png", f"Figs {first + 2}-{first + 3}: joint angles")
 
     fig, axs = plt.subplots(2, 1, figsize=(6.4, 5.0), sharex=True)
     for i, ax in enumerate(axs):
         for j in range(2):
             ax.plot(t, de[:, 2 * i + j] * 1e3, label=f"delta_{i + 1}{j + 1}")
-        ax.set(title=f"Fig {first + 4 + i}: link {i + 1} deflections ({case})", ylabel="[mm]")
+        ax.set(ylabel=f"link {i + 1} deflection [mm]")
         ax.legend(); ax.grid(alpha=0.3)
-    axs[-1].set_xlabel("time [s]")
-    save(fig, "fig_deflections.png")
+    axs[-1].set_xlabel(T)
+    save(fig, "fig_deflections.png", f"Figs {first + 4}-{first + 5}: modal deflections")
 
-    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    fig, ax = plt.subplots(figsize=(6.4, 3.8))
     for i in range(2):
         ax.plot(t, u[:, i], label=f"u_{i + 1}")
-    ax.set(title=f"Fig {first + 6}: joint torques u = u_s + u_f ({case})", xlabel="time [s]",
-           ylabel="[N m]")
+    ax.set(xlabel=T, ylabel="joint torque u [N m]")
     ax.legend(); ax.grid(alpha=0.3)
-    save(fig, "fig_torques.png")
+    save(fig, "fig_torques.png", f"Fig {first + 6}: joint torques u = u_s + u_f")
 
-    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    fig, ax = plt.subplots(figsize=(6.4, 3.8))
     early = t <= 0.5
     for i in range(2):
         ax.plot(t[early], u_f[early, i], label=f"u_f,{i + 1}")
-    ax.set(title=f"Fig {first + 7}: fast torque u_f, first 0.5 s ({case})",
-           xlabel="time [s]", ylabel="[N m]")
+    ax.set(xlabel=T, ylabel="fast torque u_f [N m]")
     ax.legend(); ax.grid(alpha=0.3)
-    save(fig, "fig_fast_torque.png")
+    save(fig, "fig_fast_torque.png", f"Fig {first + 7}: fast torque u_f, first 0.5 s")
     return figs

@@ -11,7 +11,7 @@ from typing import Dict, Iterable, Tuple
 from flexarm_fmi.tables import CONTROLLER_TABLE, PLANT_TABLE
 from flexarm.presets import SLOW
 
-__all__ = ["CASES", "scenario", "parse_overrides", "table_values"]
+__all__ = ["CASES", "scenario", "parse_overrides", "table_values", "model_mismatch"]
 
 CASES = {
     "case1": "force/position regulation, scheme 1 (eqns 20-21), Figs 3-10",
@@ -30,24 +30,68 @@ def scenario(case: str, fast_control: bool = True) -> Tuple[Dict[str, object], D
     return {}, ctrl
 
 
-def parse_overrides(items: Iterable[str]) -> Tuple[Dict[str, str], Dict[str, str]]:
-    """``plant.NAME=VALUE`` / ``controller.NAME=VALUE`` strings -> two dicts.
+def _suggest(name: str, known) -> str:
+    """' (did you mean ...?)' for a near name: EI_1 -> EI[1], close spellings."""
+    import difflib
+    import re
 
-    Raises ValueError with a readable message for a malformed item or unknown name.
+    cands = []
+    m = re.fullmatch(r"(.+?)_?(\d)(?:_?(\d))?", name)
+    if m:
+        idx = ",".join(g for g in m.groups()[1:] if g)
+        cands.append(f"{m.group(1)}[{idx}]")
+    cands += difflib.get_close_matches(name, sorted(known), n=3, cutoff=0.6)
+    cands = [c for i, c in enumerate(cands) if c in known and c not in cands[:i]]
+    return f" (did you mean {' or '.join(cands)}?)" if cands else ""
+
+
+def parse_overrides(items: Iterable[str], flag: str = "--set"
+                    ) -> Tuple[Dict[str, str], Dict[str, str]]:
+    """``plant.NAME=VALUE`` / ``controller.NAME=VALUE`` / ``arm.NAME=VALUE`` (a physical
+    parameter of the arm, set on both FMUs) strings -> two dicts.
+
+    Each value is checked against the parameter's type and range.  Raises ValueError
+    with one readable line (naming ``flag``) for a malformed item, an unknown name
+    (with near names) or a bad value.
     """
+    from flexarm_fmi.tables import ARM_VARS
+    from flexarm_fmi.variables import check_range
+
+    from .master import parse_value
+
     out = {"plant": {}, "controller": {}}
-    tables = {"plant": PLANT_TABLE, "controller": CONTROLLER_TABLE}
+    tables = {"plant": PLANT_TABLE, "controller": CONTROLLER_TABLE, "arm": ARM_VARS}
     for item in items:
         target, dot, rest = item.partition(".")
         name, eq, value = rest.partition("=")
-        if not dot or not eq or target not in out or not name:
-            raise ValueError(f"--set {item!r}: expected plant.NAME=VALUE or "
-                             "controller.NAME=VALUE")
-        known = {v.name for v in tables[target] if v.causality == "parameter"}
+        if not dot or not eq or target not in tables or not name:
+            raise ValueError(f"{flag} {item!r}: expected plant.NAME=VALUE, "
+                             "controller.NAME=VALUE or arm.NAME=VALUE")
+        known = {v.name: v for v in tables[target] if v.causality == "parameter"}
         if name not in known:
-            raise ValueError(f"--set {item!r}: the {target} has no parameter '{name}'")
-        out[target][name] = value
+            what = "arm has no physical parameter" if target == "arm" else \
+                f"{target} has no parameter"
+            raise ValueError(f"{flag} {item!r}: the {what} '{name}'"
+                             f"{_suggest(name, known)}; list them with "
+                             "'python -m orchestrator params'")
+        try:
+            msg = check_range(known[name], parse_value(known[name].type, name, value))
+        except ValueError as exc:
+            msg = str(exc)
+        if msg:
+            raise ValueError(f"{flag} {item!r}: {msg}")
+        for t in (("plant", "controller") if target == "arm" else (target,)):
+            out[t][name] = value
     return out["plant"], out["controller"]
+
+
+def model_mismatch(plant: Dict[str, object], controller: Dict[str, object]) -> list:
+    """Physical parameters of the arm set to different values on the plant and on the
+    controller (the controller's model then differs from the plant)."""
+    from flexarm_fmi.tables import ARM_VARS
+
+    start = {v.name: v.start for v in ARM_VARS}
+    return [n for n in start if str(plant.get(n, start[n])) != str(controller.get(n, start[n]))]
 
 
 def table_values(table, overrides: Dict[str, object]) -> Dict[str, object]:

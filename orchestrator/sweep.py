@@ -13,10 +13,14 @@ sweep.png.
 from __future__ import annotations
 
 import csv
+import hashlib
 import itertools
+import os
+import tempfile
 import time
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence
+from dataclasses import dataclass
+from typing import Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 
@@ -36,9 +40,41 @@ def parse_grid(items: Sequence[str]) -> Dict[str, List[str]]:
         vals = [v.strip() for v in values.split(",") if v.strip()]
         if not eq or not vals:
             raise ValueError(f"--grid {item!r}: expected FMU.NAME=v1,v2,...")
-        parse_overrides([f"{key}={vals[0]}"])           # checks FMU and parameter name
+        for v in vals:                                  # names and every value, checked
+            parse_overrides([f"{key}={v}"], flag="--grid")
         grid[key] = vals
     return grid
+
+
+@dataclass(frozen=True)
+class FmuBlob:
+    """An FMU by content: its bytes and their SHA-256, shipped to dask workers so that a
+    worker needs only the package installed, not the client's files."""
+    name: str
+    digest: str
+    data: bytes
+
+    @classmethod
+    def from_path(cls, path) -> "FmuBlob":
+        data = Path(path).read_bytes()
+        return cls(Path(path).name, hashlib.sha256(data).hexdigest(), data)
+
+    def local_path(self) -> str:
+        """This FMU as a file on this machine, written once per content (a cache folder
+        under the temporary directory; concurrent writers are safe)."""
+        d = Path(tempfile.gettempdir()) / "flexarm_fmu_cache"
+        d.mkdir(exist_ok=True)
+        path = d / f"{self.digest[:16]}-{self.name}"
+        if not path.exists():
+            fd, tmp = tempfile.mkstemp(dir=d, suffix=".tmp")
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(self.data)
+            os.replace(tmp, path)
+        return str(path)
+
+
+def _path(fmu) -> str:
+    return fmu.local_path() if isinstance(fmu, FmuBlob) else str(fmu)
 
 
 def run_one(case: str, combo: Dict[str, str], plant_fmu: str, controller_fmu: str,
@@ -60,15 +96,17 @@ def run_one(case: str, combo: Dict[str, str], plant_fmu: str, controller_fmu: st
         plant_set.update(over_p)
         ctrl_set.update(over_c)
         *_, pv, cv = build_inprocess(plant_set, ctrl_set)  # validates every value
-        sim = _worker_sim(plant_fmu, controller_fmu, plant_set, ctrl_set, cache)
+        sim = _worker_sim(_path(plant_fmu), _path(controller_fmu), plant_set, ctrl_set,
+                          cache)
         res = sim.run(t_end)
         s = summarize(res, pv, cv, case)
         ss = s["steady_state_last_1s"]
-        fnorm = max(float(np.linalg.norm(s["equilibrium_eqn25"]["f_inf"])), 1e-12)
-        stable = (res.error is None and np.isfinite(ss["max_force_error"])
+        failed = ss is None
+        fnorm = 1.0 if failed else max(float(np.linalg.norm(
+            s["equilibrium_eqn25"]["f_inf"])), 1e-12)
+        stable = (not failed and np.isfinite(ss["max_force_error"])
                   and ss["max_force_error"] < STABLE_FORCE * fnorm
                   and ss["max_position_error"] < STABLE_POSITION)
-        failed = res.error is not None
         row.update(steady_force_error=None if failed else ss["max_force_error"],
                    steady_position_error=None if failed else ss["max_position_error"],
                    settling_time_force=None if failed else s["settling_time_force_2pct"],
@@ -106,13 +144,16 @@ def _worker_sim(plant_fmu, controller_fmu, plant_set, ctrl_set, cache=None):
     return sim
 
 
-def run_sweep(case: str, grid: Dict[str, List[str]], plant_fmu: str, controller_fmu: str,
+def run_sweep(case: str, grid: Dict[str, List[str]], plant_fmu, controller_fmu,
               t_end: float = 10.0, fast_control: bool = True,
               scheduler: Optional[str] = None, workers: int = 2,
-              serial: bool = False, timing: Optional[dict] = None
+              serial: bool = False, timing: Optional[dict] = None,
+              progress: Optional[Callable[[int, int], None]] = None
               ) -> List[Dict[str, object]]:
-    """Every combination of ``grid``; rows in grid order.  ``timing`` (a dict) receives
-    'startup' (cluster start and connection) and 'runs' (the runs themselves) [s]."""
+    """Every combination of ``grid``; rows in grid order.  The FMUs (paths or
+    :class:`FmuBlob`) go to dask workers by content, once per worker.  ``timing`` (a
+    dict) receives 'startup' (cluster start and connection) and 'runs' (the runs
+    themselves) [s]; ``progress(done, total)`` is called as runs finish."""
     timing = {} if timing is None else timing
     keys = list(grid)
     combos = [dict(zip(keys, vals)) for vals in itertools.product(*grid.values())]
@@ -120,15 +161,22 @@ def run_sweep(case: str, grid: Dict[str, List[str]], plant_fmu: str, controller_
     if serial:
         cache: dict = {}
         timing["startup"] = 0.0
+        rows = []
         try:
-            return [run_one(case, c, plant_fmu, controller_fmu, t_end, fast_control, cache)
-                    for c in combos]
+            for c in combos:
+                rows.append(run_one(case, c, plant_fmu, controller_fmu, t_end, fast_control,
+                                    cache))
+                if progress is not None:
+                    progress(len(rows), len(combos))
+            return rows
         finally:
             timing["runs"] = time.perf_counter() - t0
             for sim in cache.values():
                 sim.free()
-    from distributed import Client, LocalCluster
+    from distributed import Client, LocalCluster, as_completed
 
+    blobs = [f if isinstance(f, FmuBlob) else FmuBlob.from_path(f)
+             for f in (plant_fmu, controller_fmu)]
     cluster = None
     if scheduler:
         client = Client(scheduler)
@@ -139,8 +187,12 @@ def run_sweep(case: str, grid: Dict[str, List[str]], plant_fmu: str, controller_
     timing["startup"] = time.perf_counter() - t0
     try:
         t1 = time.perf_counter()
-        futures = [client.submit(run_one, case, c, plant_fmu, controller_fmu, t_end,
-                                 fast_control, pure=False) for c in combos]
+        shipped = client.scatter(blobs, broadcast=True)     # each worker gets them once
+        futures = [client.submit(run_one, case, c, *shipped, t_end, fast_control,
+                                 pure=False) for c in combos]
+        for done, _ in enumerate(as_completed(futures), 1):
+            if progress is not None:
+                progress(done, len(combos))
         rows = client.gather(futures)
         timing["runs"] = time.perf_counter() - t1
         return rows
@@ -160,41 +212,66 @@ def write_table(rows: List[Dict[str, object]], path: Path) -> Path:
     return Path(path)
 
 
+def _axis_label(key: str) -> str:
+    """'plant.k_e [N/m]' from the FMU tables."""
+    from flexarm_fmi.tables import CONTROLLER_TABLE, PLANT_TABLE
+
+    fmu, _, name = key.partition(".")
+    table = PLANT_TABLE if fmu == "plant" else CONTROLLER_TABLE
+    unit = next((v.unit for v in table if v.name == name and v.type == "Real"), None)
+    return f"{key} [{unit}]" if unit and unit != "1" else key
+
+
 def plot_sweep(rows: List[Dict[str, object]], grid: Dict[str, List[str]], path: Path,
                title: str) -> Path:
-    """Stability map (first grid axis horizontal, second vertical) coloured by the
-    steady-state force error; crosses mark unstable or failed runs."""
+    """Two parameters: a stability map (first grid axis horizontal, second vertical)
+    coloured by the steady-state force error.  One parameter: the steady-state force
+    error against it.  Crosses mark unstable or failed runs."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import NullFormatter
 
     keys = list(grid)
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     xs = [float(v) for v in grid[keys[0]]]
-    ys = [float(v) for v in grid[keys[1]]] if len(keys) > 1 else [0.0]
-    for r in rows:
-        x = float(r[keys[0]])
-        y = float(r[keys[1]]) if len(keys) > 1 else 0.0
-        if r["stable"]:
-            err = max(float(r["steady_force_error"]), 1e-12)
-            sc = ax.scatter(x, y, c=[np.log10(err)], cmap="viridis", vmin=-9, vmax=-1,
-                            s=140, marker="o")
-        else:
-            ax.scatter(x, y, c="red", s=140, marker="x")
-    from matplotlib.ticker import NullFormatter
 
-    ax.set_xscale("log")
-    if len(keys) > 1:
+    def scale(axis, values, setter):
+        if all(v > 0 for v in values) and max(values) / min(values) > 3:
+            setter("log")
+            axis.set_minor_formatter(NullFormatter())
+        axis.set_ticks(sorted(set(values)), [f"{v:g}" for v in sorted(set(values))])
+
+    if len(keys) == 1:
+        ok = [r for r in rows if r["stable"]]
+        ax.plot([float(r[keys[0]]) for r in ok],
+                [max(float(r["steady_force_error"]), 1e-12) for r in ok], "o", ms=8,
+                label="stable")
+        bad = [float(r[keys[0]]) for r in rows if not r["stable"]]
+        if bad:
+            top = max([float(r["steady_force_error"]) for r in ok] or [1.0]) * 10
+            ax.plot(bad, [top] * len(bad), "x", color="red", ms=10, label="unstable / failed")
         ax.set_yscale("log")
-        ax.set_yticks(ys, [f"{v:g}" for v in ys])
-        ax.yaxis.set_minor_formatter(NullFormatter())
-        ax.set_ylabel(keys[1])
-    ax.set_xticks(xs, [f"{v:g}" for v in xs])
-    ax.xaxis.set_minor_formatter(NullFormatter())
-    ax.set_xlabel(keys[0])
+        ax.set_ylabel("steady-state force error, last second [N]")
+        ax.legend()
+    else:
+        ys = [float(v) for v in grid[keys[1]]]
+        sc = None
+        for r in rows:
+            x, y = float(r[keys[0]]), float(r[keys[1]])
+            if r["stable"]:
+                err = max(float(r["steady_force_error"]), 1e-12)
+                sc = ax.scatter(x, y, c=[np.log10(err)], cmap="viridis", vmin=-9, vmax=-1,
+                                s=140, marker="o")
+            else:
+                ax.scatter(x, y, c="red", s=140, marker="x")
+        scale(ax.yaxis, ys, ax.set_yscale)
+        ax.set_ylabel(_axis_label(keys[1]))
+        if sc is not None:
+            fig.colorbar(sc, ax=ax, label="log10 steady force error [N]")
+    scale(ax.xaxis, xs, ax.set_xscale)
+    ax.set_xlabel(_axis_label(keys[0]))
     ax.set_title(title)
-    if any(r["stable"] for r in rows):
-        fig.colorbar(sc, ax=ax, label="log10 steady force error [N]")
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

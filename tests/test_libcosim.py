@@ -19,6 +19,8 @@ from flexarm.closedloop import simulate_closed_loop         # noqa: E402
 from orchestrator.reference import build_inprocess          # noqa: E402
 from orchestrator.scenarios import scenario                 # noqa: E402
 
+pytestmark = pytest.mark.integration
+
 
 def _libcosim_run(plant_fmu, controller_fmu, ctrl_params, t_end):
     log_output_level(CosimLogLevel.ERROR)

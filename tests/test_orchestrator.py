@@ -13,6 +13,8 @@ from orchestrator.master import CoSimulation
 from orchestrator.reference import build_inprocess, run_high_accuracy, run_inprocess
 from orchestrator.scenarios import scenario
 
+pytestmark = pytest.mark.integration
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -109,19 +111,30 @@ def test_cli_no_arguments_runs_case1(tmp_path, fmu_dir):
     assert "outputs in out/case1/" in res.stdout
 
 
-@pytest.mark.parametrize("args, text", [
-    (["run", "case1", "--set", "plant.no_such=1"], "the plant has no parameter 'no_such'"),
-    (["run", "case1", "--set", "plant.k_e=-5"], "k_e = -5.0 is outside the valid range"),
-    (["run", "case1", "--set", "controller.k_P=abc"], "k_P = 'abc' is not a number"),
-    (["run", "case1", "--set", "k_P=5"], "expected plant.NAME=VALUE"),
-    (["run", "case1", "--t-end", "-1"], "--t-end -1.0 must be a positive"),
-    (["run", "case1", "--set", "plant.n[1]=0.6"], "must be a unit vector"),
-])
-def test_cli_errors_are_one_readable_line(tmp_path, fmu_dir, args, text):
-    res = _cli(args, tmp_path, fmu_dir)
-    assert res.returncode == 2
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: ") and text in lines[0], res.stderr
+def test_cli_diverging_run_says_so(tmp_path, fmu_dir):
+    """A run whose state leaves the model's validity ends with exit status 1,
+    completed false and diverged_at; the figures show the run up to there, titled."""
+    res = _cli(["run", "case1", "--no-fast-control", "--out", "nf"], tmp_path, fmu_dir)
+    assert res.returncode == 1
+    assert res.stderr.strip().splitlines()[-1].startswith("error: case1 plant: the simulation "
+                                                          "diverged in the step from t = ")
+    s = json.loads((tmp_path / "nf" / "summary.json").read_text())
+    assert s["completed"] is False and s["fast_control"] is False
+    assert 0 < s["diverged_at"] < 10 and s["steady_state_last_1s"] is None
+    assert s["parameters"]["controller"] == {"fast_control": False}
+    rows = (tmp_path / "nf" / "results.csv").read_text().splitlines()
+    assert float(rows[-1].split(",")[0]) <= s["diverged_at"] < float(rows[-1].split(",")[0]) + 0.01
+    units = json.loads((tmp_path / "nf" / "results_units.json").read_text())
+    assert units["time"] == "s" and units["plant.f[1]"] == "N" and units["controller.tau[1]"] == "N.m"
+
+
+def test_cli_plane_without_stiffness_has_no_equilibrium(tmp_path, fmu_dir):
+    res = _cli(["run", "case1", "--set", "plant.k_e=0", "--t-end", "0.5", "--out", "k0"],
+               tmp_path, fmu_dir)
+    assert res.returncode == 0, res.stderr
+    assert "eqn 25: none (k_e = 0" in res.stdout and "nan" not in res.stdout
+    s = json.loads((tmp_path / "k0" / "summary.json").read_text())
+    assert s["equilibrium_eqn25"] is None and s["completed"] is True
 
 
 def test_cli_compare_reports_agreement(tmp_path, fmu_dir):

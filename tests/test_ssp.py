@@ -12,6 +12,8 @@ from flexarm.closedloop import simulate_closed_loop
 from orchestrator.reference import build_inprocess
 from orchestrator.scenarios import scenario
 
+pytestmark = pytest.mark.integration
+
 
 def _cli(args, cwd, fmu_dir):
     env = dict(os.environ, FLEXARM_FMU_DIR=str(fmu_dir))

@@ -10,6 +10,8 @@ pytest.importorskip("distributed")
 
 from orchestrator.sweep import parse_grid, run_sweep                     # noqa: E402
 
+pytestmark = pytest.mark.integration
+
 
 def test_sweep_on_two_local_workers_records_failures_and_goes_on(plant_fmu, controller_fmu):
     grid = {"plant.k_e": ["50", "-1"], "controller.k_P": ["100"]}
@@ -48,3 +50,58 @@ def test_cli_sweep_writes_table_and_plot(tmp_path, fmu_dir):
     assert [r["plant.k_e"] for r in rows] == ["50", "100"]
     assert (tmp_path / "sw" / "sweep.png").stat().st_size > 10_000
     assert "2 runs in" in res.stdout
+
+
+def test_sweep_on_a_separate_cluster_needs_no_fmu_files(tmp_path, plant_fmu, controller_fmu):
+    """A `dask scheduler` and a `dask worker` started as their own processes in another
+    folder; the FMUs go by content, so the client's copies are deleted before the
+    sweep is submitted and the worker never sees a path of the client's."""
+    import shutil
+    import time as _time
+    from pathlib import Path
+
+    from orchestrator.sweep import FmuBlob
+
+    dask = shutil.which("dask", path=str(Path(sys.executable).parent))
+    if dask is None:
+        pytest.skip("the dask command is not installed")
+    work = tmp_path / "cluster"
+    work.mkdir()
+    sched_file = work / "scheduler.json"
+    env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
+    procs = [subprocess.Popen([dask, "scheduler", "--scheduler-file", str(sched_file),
+                               "--port", "0", "--dashboard-address", ":0"], cwd=work,
+                              env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        for _ in range(300):
+            if sched_file.exists():
+                break
+            _time.sleep(0.1)
+        procs.append(subprocess.Popen([dask, "worker", "--scheduler-file", str(sched_file),
+                                       "--nworkers", "1", "--nthreads", "1",
+                                       "--dashboard-address", ":0"], cwd=work, env=env,
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        import json
+        from distributed import Client
+        address = json.loads(sched_file.read_text())["address"]
+        with Client(address, timeout=60) as c:
+            c.wait_for_workers(1, timeout=60)
+        copies = []
+        for f in (plant_fmu, controller_fmu):
+            copies.append(tmp_path / Path(f).name)
+            shutil.copy(f, copies[-1])
+        blobs = [FmuBlob.from_path(p) for p in copies]
+        for p in copies:
+            p.unlink()                                  # gone before submission
+        rows = run_sweep("case2", {"plant.k_e": ["50", "100"]}, *blobs, t_end=6.0,
+                         scheduler=address)
+        assert [r["error"] for r in rows] == ["", ""]
+        assert all(r["stable"] for r in rows), rows
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()

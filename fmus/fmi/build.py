@@ -315,11 +315,27 @@ def build_fmus(out, fmus_dir: Optional[Path] = None) -> List[Path]:
 
 
 def _slave_scripts_dir() -> Path:
-    shipped = HERE / "slaves"
-    if (shipped / "plant").is_dir():
-        return shipped
-    checkout = HERE.parent
-    if (checkout / "plant" / "FlexArmPlant.py").exists():
-        return checkout
+    """plant/ and controller/ with the slave scripts: the checkout's fmus/ (this package
+    is fmus/fmi there), else the copies installed as flexarm_fmi.slaves."""
+    for base in (HERE.parent, HERE / "slaves"):
+        if all((base / rel).exists() for rel, _ in FMUS.values()):
+            return base
     raise BuildError("the slave scripts (plant/FlexArmPlant.py, "
                      "controller/CompositeController.py) are not found")
+
+
+def source_files() -> List[Path]:
+    """Every file an FMU is built from (physics, FMI layer, slave scripts)."""
+    base = _slave_scripts_dir()
+    files = [f for d in (PKG_FLEXARM, HERE) for f in sorted(d.iterdir())
+             if f.suffix in (".py", ".c")]
+    return files + [base / rel for rel, _ in FMUS.values()]
+
+
+def source_digest() -> str:
+    """Digest of :func:`source_files` (names and contents)."""
+    h = hashlib.sha256()
+    for f in source_files():
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()

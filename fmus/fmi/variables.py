@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass
 from typing import Dict, Iterable, Optional, Tuple
 
-__all__ = ["Var", "vector", "check_range", "UNITS"]
+__all__ = ["Var", "vector", "check_range", "range_text", "UNITS"]
 
 #: Unit definitions used by the FMUs: name -> SI base-unit exponents
 #: (kg, m, s, A, K, mol, cd, rad).
@@ -64,12 +64,18 @@ def vector(name: str, starts: Iterable, causality: str, description: str, **kw) 
                  for i, s in enumerate(starts, 1))
 
 
-def check_range(var: Var, value) -> Optional[str]:
-    """None if ``value`` is valid for ``var``, else a message naming it and its range."""
+def range_text(var: Var) -> str:
+    """The valid range of ``var`` as text, e.g. '[0.0, inf)' or '(0.0, 0.1]'."""
+    if var.type == "Boolean":
+        return "{false, true}"
     lo = "-inf" if var.min is None else repr(var.min)
     hi = "inf" if var.max is None else repr(var.max)
-    rng = ("(" if var.lo_open or var.min is None else "[") + lo + ", " + hi + \
-          ("]" if var.max is not None else ")")
+    return (("(" if var.lo_open or var.min is None else "[") + lo + ", " + hi
+            + ("]" if var.max is not None else ")"))
+
+
+def check_range(var: Var, value) -> Optional[str]:
+    """None if ``value`` is valid for ``var``, else a message naming it and its range."""
     if var.type == "Real":
         v = float(value)
         bad = not math.isfinite(v)
@@ -80,4 +86,5 @@ def check_range(var: Var, value) -> Optional[str]:
         bad = bad or (v <= var.min if var.lo_open else v < var.min)
     if var.max is not None:
         bad = bad or v > var.max
-    return f"{var.name} = {value!r} is outside the valid range {rng}" if bad else None
+    return f"{var.name} = {value!r} is outside the valid range {range_text(var)}" \
+        if bad else None
