@@ -153,9 +153,23 @@ def write_summary(summary: Dict, path: Path) -> Path:
 
 
 def plot_case(result, out_dir: Path, case: str, fast_control: bool = True) -> list[Path]:
-    """The paper's figures for a case (3-10 for case 1, 11-18 for case 2) as PNG files.
-    Each is titled with the case, "no fast control" where it applies, and the failure
-    of a run that stopped early (its data up to that point)."""
+    """The figures of :func:`case_figures` as PNG files in out_dir; returns their paths."""
+    import matplotlib.pyplot as plt
+
+    paths = []
+    for name, fig in case_figures(result, case, fast_control):
+        path = Path(out_dir) / name
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+def case_figures(result, case: str, fast_control: bool = True) -> list:
+    """The paper's figures for a case (3-10 for case 1, 11-18 for case 2) as (file
+    name, matplotlib Figure) pairs.  Each is titled with the case, "no fast control"
+    where it applies, and the failure of a run that stopped early (its data up to that
+    point); every axis names its quantity and unit."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -173,17 +187,13 @@ def plot_case(result, out_dir: Path, case: str, fast_control: bool = True) -> li
         how = "diverged" if result.diverged else "failed"
         at = "" if result.failed_at is None else f" at t = {result.failed_at:.3f} s"
         what += f"; {how}{at}"
-    out_dir = Path(out_dir)
     figs = []
     T = "time t [s]"
 
     def save(fig, name, title):
         fig.suptitle(f"{title}\n({what})", fontsize=10)
         fig.tight_layout()
-        path = out_dir / name
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        figs.append(path)
+        figs.append((name, fig))
 
     fig, ax = plt.subplots(figsize=(6.4, 3.8))
     ax.plot(t, f[:, 0], label="f_x")

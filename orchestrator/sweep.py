@@ -224,9 +224,19 @@ def _axis_label(key: str) -> str:
 
 def plot_sweep(rows: List[Dict[str, object]], grid: Dict[str, List[str]], path: Path,
                title: str) -> Path:
+    """:func:`sweep_figure` as a PNG file."""
+    import matplotlib.pyplot as plt
+
+    fig = sweep_figure(rows, grid, title)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def sweep_figure(rows: List[Dict[str, object]], grid: Dict[str, List[str]], title: str):
     """Two parameters: a stability map (first grid axis horizontal, second vertical)
     coloured by the steady-state force error.  One parameter: the steady-state force
-    error against it.  Crosses mark unstable or failed runs."""
+    error against it.  Crosses mark unstable or failed runs; axes carry units."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -274,6 +284,4 @@ def plot_sweep(rows: List[Dict[str, object]], grid: Dict[str, List[str]], path: 
     ax.set_title(title)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return fig

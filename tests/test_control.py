@@ -16,13 +16,31 @@ def _meas(arm, x, plant):
     return x[:2], x[n:n + 2], x[2:n], x[n + 2:], plant.outputs(x)[2]
 
 
-def test_eqn12_block_identity(arm):
-    """H_dd^-1 H_td^T = -B_dt B_tt^-1 (eqn 11), used to evaluate eqn 12."""
-    q = np.r_[-1.4, 1.45, -0.09, 0.002, -0.008, 0.0001]
-    B = arm.mass_matrix(q)
-    H = np.linalg.inv(B)
-    np.testing.assert_allclose(np.linalg.solve(H[2:, 2:], H[:2, 2:].T),
-                               -B[2:, :2] @ np.linalg.inv(B[:2, :2]), atol=1e-10)
+@pytest.mark.parametrize("z_s_at_state", [True, False])
+def test_eqn12_z_s_is_the_elastic_force_that_stops_the_deflections(arm, z_s_at_state):
+    """Eqn 12: with tau = g_theta + J_theta^T f + u_s (eqn 7) and the elastic force K delta
+    replaced by z_s, the full model (eqn 5, its inertia solved as a whole) gives
+    delta'' = 0: z_s is the quasi-steady elastic force.  Checked at the measured state
+    (z_s_at_state) and, for the paper's overbar terms, at delta = 0."""
+    ctrl = CompositeController(arm, ControllerParams(z_s_at_state=z_s_at_state))
+    theta, delta = np.array([-1.4, 1.45]), np.array([-0.09, 0.002, -0.008, 0.0001])
+    q = np.r_[theta, delta] if z_s_at_state else np.r_[theta, np.zeros(4)]
+    dq = np.r_[0.3, -0.2, 0.05, -0.01, 0.02, 0.0]
+    u_s, f = np.array([1.3, -0.7]), np.array([2.5, 0.4])
+    full = arm.terms(np.r_[theta, delta], dq)
+    rig = arm.overbar_terms(theta, dq[:2])
+    _, z_f = ctrl._fast_variables(full, rig, u_s, delta, dq[2:], f)
+    z_s = arm.K * delta - z_f
+    t = arm.terms(q, dq if z_s_at_state else np.r_[dq[:2], np.zeros(4)])
+    tau = t.g[:2] + t.J[:, :2].T @ f + u_s
+    rhs = -t.c - t.g - t.J.T @ f
+    rhs[:2] += tau
+    rhs[2:] -= z_s
+    ddq = np.linalg.solve(t.B, rhs)
+    assert np.abs(ddq[2:]).max() < 1e-9 * np.abs(ddq[:2]).max()
+    # a wrong z_s (its sign, say) leaves the deflections accelerating
+    rhs[2:] += 2 * z_s
+    assert np.abs(np.linalg.solve(t.B, rhs)[2:]).max() > 1e-2
 
 
 def test_pc_discretization_is_exact(arm):

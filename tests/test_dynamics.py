@@ -3,6 +3,7 @@ import math
 from dataclasses import replace
 
 import numpy as np
+import pytest
 
 from flexarm import ArmParams, FlexibleArm, LinkParams
 from conftest import random_states
@@ -47,6 +48,23 @@ def test_gravity_is_gradient_of_potential(arm):
         np.testing.assert_allclose(arm.gravity(q), g_fd, atol=1e-8)
 
 
+def _rigid_inertia(arm, th2):
+    """Closed-form inertia (2, 2) of the rigid two-link arm with hubs and payload."""
+    prm = arm.params
+    l1 = prm.link1.length
+    Jr = prm.J_h2 * prm.J_h2_rotor
+    Js = prm.J_h2 - Jr
+    M2 = prm.link2.mass + prm.m_p
+    md2 = prm.link2.mass * prm.link2.d + prm.m_p * prm.link2.length
+    Jo2 = prm.link2.J_o + prm.m_p * prm.link2.length ** 2
+    Jo1 = prm.link1.J_o + prm.m_h2 * l1 ** 2
+    c2 = math.cos(th2)
+    B22 = Jr + prm.J_p + Jo2
+    B12 = B22 + md2 * l1 * c2
+    B11 = prm.J_h1 + Js + Jo1 + M2 * l1 ** 2 + B22 + 2 * md2 * l1 * c2
+    return np.array([[B11, B12], [B12, B22]])
+
+
 def test_rigid_equivalent_closed_form(arm):
     """At delta = 0 the theta-theta block and g_theta are those of a rigid two-link arm."""
     prm = arm.params
@@ -73,10 +91,14 @@ def test_rigid_equivalent_closed_form(arm):
                     g0 * md2 * math.cos(th1 + th2)], rtol=1e-13)
 
 
-def test_eqn14_schur_complement_is_rigid_inertia(arm):
-    r = arm.rigid_terms([-1.396, 1.462], [0.2, -0.1])
-    B_tt = np.linalg.inv(r.H_tt - r.H_td @ np.linalg.solve(r.H_dd, r.H_td.T))
-    np.testing.assert_allclose(B_tt, r.B_tt, rtol=1e-11)
+@pytest.mark.parametrize("theta", [(-1.396, 1.462), (0.3, -2.0), (2.0, 0.1)])
+def test_eqn14_slow_inertia_is_the_rigid_arms(arm, theta):
+    """Eqn 14: the inertia of the slow subsystem, B_tt = (H_tt - H_td H_dd^-1 H_td^T)^-1,
+    is that of the rigid two-link arm (closed form, independent of the modes)."""
+    r = arm.rigid_terms(list(theta), [0.2, -0.1])
+    np.testing.assert_allclose(r.B_tt, _rigid_inertia(arm, theta[1]), rtol=1e-12)
+    # and it is not the theta-theta block of H^-1's inverse alone (the modes matter)
+    assert np.abs(np.linalg.inv(r.H_tt) - r.B_tt).max() > 1e-3
 
 
 def test_more_modes_per_link():

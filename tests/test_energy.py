@@ -25,7 +25,7 @@ def test_energy_conserved_free_motion_with_gravity(plant):
     E = _run(free, _x0(plant.arm))
     drift = np.abs(E - E[0]).max() / abs(E[0])
     print(f"relative energy drift over 2 s: {drift:.2e}")
-    assert drift < 1e-6
+    assert drift < 1e-11                  # measured 7e-14 (DOP853, rtol 1e-12)
 
 
 def test_energy_conserved_through_contact(plant):
@@ -34,7 +34,7 @@ def test_energy_conserved_through_contact(plant):
     s = static_equilibrium(arm, [0.5, -0.5])
     x0 = np.r_[s.theta, s.delta, 0.3, 0.6, np.zeros(arm.n_delta)]
     E = _run(Plant(arm, ContactParams(k_e=500.0)), x0, 1.0)
-    assert np.abs(E - E[0]).max() / abs(E[0]) < 1e-6
+    assert np.abs(E - E[0]).max() / abs(E[0]) < 1e-11   # measured 3e-13
 
 
 def test_damping_dissipates():

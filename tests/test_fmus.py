@@ -238,18 +238,35 @@ def test_two_instances_are_independent(plant_fmu):
 
 
 def test_plant_step_size_independence(plant_fmu):
+    """Steps of 1 ms (1 RK4 substep) and of 2.5 ms (ceil(2.5) = 3 substeps of 0.833 ms)
+    both land on an accurate reference (DOP853, rtol 1e-12) after 0.2 s: the split of
+    a communication step into equal substeps is right, whatever the step."""
+    from scipy.integrate import solve_ivp
+
     fine, _ = _open(plant_fmu, "fine")
-    coarse, _ = _open(plant_fmu, "coarse")
-    for fmu in (fine, coarse):
-        fmu.slave.setReal([fmu.vr["tau[1]"], fmu.vr["tau[2]"]], [3.0, 1.5])
-    for k in range(20):
-        for j in range(10):
-            fine.slave.doStep(k * 0.01 + j * 1e-3, 1e-3)
-        coarse.slave.doStep(k * 0.01, 0.01)
-        np.testing.assert_allclose(_get(fine, PLANT_OUT), _get(coarse, PLANT_OUT),
-                                   rtol=1e-9, atol=1e-9)
+    odd, _ = _open(plant_fmu, "odd")
+    tau = [3.0, 1.5]
+    for fmu in (fine, odd):
+        fmu.slave.setReal([fmu.vr["tau[1]"], fmu.vr["tau[2]"]], tau)
+    x0 = _get(fine, PLANT_OUT[:12])
+    for i in range(200):
+        fine.slave.doStep(i * 1e-3, 1e-3)
+    for i in range(80):
+        odd.slave.doStep(i * 2.5e-3, 2.5e-3)
+    a, b = _get(fine, PLANT_OUT[:12]), _get(odd, PLANT_OUT[:12])
+    plant = flexarm.Plant()
+    ref = solve_ivp(lambda t, x: plant.derivative(x, np.array(tau)), (0.0, 0.2), x0,
+                    method="DOP853", rtol=1e-12, atol=1e-12).y[:, -1]
+    assert np.abs(a - b).max() > 1e-12                   # two different computations
+    # RK4 at 1 ms is within 5e-7 of the reference here (the 32 Hz mode); a wrong split
+    # (a step ending early or late) would be off by about 1e-2
+    np.testing.assert_allclose(a, ref, atol=2e-5)
+    np.testing.assert_allclose(b, ref, atol=2e-5)
+    late = solve_ivp(lambda t, x: plant.derivative(x, np.array(tau)), (0.0, 0.2025), x0,
+                     method="DOP853", rtol=1e-12, atol=1e-12).y[:, -1]
+    assert np.abs(late - ref).max() > 100 * 2e-5
     fine.free()
-    coarse.free()
+    odd.free()
 
 
 def test_controller_samples_at_T_s_whatever_the_master_step(controller_fmu):

@@ -74,7 +74,8 @@ def test_cli_case1_outputs_and_physics(tmp_path, fmu_dir):
     assert data.shape == (2001, len(header.split(",")))
     for name in ("fig_force.png", "fig_position_error.png", "fig_joint_angles.png",
                  "fig_deflections.png", "fig_torques.png", "fig_fast_torque.png"):
-        assert (out / name).stat().st_size > 10_000, name
+        # PNG files (what they show: tests/test_figures.py)
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
     assert "outputs in c1/" in res.stdout
 
 

@@ -48,7 +48,7 @@ def test_cli_sweep_writes_table_and_plot(tmp_path, fmu_dir):
     assert res.returncode == 0, res.stderr
     rows = list(csv.DictReader(open(tmp_path / "sw" / "sweep.csv")))
     assert [r["plant.k_e"] for r in rows] == ["50", "100"]
-    assert (tmp_path / "sw" / "sweep.png").stat().st_size > 10_000
+    assert (tmp_path / "sw" / "sweep.png").exists()     # content: tests/test_figures.py
     assert "2 runs in" in res.stdout
 
 

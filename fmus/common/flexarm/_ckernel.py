@@ -3,7 +3,7 @@
 The kernel is a plain C shared library (no Python API), found in this order:
 
 1. ``_lib/flexarm_kernel-<platform>-<hash>.so`` beside this file: shipped prebuilt in
-   the FMUs by ``build_fmus.py``;
+   the FMUs by ``flexarm_fmi.build``;
 2. the user cache (``$FLEXARM_CACHE`` or ``~/.cache/flexarm``), compiled there on first
    use with the C compiler ``$CC`` (default ``cc``) when one is available.
 
@@ -142,16 +142,16 @@ def load_kernel():
     """The bound C library, or None when the numpy path must be used."""
     if os.environ.get("FLEXARM_KERNEL", "").lower() == "python":
         return None
-    shipped = _HERE / "_lib" / library_name()
-    if shipped.exists():
-        return _bind(shipped)
-    cache = Path(os.environ.get("FLEXARM_CACHE", Path.home() / ".cache" / "flexarm"))
-    cached = cache / library_name()
     try:
+        shipped = _HERE / "_lib" / library_name()       # reads the C source: may fail
+        if shipped.exists():
+            return _bind(shipped)
+        cache = Path(os.environ.get("FLEXARM_CACHE", Path.home() / ".cache" / "flexarm"))
+        cached = cache / library_name()
         if not cached.exists():
             compile_kernel(cache)
         return _bind(cached)
-    except (OSError, RuntimeError) as exc:
+    except (OSError, RuntimeError, AttributeError) as exc:
         warnings.warn(f"flexarm: compiled kernel unavailable ({exc}); using the numpy "
                       "path, about 50x slower", RuntimeWarning, stacklevel=2)
         return None

@@ -31,9 +31,11 @@ at delta = 0 ("overbar"); with static deflections of 18 % of the link that leave
 standing u_f at equilibrium, so by default they are evaluated at the measured state
 (``z_s_at_state=True``), which makes z_f = 0 exactly at every equilibrium.
 
-K1, K2 come from a discrete LQ design on the fast system (eqn 15) sampled at T_s (in
-the fast time scale, T_s / epsilon), at the initial configuration: see
-:func:`design_fast_gains`.
+K1, K2 (``fast_gains``): by default the structured gains designed on the sampled
+closed loop (:mod:`flexarm.design`, :mod:`flexarm.presets`); the paper's printed
+matrices; or the paper's method, a discrete LQ design on the fast system (eqn 15)
+sampled at T_s (in the fast time scale, T_s / epsilon) at the initial configuration
+(:func:`design_fast_gains`).
 """
 from __future__ import annotations
 

@@ -221,7 +221,7 @@ def main(argv=None) -> int:
     K1, K2, rho, pts = design_for(prm, n_starts=args.starts, seed=args.seed, mu=args.mu)
     for pt, r in zip(pts, rho):
         print(f"# p = ({pt.p[0]:.4f}, {pt.p[1]:.4f}) f = ({pt.f[0]:.2f}, {pt.f[1]:.2f}) "
-              f"{'contact' if pt.contact else 'free   '} delay {pt.delay} ms  spectral "
+              f"{'contact' if pt.contact else 'free   '} delay {pt.delay} plant steps  spectral "
               f"radius {r:.5f}")
     fmt = lambda K: "(" + ", ".join("(" + ", ".join(f"{v:.6g}" for v in row) + ")"
                                     for row in K) + ")"

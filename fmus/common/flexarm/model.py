@@ -322,14 +322,6 @@ class FlexibleArm:
         out[2:] = self.K * q[2:] + self.D * dq[2:]
         return out
 
-    def acceleration(self, q, dq, tau, f) -> np.ndarray:
-        """ddq from eqn 5 for joint torques tau (2,) [N m] and tip force f (2,) [N]
-        exerted by the arm on the environment."""
-        t = self.terms(q, dq)
-        rhs = -t.c - t.g - self.elastic(q, dq) - t.J.T @ np.asarray(f, dtype=float)
-        rhs[:2] += tau
-        return np.linalg.solve(t.B, rhs)
-
     def potential_energy(self, q) -> tuple[float, float]:
         """(U_g, U_e): gravity potential (zero at y = 0) and elastic energy [J]."""
         q = np.asarray(q, dtype=float)
@@ -341,11 +333,6 @@ class FlexibleArm:
                    + s2 * self.md2 + c2 * float(self.v2 @ d2))
         Ue = 0.5 * float(q[2:] @ (self.K * q[2:]))
         return Ug, Ue
-
-    def kinetic_energy(self, q, dq) -> float:
-        """T = dq^T B(q) dq / 2 [J]."""
-        dq = np.asarray(dq, dtype=float)
-        return 0.5 * float(dq @ self.mass_matrix(q) @ dq)
 
     # ------------------------------------------------------------ rigid equivalent
     def overbar_terms(self, theta, dtheta) -> DynamicsTerms:

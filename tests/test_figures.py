@@ -1,0 +1,63 @@
+"""Figures checked for what they show: titles, axis labels with units, lines."""
+import numpy as np
+import pytest
+
+from orchestrator.master import CoSimResult
+from orchestrator.results import case_figures
+from orchestrator.sweep import sweep_figure
+
+
+def _result(error=None, n=201):
+    t = np.linspace(0.0, 1.0, n)
+    cols = {}
+    for name, k in (("plant.f", 2), ("plant.p", 2), ("plant.theta", 2), ("plant.delta", 4),
+                    ("controller.f_d", 2), ("controller.p_d", 2), ("controller.u_s", 2),
+                    ("controller.u_f", 2)):
+        for i in range(1, k + 1):
+            cols[f"{name}[{i}]"] = np.sin(t * i) * 1e-3
+    return CoSimResult(t, cols, error, 0.1, failed_at=0.98 if error else None,
+                       diverged=bool(error))
+
+
+def test_case_figures_label_quantities_units_and_failure():
+    figs = dict(case_figures(_result("plant: diverged"), "case2", fast_control=False))
+    assert set(figs) == {"fig_force.png", "fig_position_error.png", "fig_joint_angles.png",
+                         "fig_deflections.png", "fig_torques.png", "fig_fast_torque.png"}
+    for name, fig in figs.items():
+        title = fig._suptitle.get_text()
+        assert "case2, no fast control; diverged at t = 0.980 s" in title, (name, title)
+        for ax in fig.axes:
+            assert "[" in ax.get_ylabel() and ax.lines, (name, ax.get_ylabel())
+        assert fig.axes[-1].get_xlabel() == "time t [s]"
+    # the x and y position errors each on its own axes (case 2's 0.5 mm y error shows)
+    ax_x, ax_y = figs["fig_position_error.png"].axes
+    assert ax_x.get_ylabel().startswith("x error") and ax_y.get_ylabel().startswith("y error")
+    assert [len(ax.lines) for ax in figs["fig_deflections.png"].axes] == [2, 2]
+    assert len(figs["fig_force.png"].axes[0].lines) == 3
+    import matplotlib.pyplot as plt
+    plt.close("all")
+
+
+def test_completed_run_is_not_marked_failed():
+    figs = dict(case_figures(_result(), "case1"))
+    title = figs["fig_force.png"]._suptitle.get_text()
+    assert title.endswith("(case1)") and "diverged" not in title
+
+
+@pytest.mark.parametrize("grid", [{"plant.k_e": ["20", "50", "100"]},
+                                  {"plant.k_e": ["20", "50"], "controller.k_P": ["50", "100"]}])
+def test_sweep_figure_one_and_two_parameters(grid):
+    import itertools
+    keys = list(grid)
+    rows = [dict(zip(keys, vals), stable=i != 1, steady_force_error=1e-4 * (i + 1))
+            for i, vals in enumerate(itertools.product(*grid.values()))]
+    fig = sweep_figure(rows, grid, "title")
+    ax = fig.axes[0]
+    assert ax.get_xlabel() == "plant.k_e [N/m]"
+    if len(keys) == 1:
+        assert ax.get_ylabel() == "steady-state force error, last second [N]"
+        assert [len(ln.get_xdata()) for ln in ax.lines] == [2, 1]   # stable, unstable
+    else:
+        assert ax.get_ylabel() == "controller.k_P"
+    import matplotlib.pyplot as plt
+    plt.close("all")
