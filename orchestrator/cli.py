@@ -131,6 +131,12 @@ def cmd_run(args) -> int:
     files = [csv_path, csv_path.with_name("results_units.json"),
              write_summary(summary, out / "summary.json")]
     files += plot_case(res, out, args.case, not args.no_fast_control)
+    if args.animate:
+        from .animation import animate_arm
+        what = args.case + ("" if not args.no_fast_control else ", no fast control")
+        if res.error:
+            what += f", {'diverged' if res.diverged else 'failed'} at t = {res.failed_at:.3f} s"
+        files.append(animate_arm(res, pv, out / "arm.gif", title=what))
     ss = summary["steady_state_last_1s"]
     print(f"{args.case}: {res.time[-1]:.3f} s simulated in {res.wall_time:.2f} s "
           f"(real-time factor {summary['real_time_factor']:.0f}); final f = "
@@ -330,6 +336,8 @@ def build_parser() -> argparse.ArgumentParser:
     common(p)
     p.add_argument("--no-fast-control", action="store_true", help="slow control only")
     p.add_argument("--out", help="output folder (default out/CASE)")
+    p.add_argument("--animate", action="store_true",
+                   help="also write arm.gif: the arm, the plane, the tip trace, the force")
     p.add_argument("--output-interval", type=_positive(float), default=None,
                    help="recording interval [s], a multiple of the plant step (default "
                    "the controller's T_s)")

@@ -61,3 +61,28 @@ def test_sweep_figure_one_and_two_parameters(grid):
         assert ax.get_ylabel() == "controller.k_P"
     import matplotlib.pyplot as plt
     plt.close("all")
+
+
+def test_link_points_end_at_the_tip(arm):
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        q = np.r_[rng.uniform(-3, 3, 2), rng.uniform(-0.1, 0.1, arm.n_delta)]
+        pts = arm.link_points(q)
+        np.testing.assert_allclose(pts[1, -1], arm.tip_position(q), atol=1e-14)
+        np.testing.assert_allclose(pts[0, 0], [0.0, 0.0], atol=0)
+        np.testing.assert_allclose(pts[1, 0], pts[0, -1], atol=0)     # joint 2
+        # the deflected link is longer than its chord by second-order terms only
+        assert abs(np.linalg.norm(pts[0, -1]) - arm.l1) < 0.02
+
+
+def test_animation_is_a_gif_with_one_frame_per_twentieth_of_a_second(tmp_path):
+    from PIL import Image
+
+    from flexarm_fmi.tables import PLANT_TABLE
+    from orchestrator.animation import animate_arm
+
+    res = _result(n=101)                                  # 1 s at 10 ms
+    pv = {v.name: v.start for v in PLANT_TABLE}
+    path = animate_arm(res, pv, tmp_path / "arm.gif", title="t")
+    im = Image.open(path)
+    assert im.format == "GIF" and im.n_frames == 21         # 0, 0.05, ..., 1.0 s

@@ -166,3 +166,19 @@ def test_fmus_run_from_a_folder_with_any_characters(tmp_path, fmu_dir):
                          text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     assert (tmp_path / "o" / "results.csv").exists()
+
+
+def test_readme_fmpy_example_runs(tmp_path, fmu_dir):
+    """The README's 'FMUs from plain fmpy' snippet, as written, with the FMUs in dist/."""
+    import re
+    import shutil
+
+    text = (ROOT / "README.md").read_text()
+    code = re.search(r"without the orchestrator.*?```python\n(.*?)```", text, re.S).group(1)
+    (tmp_path / "dist").mkdir()
+    shutil.copy(fmu_dir / "FlexArmPlant.fmu", tmp_path / "dist")
+    res = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
+                         text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    row = res.stdout.strip().strip("()").split(",")
+    assert float(row[0]) == 1.0 and len(row) == 6

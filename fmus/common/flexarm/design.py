@@ -155,7 +155,7 @@ def _lse(Kv, mats, beta, mu, m):
 
 
 def design_structured_gains(mats: Sequence[LoopMatrices], n_starts: int = 8,
-                            seed: int = 0, mu: float = 1e-5, K0=None):
+                            seed: int = 0, mu: float = 1e-5, K0=None, progress=None):
     """Minimize max spectral radius over ``mats`` with u_f = K1 dz_f/dt_f + K2 z_f.
 
     Parameters
@@ -165,6 +165,7 @@ def design_structured_gains(mats: Sequence[LoopMatrices], n_starts: int = 8,
     seed : seed of the random starts (the design is deterministic)
     mu : penalty on |K|^2, keeps gains moderate
     K0 : optional (K1, K2) to start from
+    progress : optional ``progress(done, total, best_rho)``, called after each start
 
     Returns
     -------
@@ -177,7 +178,7 @@ def design_structured_gains(mats: Sequence[LoopMatrices], n_starts: int = 8,
         starts.append(np.hstack([np.asarray(K0[0], float), np.asarray(K0[1], float)]).ravel())
     starts += [rng.normal(0.0, 0.3, 4 * m) for _ in range(n_starts)]
     best = (np.inf, None)
-    for K in starts:
+    for i, K in enumerate(starts, 1):
         for beta in (30.0, 100.0, 300.0, 1000.0, 3000.0):
             K = minimize(_lse, K, args=(mats, beta, mu, m), jac=True, method="L-BFGS-B",
                          options={"maxiter": 3000}).x
@@ -185,19 +186,29 @@ def design_structured_gains(mats: Sequence[LoopMatrices], n_starts: int = 8,
         r = spectral_radius(mats, Kr[:, :m], Kr[:, m:]).max()
         if r < best[0]:
             best = (r, Kr)
+        if progress is not None:
+            progress(i, len(starts), best[0])
     Kr = best[1]
     return Kr[:, :m].copy(), Kr[:, m:].copy(), spectral_radius(mats, Kr[:, :m], Kr[:, m:])
 
 
 def design_for(prm: ControllerParams, plant: Plant | None = None, n_starts: int = 8,
-               seed: int = 0, mu: float = 1e-5):
+               seed: int = 0, mu: float = 1e-5, progress=None):
     """Design structured fast gains for slow gains ``prm`` over :func:`path_equilibria`
-    of its trajectory.  Returns (K1, K2, rho per design point, design points)."""
+    of its trajectory.  Returns (K1, K2, rho per design point, design points).
+    ``progress(message)`` receives one line per stage (linearization, each start)."""
     plant = Plant() if plant is None else plant
     tr = prm.trajectory
     pts = path_equilibria(tr.p_start, tr.p_goal, tr.f_goal, plant.contact)
-    mats = [loop_matrices(plant, prm, pt) for pt in pts]
-    K1, K2, rho = design_structured_gains(mats, n_starts=n_starts, seed=seed, mu=mu)
+    mats = []
+    for i, pt in enumerate(pts, 1):
+        mats.append(loop_matrices(plant, prm, pt))
+        if progress is not None:
+            progress(f"linearized the sampled loop at design point {i}/{len(pts)}")
+    report = None if progress is None else (
+        lambda i, n, r: progress(f"start {i}/{n}: best worst-case spectral radius {r:.5f}"))
+    K1, K2, rho = design_structured_gains(mats, n_starts=n_starts, seed=seed, mu=mu,
+                                          progress=report)
     return K1, K2, rho, pts
 
 
@@ -218,7 +229,13 @@ def main(argv=None) -> int:
     for item in args.set:
         name, _, value = item.partition("=")
         prm = replace(prm, **{name: float(value)})
-    K1, K2, rho, pts = design_for(prm, n_starts=args.starts, seed=args.seed, mu=args.mu)
+    import sys
+    import time
+    t0 = time.perf_counter()
+    K1, K2, rho, pts = design_for(prm, n_starts=args.starts, seed=args.seed, mu=args.mu,
+                                  progress=lambda msg: print(
+                                      f"[{time.perf_counter() - t0:6.1f} s] {msg}",
+                                      file=sys.stderr, flush=True))
     for pt, r in zip(pts, rho):
         print(f"# p = ({pt.p[0]:.4f}, {pt.p[1]:.4f}) f = ({pt.f[0]:.2f}, {pt.f[1]:.2f}) "
               f"{'contact' if pt.contact else 'free   '} delay {pt.delay} plant steps  spectral "

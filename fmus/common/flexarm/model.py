@@ -195,6 +195,23 @@ class FlexibleArm:
         return np.array([c1 * self.l1 - s1 * u1 + c2 * self.l2 - s2 * u2,
                          s1 * self.l1 + c1 * u1 + s2 * self.l2 + c2 * u2])
 
+    def link_points(self, q, n: int = 21) -> np.ndarray:
+        """Points along the deflected links (eqns 2-3): (2, n, 2) [m], link i's n points
+        from its joint to its tip in the base frame.  The last point of link 2 is the tip
+        position p = k(theta, delta)."""
+        q = np.asarray(q, dtype=float)
+        a1, a2, _, u1, _, d1, d2 = self._frames(q)
+        out = np.empty((2, n, 2))
+        base = np.zeros(2)
+        for i, (a, mo, d) in enumerate(((a1, self.modes[0], d1), (a2, self.modes[1], d2))):
+            x = np.linspace(0.0, mo.length, n)
+            w = mo.shapes(x) @ d                        # w_i(x), eqn 2
+            c, s = math.cos(a), math.sin(a)
+            out[i, :, 0] = base[0] + c * x - s * w
+            out[i, :, 1] = base[1] + s * x + c * w
+            base = out[i, -1].copy()
+        return out
+
     def jacobian(self, q) -> np.ndarray:
         """J = [J_theta J_delta] = dk/dq, eqn 4. q (n,) -> (2, n)."""
         return self.terms(q, np.zeros(self.n_q)).J
