@@ -124,6 +124,9 @@ def cmd_run(args) -> int:
 
     args.progress = True
     res, _, _, (_, _, _, pv, cv) = _cosim(args, not args.no_fast_control)
+    for m in dict.fromkeys(m for m in res.log if "[WARNING]" in m):     # e.g. rho_goal > 1
+        name, _, text = m.partition(" [WARNING] ")
+        print(f"warning: {name}: {text}", file=sys.stderr)
     out = Path(args.out or f"out/{args.case}{'_no_fast' if args.no_fast_control else ''}")
     out.mkdir(parents=True, exist_ok=True)
     summary = summarize(res, pv, cv, args.case)

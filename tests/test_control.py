@@ -136,3 +136,24 @@ def test_invalid_controller_parameters():
         ControllerParams(T_s=0.5)
     with pytest.raises(ValueError, match="together"):
         ControllerParams(K1=PAPER_K1)
+
+
+def test_torque_limit_clips_and_holds_the_force_integral(arm, plant):
+    """tau is clipped to +-tau_max; while it is, the force integral does not wind up."""
+    from flexarm.closedloop import initial_plant_state
+
+    x = initial_plant_state(plant)
+    x[:2] = [0.0, 0.0]                       # far from the start: a huge demand
+    f = np.array([0.0, 0.0])
+    free = CompositeController(arm, ControllerParams(tau_max=(1e9, 1e9)))
+    lim = CompositeController(arm, ControllerParams(tau_max=(3.0, 2.0)))
+    s_free, s_lim = free.initial_state(), lim.initial_state()
+    for _ in range(5):
+        out_free, s_free = free.step_state(s_free, x, f)
+        out_lim, s_lim = lim.step_state(s_lim, x, f)
+    assert np.abs(out_free.tau).max() > 100
+    np.testing.assert_array_equal(np.abs(out_lim.tau), [3.0, 2.0])
+    assert np.abs(s_free.xi).max() > 0 and np.array_equal(s_lim.xi, np.zeros(2))
+    np.testing.assert_array_equal(out_lim.u_s, out_free.u_s)      # the commands, unclipped
+    with pytest.raises(ValueError, match="tau_max"):
+        ControllerParams(tau_max=(0.0, 1.0))

@@ -69,3 +69,27 @@ def test_eqn15_alone_is_not_the_judge(plant, mats):
           f"eqn 15 {fast_designed:.3f}, sampled loop {loop_designed:.4f}")
     assert lq.rho < 1.0 < loop_lq
     assert loop_designed < 1.0 < fast_designed
+
+
+def test_goal_self_check_tells_stable_from_unstable(arm):
+    """The controller's self-check (rho_goal): the presets are stable at the goal with
+    the torque at once, 1 ms and one sample late; the paper's K1, K2 and the slow law
+    alone are not, and the cause names what to change."""
+    from dataclasses import replace as _replace
+
+    from flexarm.control import CompositeController
+    from flexarm.design import goal_spectral_radius, instability_cause
+    from flexarm.presets import case_params
+
+    for case, worst in ((1, 0.9976), (2, 0.9737)):
+        r = goal_spectral_radius(CompositeController(arm, case_params(case)))
+        assert r.shape == (3,) and r.max() < worst
+    paper = case_params(1, paper=True)
+    assert goal_spectral_radius(CompositeController(arm, paper)).max() > 3.0
+    assert "paper's printed K1, K2" in instability_cause(paper)
+    off = _replace(case_params(1), fast_control=False)
+    assert goal_spectral_radius(CompositeController(arm, off)).max() > 1.02
+    assert "fast control is off" in instability_cause(off)
+    odd = _replace(case_params(2), k_D=4.0)
+    assert goal_spectral_radius(CompositeController(arm, odd)).max() > 1.0
+    assert "--scheme 2 --set k_D=4" in instability_cause(odd)

@@ -141,7 +141,7 @@ def test_state_round_trip_is_bit_identical(plant_fmu, controller_fmu):
     for path, params, inputs in (
             (plant_fmu, {}, {"tau[1]": 2.7, "tau[2]": 1.6}),
             (controller_fmu, {"scheme": 2, "k_D": 22.0},
-             {"theta[1]": -1.3, "theta[2]": 1.4, "f[1]": 1.0, "delta[1]": -0.09})):
+             {"theta[1]": -1.39, "theta[2]": 1.45, "f[1]": 1.0, "delta[1]": -0.089})):
         fmu, _ = _open(path, params=params)
         outs = fmu.names("output")
         s = fmu.slave
@@ -304,3 +304,29 @@ def test_fmu_runs_its_own_bundled_package(plant_fmu):
     assert res.returncode == 0, res.stderr
     path, unzip = res.stdout.split()[:2]
     assert path.startswith(unzip), (path, unzip)
+
+
+def test_controller_knows_when_it_is_unstable(controller_fmu):
+    """rho_goal is published (also in Initialization Mode); above 1 a warning names the
+    cause.  scheme = 2 alone takes scheme 2's preset slow gains (k_D = 22)."""
+    def run(params):
+        log = []
+        fmu = FmuInstance(controller_fmu, "c", log)
+        fmu.set(params)
+        fmu.slave.setupExperiment(startTime=0.0)
+        fmu.slave.enterInitializationMode()
+        early = fmu.slave.getReal([fmu.vr["rho_goal"]])[0]
+        fmu.slave.exitInitializationMode()
+        rho, k_D = fmu.slave.getReal([fmu.vr["rho_goal"], fmu.vr["k_D"]])
+        fmu.free()
+        return early, rho, k_D, [m for m in log if "[WARNING]" in m]
+
+    early, rho, k_D, warn = run({"scheme": 2})
+    assert early == rho and rho < 0.974 and k_D == 22.0 and not warn
+    _, rho, k_D, warn = run({"scheme": 2, "k_D": 4.0})        # set explicitly: kept
+    assert k_D == 4.0 and rho > 1.0 and len(warn) == 1
+    assert "--scheme 2 --set k_D=4" in warn[0]
+    _, rho, _, warn = run({"fast_gains": 2})
+    assert rho > 3.0 and "paper's printed K1, K2" in warn[0]
+    _, rho, _, warn = run({})
+    assert rho < 0.998 and not warn

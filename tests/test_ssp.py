@@ -93,3 +93,17 @@ def test_fmu_env_prints_a_usable_environment(tmp_path, fmu_dir, host_binary, ext
                              "inst\nsetup 0\nenter\nexit\nstep 0 0.01\n",
                              env={"PATH": "/usr/bin:/bin", **env})
     assert rc == 0 and st == [0] * 5, err
+
+
+def test_fmpy_simulate_ssp_runs_the_exported_case(tmp_path, fmu_dir):
+    """fmpy's own SSP simulation starts every connector at 0 (the controller's first
+    sample sees theta = 0 and asks for about -270 N m); with the torque limit the plant
+    survives that and the loop reaches eqn 25's equilibrium."""
+    from fmpy.ssp.simulation import simulate_ssp
+
+    res = _cli(["export-ssp", "case1", "--out", str(tmp_path / "c1.ssp")], tmp_path, fmu_dir)
+    assert res.returncode == 0, res.stderr
+    out = simulate_ssp(str(tmp_path / "c1.ssp"), stop_time=10.0, step_size=1e-3)
+    assert out["controller.tau[1]"][0] == -20.0                     # saturated at the start
+    np.testing.assert_allclose([out["plant.f[1]"][-1], out["plant.p[1]"][-1],
+                                out["plant.p[2]"][-1]], [5.0, 0.65, -0.35], atol=1e-6)

@@ -9,8 +9,10 @@ import numpy as np
 import flexarm
 from flexarm import FlexibleArm
 from flexarm.control import CompositeController as ControlLaw, ControllerState
+from flexarm.design import goal_spectral_radius, instability_cause
+from flexarm.presets import SLOW
 from flexarm_fmi import tables
-from flexarm_fmi.slave import DISCARD, FmiError, Slave
+from flexarm_fmi.slave import DISCARD, WARNING, FmiError, Slave
 
 #: Most samples one doStep may take (bounds the work of a call).
 MAX_SAMPLES = 20_000
@@ -37,11 +39,26 @@ class CompositeController(Slave):
         self.law = None
         self.state = None
 
+    def resolve_defaults(self):
+        """Slow gains the host left alone take the preset of the chosen scheme (so
+        ``scheme = 2`` alone gives scheme 2's gains, for which its fast gains are
+        designed); the values used are published in the parameters."""
+        for name, value in SLOW[int(self["scheme"])].items():
+            if not self.was_set(name):
+                self[name] = value
+
     def configure(self, values):
         arm = FlexibleArm(tables.arm_params(values))
         prm = tables.controller_params(values)
         tables.check_reach(arm, prm.trajectory)
         self.law = ControlLaw(arm, prm)
+        rho = goal_spectral_radius(self.law, prm.k_e_nominal)
+        self["rho_goal"] = float(rho.max())
+        if rho.max() > 1.0:
+            self.log(f"the sampled closed loop is unstable at the goal equilibrium: spectral "
+                     f"radius {rho.max():.4f} (torque at once {rho[0]:.4f}, 1 ms late "
+                     f"{rho[1]:.4f}, one sample late {rho[2]:.4f}); cause: "
+                     f"{instability_cause(prm)}", WARNING)
 
     def _inputs(self):
         x = self.real[self._in]

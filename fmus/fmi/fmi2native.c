@@ -289,6 +289,7 @@ typedef struct {
     int32_t *integer;
     int32_t *flags;               /* [0]: computed values stale */
     const uint64_t *native;       /* doStep's fast path: {function, context} or {0, 0} */
+    uint8_t *was_set;             /* [vr]: set by the host since instantiation or reset */
     StateBlob *states;
 } Instance;
 
@@ -408,10 +409,11 @@ static PyObject *get_attr(PyObject *o, const char *name) {
 static int take_layout(Instance *I, char *err, size_t n) {
     static const char *attrs[] = {"_n_vars", "_addr_info", "_addr_range", "_addr_real",
                                   "_addr_integer", "_addr_flags", "_names_blob",
-                                  "_n_real", "_n_integer", "_addr_native"};
-    PyObject *o[10] = {0};
+                                  "_n_real", "_n_integer", "_addr_native",
+                                  "_addr_was_set"};
+    PyObject *o[11] = {0};
     int ok = 1;
-    for (int i = 0; i < 10 && ok; i++) {
+    for (int i = 0; i < 11 && ok; i++) {
         o[i] = get_attr(I->slave, attrs[i]);
         if (!o[i]) { fetch_error(err, n); ok = 0; }
     }
@@ -425,8 +427,10 @@ static int take_layout(Instance *I, char *err, size_t n) {
         I->n_real = (size_t)py.LongAsLong(o[7]);
         I->n_int = (size_t)py.LongAsLong(o[8]);
         I->native = py.LongAsVoidPtr(o[9]);
+        I->was_set = py.LongAsVoidPtr(o[10]);
         const char *blob = py.BytesAsString(o[6]);       /* kept alive by the slave */
-        if (py.ErrOccurred() || !blob || !I->info || !I->range || !I->flags) {
+        if (py.ErrOccurred() || !blob || !I->info || !I->range || !I->flags
+            || !I->was_set) {
             snprintf(err, n, "the slave's layout is incomplete");
             py.ErrClear();
             ok = 0;
@@ -439,7 +443,7 @@ static int take_layout(Instance *I, char *err, size_t n) {
             }
         }
     }
-    for (int i = 0; i < 10; i++) if (o[i]) py.DecRef(o[i]);
+    for (int i = 0; i < 11; i++) if (o[i]) py.DecRef(o[i]);
     return ok;
 }
 
@@ -753,7 +757,8 @@ static int in_range(Instance *I, fmi2ValueReference v, double x) {
     return 1;
 }
 
-static void mark_set(Instance *I, size_t nvr) {
+static void mark_set(Instance *I, const fmi2ValueReference vr[], size_t nvr) {
+    for (size_t i = 0; i < nvr; i++) I->was_set[vr[i]] = 1;
     if (nvr && (I->state == Instantiated || I->state == InitializationMode)) I->flags[0] = 1;
 }
 
@@ -772,7 +777,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
         }
     }
     for (size_t i = 0; i < nvr; i++) I->real[I->info[3 * vr[i] + 2]] = value[i];
-    mark_set(I, nvr);
+    mark_set(I, vr, nvr);
     return fmi2OK;
 }
 
@@ -791,7 +796,7 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
         }
     }
     for (size_t i = 0; i < nvr; i++) I->integer[I->info[3 * vr[i] + 2]] = value[i];
-    mark_set(I, nvr);
+    mark_set(I, vr, nvr);
     return fmi2OK;
 }
 
@@ -803,7 +808,7 @@ fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
     for (size_t i = 0; i < nvr; i++)
         if (check_settable(I, "fmi2SetBoolean", vr[i]) != fmi2OK) return fmi2Error;
     for (size_t i = 0; i < nvr; i++) I->integer[I->info[3 * vr[i] + 2]] = value[i] ? 1 : 0;
-    mark_set(I, nvr);
+    mark_set(I, vr, nvr);
     return fmi2OK;
 }
 

@@ -98,6 +98,8 @@ class Slave:
         #: native layer calls fmi_do_step (see set_native_step)
         self._native = np.zeros(2, dtype=np.uint64)
         self._native_ctx = None
+        #: [vr] 1 once the host has set the variable (native layer; cleared by reset)
+        self._was_set = np.zeros(len(table), dtype=np.uint8)
         #: name -> (buffer, offset) for by-name access
         self._where = {v.name: (self.real if v.type == "Real" else self.integer, info[i, 2])
                        for i, v in enumerate(table)}
@@ -113,6 +115,7 @@ class Slave:
         self._addr_real, self._addr_integer = self.real.ctypes.data, self.integer.ctypes.data
         self._addr_flags = self.flags.ctypes.data
         self._addr_native = self._native.ctypes.data
+        self._addr_was_set = self._was_set.ctypes.data
         self._names_blob = b"".join(v.name.encode() + b"\0" for v in table)
         self._load_starts()
 
@@ -127,8 +130,13 @@ class Slave:
             self._native_ctx = ctx
             self._native[:] = (fn, ctypes.addressof(ctx))
 
+    def was_set(self, name: str) -> bool:
+        """Whether the host has set this variable (since instantiation or reset)."""
+        return bool(self._was_set[self.vr[name]])
+
     def _load_starts(self) -> None:
         self.set_native_step(None)
+        self._was_set[:] = 0
         for v in self.TABLE:
             self[v.name] = v.start
         self.mode = "instantiated"
@@ -162,6 +170,10 @@ class Slave:
             self._logger(self._component, status, category.encode(), message.encode())
 
     # ------------------------------------------------------------------ subclass API
+    def resolve_defaults(self) -> None:
+        """Before the model is built in Initialization Mode: give parameters the host
+        left alone values that depend on others (write them into the buffers)."""
+
     def configure(self, values: Dict[str, object]) -> None:
         """Build the model from the parameter values; raise ValueError naming the bad
         parameter and its valid range."""
@@ -200,7 +212,7 @@ class Slave:
             self.configure(self.values())
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
             raise FmiError(f"invalid parameters: {exc}") from None
-        self._built_from = key
+        self._built_from = self._parameter_key()   # configure may publish parameters
         return True
 
     def _guard(self, what: str, fn, *args) -> int:
@@ -226,6 +238,7 @@ class Slave:
 
     def _refresh(self) -> None:
         if self.mode == "initialization":
+            self.resolve_defaults()
             if self._ensure_configured() or self.flags[0]:
                 self.initialize()
         else:
@@ -237,6 +250,7 @@ class Slave:
 
     def _exit_init(self) -> None:
         self.mode = "initialization"
+        self.resolve_defaults()
         if self._ensure_configured() or self.flags[0]:
             self.initialize()
         self.flags[0] = 0

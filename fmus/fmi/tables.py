@@ -184,6 +184,16 @@ CONTROLLER_TABLE: Tuple[Var, ...] = (
         **_rng(ControllerParams, "q_dz")),
     Var("r", "parameter", _CP.r, "LQ weight on u_f (fast_gains = 3)",
         **_rng(ControllerParams, "r")),
+    *vector("tau_max", _CP.tau_max, "parameter", "actuator limit of joint {i}: tau is "
+            "clipped to [-tau_max, tau_max]; the force integral is held while saturated",
+            **_rng(ControllerParams, "tau_max")),
+    Var("k_e_nominal", "parameter", _CP.k_e_nominal, "contact stiffness the controller "
+        "assumes for its stability check (rho_goal); the control law needs no model of the "
+        "environment", **_rng(ControllerParams, "k_e_nominal")),
+    Var("rho_goal", "calculatedParameter", 0.0, "spectral radius of the sampled closed loop "
+        "(the controller's own model and gains) at the goal equilibrium, worst of the torque "
+        "applied at once, 1 ms and one sample late; above 1: unstable (a warning names the "
+        "cause)", unit="1"),
     Var("z_s_at_state", "parameter", True, "evaluate eqn 12 at the measured state (true) "
         "or at delta = 0 as in the paper (false)", type="Boolean"),
     *ARM_VARS,
@@ -248,7 +258,8 @@ def controller_params(values: Dict[str, object]) -> ControllerParams:
         **{k: float(values[k]) for k in ("k_P", "k_D", "k_F", "k_I", "k_A", "k_V", "T_s",
                                          "q_z", "q_dz", "r")},
         trajectory=traj, fast_gains="designed" if src == "custom" else src,
-        z_s_at_state=bool(values["z_s_at_state"]), **K)
+        z_s_at_state=bool(values["z_s_at_state"]), tau_max=_vec(values, "tau_max", 2),
+        k_e_nominal=float(values["k_e_nominal"]), **K)
     return prm
 
 

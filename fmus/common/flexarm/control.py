@@ -47,7 +47,7 @@ import numpy as np
 from scipy.linalg import expm, solve_discrete_are
 
 from .model import FlexibleArm
-from .params import bounded, check_fields
+from .params import _as_tuple, bounded, check_fields
 from .statics import static_equilibrium
 from .trajectory import Trajectory
 
@@ -99,10 +99,18 @@ class ControllerParams:
     K1: Optional[Tuple[Tuple[float, ...], ...]] = None
     K2: Optional[Tuple[Tuple[float, ...], ...]] = None
     z_s_at_state: bool = True
+    #: actuator limit per joint: tau is clipped to [-tau_max, tau_max] (the case
+    #: studies peak at 7.4 and 2.1 N m); while a joint saturates the force integral xi
+    #: is held (anti-windup by conditional integration)
+    tau_max: Tuple[float, float] = bounded((20.0, 20.0), 0.0, lo_open=True, unit="N.m")
+    #: contact stiffness the controller assumes for its own stability check (the control
+    #: law itself needs no model of the environment): flexarm.design.goal_spectral_radius
+    k_e_nominal: float = bounded(50.0, 0.0, lo_open=True, unit="N/m")
 
     def __post_init__(self) -> None:
         if self.scheme not in (1, 2):
             raise ValueError(f"scheme = {self.scheme!r} must be 1 (regulation) or 2 (tracking)")
+        object.__setattr__(self, "tau_max", _as_tuple("tau_max", self.tau_max, 2))
         check_fields(self)
         if (self.K1 is None) != (self.K2 is None):
             raise ValueError("K1 and K2 must be given together")
@@ -224,6 +232,7 @@ class CompositeController:
         K2.setflags(write=False)
         object.__setattr__(self, "K1", K1)
         object.__setattr__(self, "K2", K2)
+        object.__setattr__(self, "_tau_max", np.array(prm.tau_max))
         # exact discretization of k_A ddp_c + k_V dp_c = e (scheme 2)
         a = prm.k_V / prm.k_A
         E = math.exp(-a * prm.T_s)
@@ -306,6 +315,10 @@ class CompositeController:
         else:
             u_f = np.zeros(2)
         tau = full.g[:2] + full.J[:, :2].T @ f + u_s + u_f
+        lim = self._tau_max
+        if np.any(np.abs(tau) > lim):           # actuators saturate: hold the integral
+            tau = np.clip(tau, -lim, lim)
+            xi = state.xi
         out = ControlOutput(tau, u_s, u_f, p_d, f_d, full.p)
         return out, ControllerState(state.k + 1, xi, p_c, dp_c)
 

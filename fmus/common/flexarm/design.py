@@ -22,6 +22,7 @@ are removed before eigenvalues are taken.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from typing import NamedTuple, Sequence
 
@@ -34,7 +35,7 @@ from .params import ContactParams
 from .plant import Plant
 
 __all__ = ["DesignPoint", "LoopMatrices", "loop_matrices", "spectral_radius", "design_structured_gains",
-           "path_equilibria"]
+           "path_equilibria", "goal_spectral_radius", "instability_cause"]
 
 
 class DesignPoint(NamedTuple):
@@ -248,3 +249,58 @@ def main(argv=None) -> int:
 
 if __name__ == "__main__":
     raise SystemExit(main())
+
+
+def goal_spectral_radius(ctrl: CompositeController, k_e_nominal: float = 50.0,
+                         h_int: float = 1e-3) -> np.ndarray:
+    """Spectral radius of the sampled closed loop of ``ctrl`` (its own arm model and
+    gains, u_f off when ``fast_control`` is false) at the goal equilibrium, with the new
+    torque applied at once, one plant step late and one whole sample late: (3,).
+
+    The controller needs no model of the environment; for this check it assumes the
+    plane through p_goal normal to f_goal with stiffness ``k_e_nominal`` [N/m] (eqn 25:
+    the tip rests at p_goal + n |f_goal| / k_e); with f_goal = 0 the goal is a point in
+    free space.  h_int [s] is the plant step (made to divide T_s)."""
+    prm = ctrl.params
+    tr = prm.trajectory
+    nsub = max(1, int(math.ceil(prm.T_s / h_int - 1e-9)))
+    h = prm.T_s / nsub
+    f = np.asarray(tr.f_goal, float)
+    fn = float(np.linalg.norm(f))
+    if fn > 0.0:
+        n = f / fn
+        contact = ContactParams(k_e=k_e_nominal, n=tuple(n), p_o=tuple(tr.p_goal))
+        pt = DesignPoint(tuple(np.asarray(tr.p_goal) + n * fn / k_e_nominal), tuple(f))
+    else:
+        contact = ContactParams(k_e=0.0)
+        pt = DesignPoint(tuple(tr.p_goal), (0.0, 0.0), False)
+    plant = Plant(ctrl.arm, contact)
+    m = ctrl.arm.n_delta
+    K1, K2 = (ctrl.K1, ctrl.K2) if prm.fast_control else (np.zeros((2, m)), np.zeros((2, m)))
+    return np.array([spectral_radius([loop_matrices(plant, prm, pt._replace(delay=d), h)],
+                                     K1, K2)[0] for d in (0, 1, nsub)])
+
+
+def instability_cause(prm: ControllerParams) -> str:
+    """Why a loop with controller parameters ``prm`` may be unstable, and what to do."""
+    from .presets import SLOW
+    if not prm.fast_control:
+        return ("fast control is off: the slow law alone is unstable on this arm (the first "
+                "flexible modes are inside its band); turn fast_control on")
+    if prm.fast_gains == "paper":
+        return ("the paper's printed K1, K2 do not stabilize this model (docs/controller.md); "
+                "use fast_gains = 1 (designed)")
+    if prm.fast_gains == "lq" or prm.K1 is not None:
+        return ("these fast gains (LQ on eqn 15 or given K1, K2) do not stabilize the sampled "
+                "loop; design gains with python -m flexarm.design")
+    preset = SLOW[prm.scheme]
+    changed = [f"{k} = {getattr(prm, k):g} (preset {v:g})" for k, v in preset.items()
+               if getattr(prm, k) != v]
+    if changed:
+        return (f"the designed K1, K2 are for scheme {prm.scheme}'s preset slow gains, not "
+                f"for {', '.join(changed)}; design gains for these with python -m "
+                f"flexarm.design --scheme {prm.scheme} " + " ".join(
+                    f"--set {k}={getattr(prm, k):g}" for k in preset
+                    if getattr(prm, k) != preset[k]))
+    return ("the designed K1, K2 do not cover this task, arm or environment (goal, payload, "
+            "k_e_nominal, T_s); design gains for it with python -m flexarm.design")
