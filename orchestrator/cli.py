@@ -185,24 +185,28 @@ def cmd_compare(args) -> int:
 
 
 def cmd_bench(args) -> int:
+    """Wall time of case 1 three ways, each the best of --repeat runs (timing noise on a
+    shared machine only ever adds time)."""
     from .reference import run_high_accuracy, run_inprocess
 
     args.case = "case1"
-    res, _, _, (plant, ctrl, x0, pv, _) = _cosim(args)
-    t0 = time.perf_counter()
-    run_inprocess(plant, ctrl, x0, args.t_end, float(pv["h_int"]))
-    t_in = time.perf_counter() - t0
+    t_co, t_in, t_acc = [], [], []
+    for _ in range(args.repeat):
+        res, _, _, (plant, ctrl, x0, pv, _) = _cosim(args)
+        t_co.append(res.wall_time)
+        t0 = time.perf_counter()
+        run_inprocess(plant, ctrl, x0, args.t_end, float(pv["h_int"]))
+        t_in.append(time.perf_counter() - t0)
     t0 = time.perf_counter()
     run_high_accuracy(plant, ctrl, x0, args.t_end)
-    t_acc = time.perf_counter() - t0
-    T = args.t_end
-    print(f"case 1, {T:g} s simulated (controller 5 ms, plant 1 ms):")
-    print(f"  {'FMU co-simulation (fmpy)':28s} {res.wall_time:8.3f} s   real-time factor "
-          f"{T / res.wall_time:7.1f}")
-    print(f"  {'in-process, RK4 1 ms':28s} {t_in:8.3f} s   real-time factor {T / t_in:7.1f}")
-    print(f"  {'high accuracy (DOP853 1e-10)':28s} {t_acc:8.3f} s   real-time factor "
-          f"{T / t_acc:7.1f}")
-    print(f"  co-simulation / in-process: {res.wall_time / t_in:.2f}")
+    t_acc.append(time.perf_counter() - t0)
+    T, co, inp, acc = args.t_end, min(t_co), min(t_in), min(t_acc)
+    print(f"case 1, {T:g} s simulated (controller 5 ms, plant 1 ms), best of {args.repeat}:")
+    print(f"  {'FMU co-simulation (fmpy)':28s} {co:8.3f} s   real-time factor {T / co:7.1f}")
+    print(f"  {'in-process, RK4 1 ms':28s} {inp:8.3f} s   real-time factor {T / inp:7.1f}")
+    print(f"  {'high accuracy (DOP853 1e-10)':28s} {acc:8.3f} s   real-time factor "
+          f"{T / acc:7.1f}")
+    print(f"  co-simulation / in-process: {co / inp:.2f}")
     return 0
 
 
@@ -350,6 +354,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_compare)
     p = sub.add_parser("bench", help="time case 1 three ways")
     common(p, case=False)
+    p.add_argument("--repeat", type=_positive(int), default=3,
+                   help="runs of each; the best is reported")
     p.set_defaults(func=cmd_bench)
     p = sub.add_parser("export-ssp", help="write an SSP 1.0 archive of a case")
     common(p)

@@ -69,21 +69,13 @@ def test_rigid_equivalent_closed_form(arm):
     """At delta = 0 the theta-theta block and g_theta are those of a rigid two-link arm."""
     prm = arm.params
     l1 = prm.link1.length
-    Jr = prm.J_h2 * prm.J_h2_rotor
-    Js = prm.J_h2 - Jr
     M2 = prm.link2.mass + prm.m_p
     md2 = prm.link2.mass * prm.link2.d + prm.m_p * prm.link2.length
-    Jo2 = prm.link2.J_o + prm.m_p * prm.link2.length ** 2
-    Jo1 = prm.link1.J_o + prm.m_h2 * l1 ** 2
     md1 = prm.link1.mass * prm.link1.d + prm.m_h2 * l1
     for th1, th2 in [(-1.4, 1.46), (0.3, -2.0), (2.0, 0.1)]:
         q = np.r_[th1, th2, np.zeros(arm.n_delta)]
         B = arm.mass_matrix(q)
-        c2 = math.cos(th2)
-        B22 = Jr + prm.J_p + Jo2
-        B12 = B22 + md2 * l1 * c2
-        B11 = prm.J_h1 + Js + Jo1 + M2 * l1 ** 2 + B22 + 2 * md2 * l1 * c2
-        np.testing.assert_allclose(B[:2, :2], [[B11, B12], [B12, B22]], rtol=1e-13)
+        np.testing.assert_allclose(B[:2, :2], _rigid_inertia(arm, th2), rtol=1e-13)
         g = arm.gravity(q)
         g0 = prm.g0
         np.testing.assert_allclose(

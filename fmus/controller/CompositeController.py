@@ -33,9 +33,14 @@ class CompositeController(Slave):
 
     def __init__(self, *args):
         super().__init__(*args)
-        off = {v.name: self._info[self.vr[v.name], 2] for v in self.TABLE}
-        self._in = np.array([off[n] for n in _IN], dtype=np.intp)
-        self._out = np.array([off[n] for n in _OUT], dtype=np.intp)
+        off = [self._info[self.vr[n], 2] for n in _IN + _OUT]
+        i0, o0 = off[0], off[len(_IN)]
+        assert off[:len(_IN)] == list(range(i0, i0 + len(_IN)))          # contiguous:
+        assert off[len(_IN):] == list(range(o0, o0 + len(_OUT)))         # views, no copies
+        x = self.real[i0:i0 + len(_IN)]
+        self._meas = (x[0:2], x[2:4], x[4:8], x[8:12], x[12:14])
+        y = self.real[o0:o0 + len(_OUT)]
+        self._outs = tuple(y[2 * k:2 * k + 2] for k in range(len(_OUT_NAMES)))
         self.law = None
         self.state = None
 
@@ -61,11 +66,12 @@ class CompositeController(Slave):
                      f"{instability_cause(prm)}", WARNING)
 
     def _inputs(self):
-        x = self.real[self._in]
-        return x[0:2], x[2:4], x[4:8], x[8:12], x[12:14]
+        """theta, dtheta, delta, ddelta, f as copies (the host may set new inputs)."""
+        return tuple(m.copy() for m in self._meas)
 
     def _publish(self, out):
-        self.real[self._out] = np.concatenate([getattr(out, n) for n in _OUT_NAMES])
+        for view, value in zip(self._outs, out):     # ControlOutput is in _OUT_NAMES order
+            view[:] = value
 
     def initialize(self):
         T_s = self.law.params.T_s

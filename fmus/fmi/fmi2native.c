@@ -467,7 +467,7 @@ static char *uri_to_path(const char *uri) {
     if (!out) return NULL;
     for (size_t i = 0; i < n; i++) {
         int h1, h2;
-        if (p[i] == '%' && i + 2 < n + 0 + 1 && (h1 = hexval(p[i + 1])) >= 0
+        if (p[i] == '%' && i + 2 <= n && (h1 = hexval(p[i + 1])) >= 0
             && (h2 = hexval(p[i + 2])) >= 0) {
             *q++ = (char)(h1 * 16 + h2);
             i += 2;
