@@ -83,9 +83,38 @@ class _Progress:
             sys.stderr.flush()
 
 
-def _case(args, fast_control=True):
+#: controller parameters that do not change the conditions the fast gains are designed for
+_NOT_DESIGN = ("fast_control", "fast_gains", "tau_max[1]", "tau_max[2]", "z_s_at_state",
+               "q_z", "q_dz", "r")
+
+
+def _gains_file(path) -> dict:
+    """Controller parameters fast_gains = 0, K1[i,j], K2[i,j] from a gains file written
+    by ``python -m flexarm.design --out FILE``."""
+    import json
+    try:
+        data = json.loads(Path(path).read_text())
+        K1, K2 = np.array(data["K1"], float), np.array(data["K2"], float)
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"--gains {path}: not a gains file of python -m flexarm.design "
+                         f"--out ({exc})") from None
+    if K1.shape != (2, 4) or K2.shape != (2, 4):
+        raise ValueError(f"--gains {path}: K1 and K2 must be 2 x 4 (the FMU has 2 modes "
+                         "per link)")
+    out = {"fast_gains": 0}
+    for name, K in (("K1", K1), ("K2", K2)):
+        out.update({f"{name}[{i + 1},{j + 1}]": float(K[i, j]) for i in range(2)
+                    for j in range(4)})
+    return out
+
+
+def _case(args, fast_control=True, controller=False):
     """(plant parameters, controller parameters, in-process build) of the case with
-    the --set overrides; building the in-process models validates every value."""
+    the --set overrides; building the in-process models validates every value.  When a
+    controller or arm parameter moves the controller off the conditions its preset fast
+    gains were designed for, and no fast_gains was chosen, the controller designs its
+    gains for the new parameters (fast_gains = 4), as a note says.  ``controller``: also
+    build the in-process controller law."""
     from .reference import build_inprocess
     from .scenarios import model_mismatch, parse_overrides, scenario
 
@@ -93,20 +122,32 @@ def _case(args, fast_control=True):
     over_p, over_c = parse_overrides(args.set)
     plant_set.update(over_p)
     ctrl_set.update(over_c)
+    if getattr(args, "gains", None):
+        if "fast_gains" in over_c:
+            raise ValueError("--gains and --set controller.fast_gains exclude each other")
+        ctrl_set.update(_gains_file(args.gains))
+    elif fast_control and "fast_gains" not in over_c and \
+            [k for k in over_c if k not in _NOT_DESIGN]:
+        ctrl_set["fast_gains"] = 4
+    built = build_inprocess(plant_set, ctrl_set, controller)       # validates first
     differ = model_mismatch(plant_set, ctrl_set)
     if differ:
         print(f"note: {', '.join(differ)} set on one FMU only: the controller's model of "
               "the arm now differs from the plant (arm.NAME=VALUE sets both)",
               file=sys.stderr)
-    return plant_set, ctrl_set, build_inprocess(plant_set, ctrl_set)
+    if ctrl_set.get("fast_gains") == 4 and "fast_gains" not in over_c:
+        print("note: the preset fast gains are designed for the case's parameters: the "
+              "controller designs K1, K2 for these (fast_gains = 4, a few seconds); "
+              "--set controller.fast_gains=1 keeps the presets", file=sys.stderr)
+    return plant_set, ctrl_set, built
 
 
-def _cosim(args, fast_control=True):
+def _cosim(args, fast_control=True, controller=False):
     """Run the case through the FMUs; returns (result, plant set, controller set,
-    in-process build (plant, controller, x0, plant values, controller values))."""
+    in-process build (plant, controller or None, x0, plant values, controller values))."""
     from .master import CoSimulation
 
-    plant_set, ctrl_set, inproc = _case(args, fast_control)
+    plant_set, ctrl_set, inproc = _case(args, fast_control, controller)
     plant_fmu, ctrl_fmu = ensure_fmus(Path(args.fmu_dir))
     sim = CoSimulation(str(plant_fmu), str(ctrl_fmu), plant_set, ctrl_set,
                        h_plant=args.h_plant)
@@ -159,7 +200,7 @@ def cmd_run(args) -> int:
 def cmd_compare(args) -> int:
     from .reference import run_high_accuracy, run_inprocess
 
-    res, _, _, (plant, ctrl, x0, pv, _) = _cosim(args)
+    res, _, _, (plant, ctrl, x0, pv, _) = _cosim(args, controller=True)
     h_int = float(pv["h_int"])
     if abs(h_int - args.h_plant) > 1e-15:
         print("note: the in-process loop uses the plant's h_int; the co-simulation "
@@ -192,7 +233,7 @@ def cmd_bench(args) -> int:
     args.case = "case1"
     t_co, t_in, t_acc = [], [], []
     for _ in range(args.repeat):
-        res, _, _, (plant, ctrl, x0, pv, _) = _cosim(args)
+        res, _, _, (plant, ctrl, x0, pv, _) = _cosim(args, controller=True)
         t_co.append(res.wall_time)
         t0 = time.perf_counter()
         run_inprocess(plant, ctrl, x0, args.t_end, float(pv["h_int"]))
@@ -213,11 +254,11 @@ def cmd_bench(args) -> int:
 def cmd_export_ssp(args) -> int:
     from .ssp import export_ssp
 
-    plant_set, ctrl_set, (_, ctrl, _, _, _) = _case(args, not args.no_fast_control)
+    plant_set, ctrl_set, (_, _, _, _, cv) = _case(args, not args.no_fast_control)
     plant_fmu, ctrl_fmu = ensure_fmus(Path(args.fmu_dir))
     out = Path(args.out or Path(args.fmu_dir) / f"flexarm_{args.case}.ssp")
     export_ssp(out, plant_fmu, ctrl_fmu, plant_set, ctrl_set, name=f"flexarm_{args.case}",
-               h_plant=args.h_plant, T_s=ctrl.params.T_s, stop_time=args.t_end)
+               h_plant=args.h_plant, T_s=float(cv["T_s"]), stop_time=args.t_end)
     print(out)
     return 0
 
@@ -343,6 +384,8 @@ def build_parser() -> argparse.ArgumentParser:
     common(p)
     p.add_argument("--no-fast-control", action="store_true", help="slow control only")
     p.add_argument("--out", help="output folder (default out/CASE)")
+    p.add_argument("--gains", metavar="FILE",
+                   help="fast gains from python -m flexarm.design --out FILE")
     p.add_argument("--animate", action="store_true",
                    help="also write arm.gif: the arm, the plane, the tip trace, the force")
     p.add_argument("--output-interval", type=_positive(float), default=None,

@@ -22,8 +22,10 @@ from .scenarios import table_values
 __all__ = ["build_inprocess", "run_inprocess", "run_high_accuracy"]
 
 
-def build_inprocess(plant_over: Dict, ctrl_over: Dict):
+def build_inprocess(plant_over: Dict, ctrl_over: Dict, controller: bool = True):
     """(plant, controller, x0, plant values, controller values) from FMI-name overrides.
+    ``controller=False`` validates the controller's parameters without building its law
+    (which designs its gains when fast_gains = 4) and returns None for it.
 
     Raises ValueError naming a parameter outside its range."""
     pv = table_values(tables.PLANT_TABLE, plant_over)
@@ -35,7 +37,7 @@ def build_inprocess(plant_over: Dict, ctrl_over: Dict):
     plant = Plant(FlexibleArm(tables.arm_params(pv)), tables.contact_params(pv))
     ctrl_arm, ctrl_prm = FlexibleArm(tables.arm_params(cv)), tables.controller_params(cv)
     tables.check_reach(ctrl_arm, ctrl_prm.trajectory)        # as the controller FMU does
-    ctrl = CompositeController(ctrl_arm, ctrl_prm)
+    ctrl = CompositeController(ctrl_arm, ctrl_prm) if controller else None
     return plant, ctrl, tables.plant_initial_state(plant, pv), pv, cv
 
 

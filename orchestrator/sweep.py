@@ -95,7 +95,7 @@ def run_one(case: str, combo: Dict[str, str], plant_fmu: str, controller_fmu: st
         over_p, over_c = parse_overrides(f"{k}={v}" for k, v in combo.items())
         plant_set.update(over_p)
         ctrl_set.update(over_c)
-        *_, pv, cv = build_inprocess(plant_set, ctrl_set)  # validates every value
+        *_, pv, cv = build_inprocess(plant_set, ctrl_set, controller=False)  # validates
         sim = _worker_sim(_path(plant_fmu), _path(controller_fmu), plant_set, ctrl_set,
                           cache)
         res = sim.run(t_end)

@@ -64,3 +64,13 @@ def test_set_on_the_plant_alone_says_the_models_differ(capsys):
     assert model_mismatch(p, c) == ["m_p"]                # k_e is the plant's alone
     p, c = parse_overrides(["arm.m_p=0.2"])
     assert p == c == {"m_p": "0.2"} and model_mismatch(p, c) == []
+
+
+def test_bad_gains_file_is_one_line(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("FLEXARM_FMU_DIR", str(tmp_path / "none"))
+    (tmp_path / "g.json").write_text('{"K1": [[1, 2]], "K2": [[1, 2]]}')
+    for path, text in (("nope.json", "not a gains file"), ("g.json", "must be 2 x 4")):
+        assert cli.main(["run", "case1", "--gains", path]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and text in err[0], err

@@ -93,3 +93,28 @@ def test_goal_self_check_tells_stable_from_unstable(arm):
     odd = _replace(case_params(2), k_D=4.0)
     assert goal_spectral_radius(CompositeController(arm, odd)).max() > 1.0
     assert "--scheme 2 --set k_D=4" in instability_cause(odd)
+
+
+@pytest.mark.integration
+def test_quick_design_repairs_an_off_design_payload():
+    """Payload 0.3 kg on scheme 1: the preset gains are unstable at the goal; the quick
+    design (a few seconds, warm-started from them) gives a stable loop at every design
+    point, and the controller built with fast_gains='quick' uses exactly those gains."""
+    import time
+    from dataclasses import replace as _replace
+
+    from flexarm import ArmParams, FlexibleArm
+    from flexarm.control import CompositeController
+    from flexarm.design import goal_spectral_radius, quick_design
+    from flexarm.presets import case_params
+
+    arm = FlexibleArm(_replace(ArmParams(), m_p=0.3))
+    prm = case_params(1)
+    assert goal_spectral_radius(CompositeController(arm, prm)).max() > 1.05
+    t0 = time.perf_counter()
+    K1, K2, rho = quick_design(arm, prm)
+    print(f"quick design: {time.perf_counter() - t0:.1f} s, worst rho {rho.max():.5f}")
+    assert rho.size == 27 and rho.max() < 1.0
+    ctrl = CompositeController(arm, _replace(prm, fast_gains="quick"))
+    np.testing.assert_array_equal(ctrl.K1, K1)
+    assert goal_spectral_radius(ctrl).max() < 1.0

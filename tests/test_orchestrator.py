@@ -182,3 +182,26 @@ def test_readme_fmpy_example_runs(tmp_path, fmu_dir):
     assert res.returncode == 0, res.stderr
     row = res.stdout.strip().strip("()").split(",")
     assert float(row[0]) == 1.0 and len(row) == 6
+
+
+def test_cli_designs_gains_when_the_arm_changes(tmp_path, fmu_dir):
+    """arm.m_p = 0.3 told to both FMUs diverged with the preset gains (2.05 s); the CLI
+    now has the controller design its gains for it (fast_gains = 4) and the run settles.
+    The same design written to a file by python -m flexarm.design is taken by --gains."""
+    res = _cli(["run", "case1", "--set", "arm.m_p=0.3", "--out", "heavy"], tmp_path, fmu_dir)
+    assert res.returncode == 0, res.stderr
+    assert "designs K1, K2 for these (fast_gains = 4" in res.stderr
+    s = json.loads((tmp_path / "heavy" / "summary.json").read_text())
+    assert s["steady_state_last_1s"]["max_force_error"] < 0.01 * 5.0
+    assert s["steady_state_last_1s"]["max_position_error"] < 1e-3
+    assert s["parameters"]["controller"]["fast_gains"] == 4
+    gains = tmp_path / "g.json"
+    res = subprocess.run([sys.executable, "-m", "flexarm.design", "--scheme", "1", "--arm",
+                          "m_p=0.3", "--quick", "--out", str(gains)], capture_output=True,
+                         text=True, timeout=300)
+    assert res.returncode == 0 and "done: worst spectral radius 0.99" in res.stderr, res.stderr
+    res = _cli(["run", "case1", "--set", "arm.m_p=0.3", "--gains", str(gains), "--t-end", "3",
+                "--out", "g"], tmp_path, fmu_dir)
+    assert res.returncode == 0, res.stderr
+    s = json.loads((tmp_path / "g" / "summary.json").read_text())
+    assert s["parameters"]["controller"]["fast_gains"] == 0 and s["completed"]

@@ -57,7 +57,12 @@ class CompositeController(Slave):
         prm = tables.controller_params(values)
         tables.check_reach(arm, prm.trajectory)
         self.law = ControlLaw(arm, prm)
-        rho = goal_spectral_radius(self.law, prm.k_e_nominal)
+        if int(values["fast_gains"]) != 0:      # publish the gains in use
+            for name, K in (("K1", self.law.K1), ("K2", self.law.K2)):
+                for i in (1, 2):
+                    for j in (1, 2, 3, 4):
+                        self[f"{name}[{i},{j}]"] = float(K[i - 1, j - 1])
+        rho = goal_spectral_radius(self.law)
         self["rho_goal"] = float(rho.max())
         if rho.max() > 1.0:
             self.log(f"the sampled closed loop is unstable at the goal equilibrium: spectral "

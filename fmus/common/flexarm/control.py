@@ -78,6 +78,9 @@ class ControllerParams:
     - ``"paper"``: the K1, K2 printed in section 6;
     - ``"lq"``: discrete LQ on eqn 15 at the initial configuration (the paper's
       method) with weights ``q_z`` on z_f, ``q_dz`` on dz_f/dt_f, ``r`` on u_f;
+    - ``"quick"``: designed here for these parameters and this arm
+      (:func:`flexarm.design.quick_design`, a few seconds, warm-started from the
+      presets, on the plane the controller assumes: ``k_e_nominal``);
     - explicit ``K1``, ``K2`` (2 x m tuples) override all of these.
     """
 
@@ -114,7 +117,7 @@ class ControllerParams:
         check_fields(self)
         if (self.K1 is None) != (self.K2 is None):
             raise ValueError("K1 and K2 must be given together")
-        if self.fast_gains not in ("designed", "paper", "lq"):
+        if self.fast_gains not in ("designed", "paper", "lq", "quick"):
             raise ValueError(f"fast_gains = {self.fast_gains!r} must be 'designed', 'paper' "
                              "or 'lq'")
 
@@ -215,6 +218,9 @@ class CompositeController:
             shape = (2, self.arm.n_delta)
             if K1.shape != shape or K2.shape != shape:
                 raise ValueError(f"K1 and K2 must be {shape[0]} x {shape[1]}")
+        elif prm.fast_gains == "quick":          # designed here, for these parameters
+            from .design import quick_design
+            K1, K2, _ = quick_design(self.arm, prm)
         elif prm.fast_gains == "lq":
             theta0 = static_equilibrium(self.arm, prm.trajectory.p_start).theta
             d = design_fast_gains(self.arm, theta0, prm.T_s, prm.q_z, prm.q_dz, prm.r)

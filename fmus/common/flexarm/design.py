@@ -35,7 +35,8 @@ from .params import ContactParams
 from .plant import Plant
 
 __all__ = ["DesignPoint", "LoopMatrices", "loop_matrices", "spectral_radius", "design_structured_gains",
-           "path_equilibria", "goal_spectral_radius", "instability_cause"]
+           "path_equilibria", "goal_spectral_radius", "instability_cause", "nominal_plant",
+           "quick_design"]
 
 
 class DesignPoint(NamedTuple):
@@ -215,66 +216,101 @@ def design_for(prm: ControllerParams, plant: Plant | None = None, n_starts: int 
 
 def main(argv=None) -> int:
     """``python -m flexarm.design --scheme 1 --set k_F=50 --set k_I=250``: design the
-    fast gains for the default arm and print them as a presets literal."""
+    fast gains and print them as a presets literal.  ``--quick`` designs in a few
+    seconds from the presets (what the controller FMU does with fast_gains = 4);
+    ``--out FILE`` writes a gains file for ``python -m orchestrator run --gains FILE``."""
     import argparse
+    import json
+    import sys
+    import time
+
+    from .model import FlexibleArm
+    from .params import ArmParams, LinkParams
 
     ap = argparse.ArgumentParser(prog="python -m flexarm.design", description=main.__doc__)
     ap.add_argument("--scheme", type=int, default=1, choices=(1, 2))
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                    help="slow gain or sampling parameter of ControllerParams")
+                    help="a field of ControllerParams (slow gains, T_s, k_e_nominal)")
+    ap.add_argument("--arm", action="append", default=[], metavar="NAME=VALUE",
+                    help="a field of ArmParams (m_p, J_p, ...) or EI, rho, length of both "
+                    "links")
+    ap.add_argument("--quick", action="store_true",
+                    help="warm start from the presets, a few seconds (else the full "
+                    "multi-start design, minutes)")
+    ap.add_argument("--out", help="write the gains to this JSON file")
     ap.add_argument("--starts", type=int, default=8)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--mu", type=float, default=1e-5)
     args = ap.parse_args(argv)
-    prm = ControllerParams(scheme=args.scheme)
-    for item in args.set:
-        name, _, value = item.partition("=")
-        prm = replace(prm, **{name: float(value)})
-    import sys
-    import time
+    from .presets import SLOW
+    prm = ControllerParams(scheme=args.scheme, **SLOW[args.scheme])
+    arm_prm = ArmParams()
+    try:
+        for item in args.set:
+            name, _, value = item.partition("=")
+            prm = replace(prm, **{name: float(value)})
+        for item in args.arm:
+            name, _, value = item.partition("=")
+            if name in ("EI", "rho", "length"):
+                arm_prm = replace(arm_prm, **{k: replace(getattr(arm_prm, k), **{name: float(value)})
+                                              for k in ("link1", "link2")})
+            else:
+                arm_prm = replace(arm_prm, **{name: float(value)})
+    except (TypeError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     t0 = time.perf_counter()
-    K1, K2, rho, pts = design_for(prm, n_starts=args.starts, seed=args.seed, mu=args.mu,
-                                  progress=lambda msg: print(
-                                      f"[{time.perf_counter() - t0:6.1f} s] {msg}",
-                                      file=sys.stderr, flush=True))
-    for pt, r in zip(pts, rho):
-        print(f"# p = ({pt.p[0]:.4f}, {pt.p[1]:.4f}) f = ({pt.f[0]:.2f}, {pt.f[1]:.2f}) "
-              f"{'contact' if pt.contact else 'free   '} delay {pt.delay} plant steps  spectral "
-              f"radius {r:.5f}")
+
+    def progress(msg):
+        print(f"[{time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
+
+    arm = FlexibleArm(arm_prm)
+    if args.quick:
+        K1, K2, rho = quick_design(arm, prm, progress=progress)
+    else:
+        K1, K2, rho, pts = design_for(prm, Plant(arm, nominal_plant(arm, prm).contact),
+                                      n_starts=args.starts, seed=args.seed, mu=args.mu,
+                                      progress=progress)
+        for pt, r in zip(pts, rho):
+            print(f"# p = ({pt.p[0]:.4f}, {pt.p[1]:.4f}) f = ({pt.f[0]:.2f}, {pt.f[1]:.2f}) "
+                  f"{'contact' if pt.contact else 'free   '} delay {pt.delay} plant steps  "
+                  f"spectral radius {r:.5f}")
+    progress(f"done: worst spectral radius {rho.max():.5f} over {rho.size} design points")
     fmt = lambda K: "(" + ", ".join("(" + ", ".join(f"{v:.6g}" for v in row) + ")"
                                     for row in K) + ")"
     print(f"K1 = {fmt(K1)}\nK2 = {fmt(K2)}")
+    if args.out:
+        from dataclasses import asdict
+        with open(args.out, "w") as fh:
+            json.dump({"K1": np.asarray(K1).tolist(), "K2": np.asarray(K2).tolist(),
+                       "worst_spectral_radius": float(rho.max()),
+                       "controller": {k: v for k, v in asdict(prm).items()
+                                      if k not in ("K1", "K2")},
+                       "arm": asdict(arm_prm)}, fh, indent=1)
+        print(f"gains written to {args.out}", file=sys.stderr)
     return 0
 
 
-if __name__ == "__main__":
-    raise SystemExit(main())
-
-
-def goal_spectral_radius(ctrl: CompositeController, k_e_nominal: float = 50.0,
-                         h_int: float = 1e-3) -> np.ndarray:
+def goal_spectral_radius(ctrl: CompositeController, h_int: float = 1e-3) -> np.ndarray:
     """Spectral radius of the sampled closed loop of ``ctrl`` (its own arm model and
     gains, u_f off when ``fast_control`` is false) at the goal equilibrium, with the new
     torque applied at once, one plant step late and one whole sample late: (3,).
 
-    The controller needs no model of the environment; for this check it assumes the
-    plane through p_goal normal to f_goal with stiffness ``k_e_nominal`` [N/m] (eqn 25:
-    the tip rests at p_goal + n |f_goal| / k_e); with f_goal = 0 the goal is a point in
-    free space.  h_int [s] is the plant step (made to divide T_s)."""
+    The controller needs no model of the environment; for this check it assumes
+    :func:`nominal_plant` (eqn 25: the tip rests at p_goal + f_goal / k_e_nominal); with
+    f_goal = 0 the goal is a point in free space.  h_int [s] is the plant step (made to
+    divide T_s)."""
     prm = ctrl.params
     tr = prm.trajectory
     nsub = max(1, int(math.ceil(prm.T_s / h_int - 1e-9)))
     h = prm.T_s / nsub
+    plant = nominal_plant(ctrl.arm, prm)
     f = np.asarray(tr.f_goal, float)
     fn = float(np.linalg.norm(f))
     if fn > 0.0:
-        n = f / fn
-        contact = ContactParams(k_e=k_e_nominal, n=tuple(n), p_o=tuple(tr.p_goal))
-        pt = DesignPoint(tuple(np.asarray(tr.p_goal) + n * fn / k_e_nominal), tuple(f))
+        pt = DesignPoint(tuple(np.asarray(tr.p_goal) + f / prm.k_e_nominal), tuple(f))
     else:
-        contact = ContactParams(k_e=0.0)
         pt = DesignPoint(tuple(tr.p_goal), (0.0, 0.0), False)
-    plant = Plant(ctrl.arm, contact)
     m = ctrl.arm.n_delta
     K1, K2 = (ctrl.K1, ctrl.K2) if prm.fast_control else (np.zeros((2, m)), np.zeros((2, m)))
     return np.array([spectral_radius([loop_matrices(plant, prm, pt._replace(delay=d), h)],
@@ -304,3 +340,55 @@ def instability_cause(prm: ControllerParams) -> str:
                     if getattr(prm, k) != preset[k]))
     return ("the designed K1, K2 do not cover this task, arm or environment (goal, payload, "
             "k_e_nominal, T_s); design gains for it with python -m flexarm.design")
+
+
+def nominal_plant(arm, prm: ControllerParams) -> Plant:
+    """The plant a controller assumes for its own design and self-check: its arm model
+    and the plane through p_goal normal to f_goal with stiffness k_e_nominal (free
+    space when f_goal = 0)."""
+    tr = prm.trajectory
+    f = np.asarray(tr.f_goal, float)
+    fn = float(np.linalg.norm(f))
+    if fn == 0.0:
+        return Plant(arm, ContactParams(k_e=0.0))
+    return Plant(arm, ContactParams(k_e=prm.k_e_nominal, n=tuple(f / fn), p_o=tuple(tr.p_goal)))
+
+
+def quick_design(arm, prm: ControllerParams, K0=None, progress=None):
+    """Fast gains for the controller parameters ``prm`` on ``arm`` in a few seconds:
+    the structured design of :func:`design_structured_gains` over the task's design
+    points (:func:`path_equilibria`, torque at once, 1 ms and one sample late) on the
+    :func:`nominal_plant`, warm-started from ``K0`` (default: the preset gains of the
+    scheme) with a short continuation.  Deterministic.  Returns (K1, K2, rho per
+    design point); the start is kept when the optimization does not improve on it."""
+    from .presets import DESIGNED_GAINS
+
+    plant = nominal_plant(arm, prm)
+    tr = prm.trajectory
+    nsub = max(1, int(math.ceil(prm.T_s / 1e-3 - 1e-9)))
+    h = prm.T_s / nsub
+    pts = path_equilibria(tr.p_start, tr.p_goal, tr.f_goal, plant.contact,
+                          delays=(0, 1, nsub))
+    mats = [loop_matrices(plant, prm, pt, h) for pt in pts]
+    m = arm.n_delta
+    K0 = DESIGNED_GAINS[prm.scheme] if K0 is None else K0
+    K0 = (np.asarray(K0[0], float), np.asarray(K0[1], float))
+    if K0[0].shape != (2, m):
+        K0 = (np.zeros((2, m)), np.zeros((2, m)))         # another number of modes
+    best = (spectral_radius(mats, *K0).max(), K0)
+    K = np.hstack(K0).ravel()
+    for i, beta in enumerate((100.0, 1000.0, 3000.0), 1):
+        K = minimize(_lse, K, args=(mats, beta, 1e-5, m), jac=True, method="L-BFGS-B",
+                     options={"maxiter": 400}).x
+        Kr = K.reshape(2, 2 * m)
+        r = spectral_radius(mats, Kr[:, :m], Kr[:, m:]).max()
+        if r < best[0]:
+            best = (r, (Kr[:, :m].copy(), Kr[:, m:].copy()))
+        if progress is not None:
+            progress(f"quick design, stage {i}/3: worst spectral radius {best[0]:.5f}")
+    K1, K2 = best[1]
+    return K1, K2, spectral_radius(mats, K1, K2)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
