@@ -1,0 +1,129 @@
+"""The operating envelope of both schemes, through the FMUs (issue: off the design point).
+
+    python benchmarks/envelope.py [--workers 2] [--t-end 10] [--out docs/envelope]
+
+Each dimension is varied from the case's preset, and the plant's k_e is crossed with the
+extremes of the others.  Changes told to the controller (payload, EI, goal, force, T_s,
+gains) run with fast_gains = 4: the controller designs its gains for them at
+initialization.  k_e is the plant's alone (the controller assumes k_e_nominal = 50 N/m).
+A run settles when over its last second |f - f_d| < 1 % of |f_d| and the tip is within
+1 mm of eqn 25.  Combinations whose equilibrium (eqn 25) lies beyond the arm's reach are
+left out and listed.  Writes envelope.csv and envelope.md (the table) into --out.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+REACH = 1.0                                  # l_1 + l_2 of the default arm [m]
+
+
+def combos(case: str):
+    """(dimension, {FMU.NAME: value}) of the envelope for one case."""
+    scheme = 1 if case == "case1" else 2
+    told = {"controller.fast_gains": "4"}
+    out = [("k_e (plant only)", {"plant.k_e": str(k)}) for k in (20, 30, 50, 100, 200, 500)]
+    out += [("payload m_p", {"arm.m_p": str(m), **told}) for m in (0.0, 0.1, 0.3, 0.5)]
+    out += [("EI, both links", {"arm.EI[1]": str(e), "arm.EI[2]": str(e), **told})
+            for e in (5.0, 10.0, 20.0)]
+    out += [("f_goal", {"controller.f_goal[1]": str(f), **told}) for f in (1.0, 5.0, 10.0)]
+    out += [("p_goal y", {"controller.p_goal[2]": str(y), **told}) for y in (-0.5, -0.2)]
+    out += [("T_s", {"controller.T_s": str(t), **told}) for t in (0.002, 0.005, 0.01)]
+    k_P = 100.0
+    out += [("k_P x 1/2, x 2", {"controller.k_P": str(k_P * a), **told}) for a in (0.5, 2.0)]
+    if scheme == 1:
+        out += [("k_F x 1/2, x 2", {"controller.k_F": str(30.0 * a),
+                                    "controller.k_I": str(150.0 * a), **told})
+                for a in (0.5, 2.0)]
+    out += [("10 % mismatch m_p (plant 0.11)", {"plant.m_p": "0.11"}),
+            ("10 % mismatch EI (plant 11)", {"plant.EI[1]": "11", "plant.EI[2]": "11"})]
+    for k in (20, 500):
+        for extra in ({"arm.m_p": "0.0"}, {"arm.m_p": "0.5"}, {"arm.EI[1]": "5", "arm.EI[2]": "5"},
+                      {"arm.EI[1]": "20", "arm.EI[2]": "20"}, {"controller.f_goal[1]": "1"},
+                      {"controller.f_goal[1]": "10"}):
+            out.append((f"k_e = {k} x extreme", {"plant.k_e": str(k), **extra, **told}))
+    return out
+
+
+def beyond_reach(combo) -> bool:
+    k_e = float(combo.get("plant.k_e", 50.0))
+    f = float(combo.get("controller.f_goal[1]", 5.0))
+    y = float(combo.get("controller.p_goal[2]", -0.35))
+    return np.hypot(0.55 + f / k_e, y) > 0.98 * REACH
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--t-end", type=float, default=10.0)
+    ap.add_argument("--out", default=str(ROOT / "docs" / "envelope"))
+    args = ap.parse_args(argv)
+    from distributed import Client, LocalCluster, as_completed
+
+    from orchestrator.cli import default_fmu_dir, ensure_fmus
+    from orchestrator.sweep import FmuBlob, run_one
+
+    plant_fmu, ctrl_fmu = ensure_fmus(default_fmu_dir())
+    jobs, skipped = [], []
+    for case in ("case1", "case2"):
+        for dim, combo in combos(case):
+            (skipped if beyond_reach(combo) else jobs).append((case, dim, combo))
+    t0 = time.perf_counter()
+    with LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
+                      dashboard_address=":0") as cluster, Client(cluster) as client:
+        blobs = client.scatter([FmuBlob.from_path(plant_fmu), FmuBlob.from_path(ctrl_fmu)],
+                               broadcast=True)
+        futs = [client.submit(run_one, case, combo, *blobs, args.t_end, pure=False)
+                for case, _, combo in jobs]
+        for i, _ in enumerate(as_completed(futs), 1):
+            print(f"envelope: {i}/{len(futs)} runs done ({time.perf_counter() - t0:.0f} s)",
+                  file=sys.stderr, flush=True)
+        rows = client.gather(futs)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    table = []
+    for (case, dim, combo), r in zip(jobs, rows):
+        f_d = float(combo.get("controller.f_goal[1]", 5.0))
+        ef, ep = r["steady_force_error"], r["steady_position_error"]
+        settled = ef is not None and ef < 0.01 * f_d and ep < 1e-3
+        table.append(dict(case=case, dimension=dim,
+                          change=" ".join(f"{k}={v}" for k, v in combo.items()
+                                          if k != "controller.fast_gains"),
+                          designed="yes" if "controller.fast_gains" in combo else "no",
+                          settled=settled, force_error_N=ef, position_error_m=ep,
+                          error=r["error"][:120]))
+    with open(out / "envelope.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(table[0]))
+        w.writeheader()
+        w.writerows(table)
+    lines = ["| case | dimension | change | gains designed | settles | force error [N] | "
+             "tip error [m] | failure |", "|---|---|---|---|---|---|---|---|"]
+    for t in table:
+        fe = "" if t["force_error_N"] is None else f"{t['force_error_N']:.1e}"
+        pe = "" if t["position_error_m"] is None else f"{t['position_error_m']:.1e}"
+        lines.append(f"| {t['case']} | {t['dimension']} | {t['change']} | {t['designed']} | "
+                     f"{'yes' if t['settled'] else '**no**'} | {fe} | {pe} | "
+                     f"{t['error'].split(';')[0][:60]} |")
+    summary = []
+    for case in ("case1", "case2"):
+        sub = [t for t in table if t["case"] == case]
+        ok = sum(t["settled"] for t in sub)
+        summary.append(f"{case}: {ok} of {len(sub)} settle ({100 * ok / len(sub):.0f} %)")
+    text = ("Measured with `python benchmarks/envelope.py` (10-s runs through the FMUs, "
+            f"{time.perf_counter() - t0:.0f} s on 2 workers). " + "; ".join(summary) + ".\n\n"
+            + "Left out, equilibrium beyond reach: " + (", ".join(
+                f"{c} {' '.join(f'{k}={v}' for k, v in cb.items() if k != 'controller.fast_gains')}"
+                for c, _, cb in skipped) or "none") + ".\n\n" + "\n".join(lines) + "\n")
+    (out / "envelope.md").write_text(text)
+    print("\n".join(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
