@@ -41,7 +41,9 @@ def combos(case: str):
         out += [("k_F x 1/2, x 2", {"controller.k_F": str(30.0 * a),
                                     "controller.k_I": str(150.0 * a), **told})
                 for a in (0.5, 2.0)]
-    out += [("10 % mismatch m_p (plant 0.11)", {"plant.m_p": "0.11"}),
+    out += [("unmodelled dynamics: plant 3 modes per link", {"plant.modes_per_link": "3"}),
+            ("unmodelled dynamics x k_e = 20", {"plant.modes_per_link": "3", "plant.k_e": "20"}),
+            ("10 % mismatch m_p (plant 0.11)", {"plant.m_p": "0.11"}),
             ("10 % mismatch EI (plant 11)", {"plant.EI[1]": "11", "plant.EI[2]": "11"})]
     for k in (20, 500):
         for extra in ({"arm.m_p": "0.0"}, {"arm.m_p": "0.5"}, {"arm.EI[1]": "5", "arm.EI[2]": "5"},

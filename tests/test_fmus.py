@@ -330,3 +330,26 @@ def test_controller_knows_when_it_is_unstable(controller_fmu):
     assert rho > 3.0 and "paper's printed K1, K2" in warn[0]
     _, rho, _, warn = run({})
     assert rho < 0.998 and not warn
+
+
+def test_plant_with_three_modes_per_link(plant_fmu):
+    """modes_per_link = 3: the state has 3 modes per link, the outputs keep the first two
+    of each (delta[3] is link 2's first mode), the tip and the energy come from all, and
+    the static start holds still."""
+    from dataclasses import replace as _replace
+
+    m3 = flexarm.Plant(flexarm.FlexibleArm(_replace(
+        flexarm.ArmParams(), link1=flexarm.LinkParams(n_modes=3),
+        link2=flexarm.LinkParams(n_modes=3))))
+    s = static_equilibrium(m3.arm, [0.55, -0.55])
+    fmu, _ = _open(plant_fmu, "m3", {"modes_per_link": 3})
+    fmu.slave.setReal([fmu.vr["tau[1]"], fmu.vr["tau[2]"]], list(s.tau))
+    for i in range(200):
+        fmu.slave.doStep(i * 1e-3, 1e-3)
+    out = _get(fmu, ["theta[1]", "delta[1]", "delta[2]", "delta[3]", "p[1]", "p[2]", "k[3]"])
+    np.testing.assert_allclose(out[:4], [s.theta[0], s.delta[0], s.delta[1], s.delta[3]],
+                               atol=1e-9)
+    np.testing.assert_allclose(out[4:6], [0.55, -0.55], atol=1e-9)
+    assert out[6] == m3.arm.K[3]                         # link 2's first mode
+    assert abs(s.delta[2]) > 1e-6                        # a third mode that is not shown
+    fmu.free()

@@ -101,6 +101,10 @@ PLANT_TABLE: Tuple[Var, ...] = (
     *vector("delta_start", (-0.106, 0.001, -0.009, -0.0001), "parameter",
             "delta(0), component {i} (explicit start; default: the paper's printed state)",
             unit="m"),
+    Var("modes_per_link", "parameter", 2, "clamped-mass modes per link in the plant "
+        "(eqn 2); outputs delta, ddelta are the first two of each link, the tip and the "
+        "force come from all (for unmodelled dynamics against a 2-mode controller)",
+        type="Integer", min=2, max=6),
     Var("h_int", "parameter", 1e-3, "internal RK4 step; a communication step is split "
         "into ceil(step / h_int) equal substeps (at most MAX_SUBSTEPS per doStep)",
         unit="s", min=1e-6, max=0.1),
@@ -217,11 +221,13 @@ def _vec(values, name, n):
 
 
 def arm_params(values: Dict[str, object]) -> ArmParams:
-    """ArmParams from the values of :data:`ARM_VARS`."""
+    """ArmParams from the values of :data:`ARM_VARS` (and the plant's ``modes_per_link``
+    when present: modes beyond the second of each link are undamped)."""
     l, rho, EI, D = (_vec(values, k, n) for k, n in (("l", 2), ("rho", 2), ("EI", 2), ("D", 4)))
     m_h, J_h = _vec(values, "m_h", 2), _vec(values, "J_h", 2)
-    links = [LinkParams(length=l[i], rho=rho[i], EI=EI[i], n_modes=2, damping=D[2 * i:2 * i + 2])
-             for i in (0, 1)]
+    m = int(values.get("modes_per_link", 2))
+    links = [LinkParams(length=l[i], rho=rho[i], EI=EI[i], n_modes=m,
+                        damping=D[2 * i:2 * i + 2] + (0.0,) * (m - 2)) for i in (0, 1)]
     return ArmParams(link1=links[0], link2=links[1], m_h1=m_h[0], m_h2=m_h[1], J_h1=J_h[0],
                      J_h2=J_h[1], J_h2_rotor=float(values["J_h2_rotor"]),
                      m_p=float(values["m_p"]), J_p=float(values["J_p"]),
@@ -240,8 +246,18 @@ def plant_initial_state(plant: Plant, values: Dict[str, object]) -> np.ndarray:
     """x(0) (2n,): static equilibrium at p_start, or theta_start, delta_start at rest."""
     if values["static_start"]:
         return initial_plant_state(plant, _vec(values, "p_start", 2))
-    return np.concatenate([_vec(values, "theta_start", 2), _vec(values, "delta_start", 4),
-                           np.zeros(plant.arm.n_q)])
+    m = plant.arm.params.link1.n_modes                   # modes beyond the second: 0
+    d = np.zeros(2 * m)
+    d[[0, 1, m, m + 1]] = _vec(values, "delta_start", 4)
+    return np.concatenate([_vec(values, "theta_start", 2), d, np.zeros(plant.arm.n_q)])
+
+
+def output_indices(n_modes: int) -> np.ndarray:
+    """Indices in the plant state x of theta[1..2], delta[1..4], dtheta[1..2],
+    ddelta[1..4] (the first two modes of each link) for ``n_modes`` modes per link."""
+    n = 2 + 2 * n_modes
+    q = [0, 1, 2, 3, 2 + n_modes, 3 + n_modes]
+    return np.array(q + [n + i for i in q])
 
 
 def controller_params(values: Dict[str, object]) -> ControllerParams:

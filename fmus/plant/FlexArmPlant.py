@@ -35,6 +35,7 @@ class FlexArmPlant(Slave):
         off = {v.name: self._info[self.vr[v.name], 2] for v in self.TABLE}
         self._out = np.array([off[n] for n in _OUT], dtype=np.intp)
         self._calc = np.array([off[n] for n in _CALC], dtype=np.intp)
+        self._out_x = tables.output_indices(2)      # which entries of x are outputs
         t1 = off["tau[1]"]
         assert off["tau[2]"] == t1 + 1
         self._tau = self.real[t1:t1 + 2]          # a view: the torques the host set
@@ -57,10 +58,13 @@ class FlexArmPlant(Slave):
         self.plant = Plant(arm, tables.contact_params(values))
         self._h_int = h_int
         self._substeps = {}                   # communication step -> RK4 substeps
-        freq = np.concatenate([mo.freq_hz for mo in arm.modes])
+        m = arm.params.link1.n_modes
+        self._out_x = tables.output_indices(m)
+        first2 = [0, 1, m, m + 1]                     # the first two modes of each link
+        freq = np.concatenate([mo.freq_hz for mo in arm.modes])[first2]
         self.real[self._calc] = np.concatenate(
-            [arm.K, [lk.mass for lk in arm.params.links], [lk.d for lk in arm.params.links],
-             freq, [arm.epsilon]])
+            [arm.K[first2], [lk.mass for lk in arm.params.links],
+             [lk.d for lk in arm.params.links], freq, [arm.epsilon]])
 
     def initialize(self):
         self.x = np.ascontiguousarray(tables.plant_initial_state(self.plant, self.values()),
@@ -73,7 +77,7 @@ class FlexArmPlant(Slave):
 
     def publish(self):
         p, dp, f, energy = self.plant.observe(self.x)
-        self.real[self._out] = np.concatenate([self.x, p, dp, f, [energy]])
+        self.real[self._out] = np.concatenate([self.x[self._out_x], p, dp, f, [energy]])
         self.flags[0] = 0
 
     def step(self, t, h):
