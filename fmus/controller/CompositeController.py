@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 
-import flexarm
 from flexarm import FlexibleArm
 from flexarm.control import CompositeController as ControlLaw, ControllerState
 from flexarm.design import goal_spectral_radius, instability_cause
@@ -130,5 +129,3 @@ class CompositeController(Slave):
                                      arr[5:7].copy())
         self.start_time = float(arr[7])
 
-
-CompositeController.VERSION = flexarm.__version__

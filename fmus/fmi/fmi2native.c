@@ -257,7 +257,7 @@ static const char *state_name(int s) {
 enum { T_REAL = 0, T_INTEGER = 1, T_BOOLEAN = 2 };
 enum {
     F_SET_INST = 1, F_SET_INIT = 2, F_SET_STEP = 4, F_LO_OPEN = 8, F_HAS_MIN = 16,
-    F_HAS_MAX = 32, F_COMPUTED = 64, F_PARAMETER = 128
+    F_HAS_MAX = 32, F_COMPUTED = 64
 };
 
 typedef struct StateBlob StateBlob;
@@ -401,10 +401,6 @@ static fmi2Status call_slave(Instance *I, const char *method, const char *fmt, .
     return (s >= 0 && s <= 3) ? (fmi2Status)s : fmi2Error;
 }
 
-static PyObject *get_attr(PyObject *o, const char *name) {
-    return py.GetAttrString(o, name);
-}
-
 /* The slave's buffers and table, taken once after it was created (GIL held). */
 static int take_layout(Instance *I, char *err, size_t n) {
     static const char *attrs[] = {"_n_vars", "_addr_info", "_addr_range", "_addr_real",
@@ -414,7 +410,7 @@ static int take_layout(Instance *I, char *err, size_t n) {
     PyObject *o[11] = {0};
     int ok = 1;
     for (int i = 0; i < 11 && ok; i++) {
-        o[i] = get_attr(I->slave, attrs[i]);
+        o[i] = py.GetAttrString(I->slave, attrs[i]);
         if (!o[i]) { fetch_error(err, n); ok = 0; }
     }
     if (ok) {

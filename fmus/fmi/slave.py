@@ -33,8 +33,8 @@ __all__ = ["Slave", "FmiError", "OK", "WARNING", "DISCARD", "ERROR"]
 OK, WARNING, DISCARD, ERROR = 0, 1, 2, 3
 
 # flags of the native table (fmi2native.c)
-_SET_INST, _SET_INIT, _SET_STEP, _LO_OPEN, _HAS_MIN, _HAS_MAX, _COMPUTED, _PARAM = (
-    1, 2, 4, 8, 16, 32, 64, 128)
+_SET_INST, _SET_INIT, _SET_STEP, _LO_OPEN, _HAS_MIN, _HAS_MAX, _COMPUTED = (
+    1, 2, 4, 8, 16, 32, 64)
 _TYPES = {"Real": 0, "Integer": 1, "Boolean": 2}
 
 _LOGGER = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_int, ctypes.c_char_p,
@@ -48,7 +48,7 @@ class FmiError(Exception):
 def _flags(v: Var) -> int:
     f = 0
     if v.causality == "parameter":
-        f |= _SET_INST | _SET_INIT | _PARAM
+        f |= _SET_INST | _SET_INIT
         if v.fmi_variability == "tunable":
             f |= _SET_STEP
     elif v.causality == "input":
@@ -103,10 +103,10 @@ class Slave:
         #: name -> (buffer, offset) for by-name access
         self._where = {v.name: (self.real if v.type == "Real" else self.integer, info[i, 2])
                        for i, v in enumerate(table)}
-        self._params = [v for v in table if v.causality == "parameter"]
-        self._p_real = np.array([info[self.vr[v.name], 2] for v in self._params
+        params = [v for v in table if v.causality == "parameter"]
+        self._p_real = np.array([info[self.vr[v.name], 2] for v in params
                                  if v.type == "Real"], dtype=np.intp)
-        self._p_int = np.array([info[self.vr[v.name], 2] for v in self._params
+        self._p_int = np.array([info[self.vr[v.name], 2] for v in params
                                 if v.type != "Real"], dtype=np.intp)
         # what the native layer reads once (fmi2native.c: take_layout)
         self._n_vars = len(table)

@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 
-import flexarm
 from flexarm import FlexibleArm, Plant
 from flexarm_fmi import tables
 from flexarm_fmi.slave import DISCARD, FmiError, Slave
@@ -119,5 +118,3 @@ class FlexArmPlant(Slave):
         self.set_native_step(self.plant.native_step(self.x, self._tau, self._h_int,
                                                     MAX_SUBSTEPS, self.flags))
 
-
-FlexArmPlant.VERSION = flexarm.__version__

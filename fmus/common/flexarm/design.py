@@ -268,7 +268,7 @@ def main(argv=None) -> int:
     if args.quick:
         K1, K2, rho = quick_design(arm, prm, progress=progress)
     else:
-        K1, K2, rho, pts = design_for(prm, Plant(arm, nominal_plant(arm, prm).contact),
+        K1, K2, rho, pts = design_for(prm, nominal_plant(arm, prm),
                                       n_starts=args.starts, seed=args.seed, mu=args.mu,
                                       progress=progress)
         for pt, r in zip(pts, rho):
@@ -301,16 +301,12 @@ def goal_spectral_radius(ctrl: CompositeController, h_int: float = 1e-3) -> np.n
     f_goal = 0 the goal is a point in free space.  h_int [s] is the plant step (made to
     divide T_s)."""
     prm = ctrl.params
-    tr = prm.trajectory
-    nsub = max(1, int(math.ceil(prm.T_s / h_int - 1e-9)))
-    h = prm.T_s / nsub
+    nsub, h = _plant_steps(prm.T_s, h_int)
     plant = nominal_plant(ctrl.arm, prm)
-    f = np.asarray(tr.f_goal, float)
-    fn = float(np.linalg.norm(f))
-    if fn > 0.0:
-        pt = DesignPoint(tuple(np.asarray(tr.p_goal) + f / prm.k_e_nominal), tuple(f))
-    else:
-        pt = DesignPoint(tuple(tr.p_goal), (0.0, 0.0), False)
+    f = np.asarray(prm.trajectory.f_goal, float)
+    p_goal = np.asarray(prm.trajectory.p_goal, float)
+    pt = DesignPoint(tuple(p_goal + f / plant.contact.k_e), tuple(f)) if plant.contact.k_e \
+        else DesignPoint(tuple(p_goal), (0.0, 0.0), False)
     m = ctrl.arm.n_delta
     K1, K2 = (ctrl.K1, ctrl.K2) if prm.fast_control else (np.zeros((2, m)), np.zeros((2, m)))
     return np.array([spectral_radius([loop_matrices(plant, prm, pt._replace(delay=d), h)],
@@ -342,6 +338,12 @@ def instability_cause(prm: ControllerParams) -> str:
             "k_e_nominal, T_s); design gains for it with python -m flexarm.design")
 
 
+def _plant_steps(T_s: float, h_int: float):
+    """(nsub, h): the fewest plant steps h <= h_int that make up one sample T_s."""
+    nsub = max(1, int(math.ceil(T_s / h_int - 1e-9)))
+    return nsub, T_s / nsub
+
+
 def nominal_plant(arm, prm: ControllerParams) -> Plant:
     """The plant a controller assumes for its own design and self-check: its arm model
     and the plane through p_goal normal to f_goal with stiffness k_e_nominal (free
@@ -365,8 +367,7 @@ def quick_design(arm, prm: ControllerParams, K0=None, progress=None):
 
     plant = nominal_plant(arm, prm)
     tr = prm.trajectory
-    nsub = max(1, int(math.ceil(prm.T_s / 1e-3 - 1e-9)))
-    h = prm.T_s / nsub
+    nsub, h = _plant_steps(prm.T_s, 1e-3)
     pts = path_equilibria(tr.p_start, tr.p_goal, tr.f_goal, plant.contact,
                           delays=(0, 1, nsub))
     mats = [loop_matrices(plant, prm, pt, h) for pt in pts]
