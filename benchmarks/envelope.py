@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from flexarm.presets import SLOW
+
 ROOT = Path(__file__).resolve().parents[1]
 REACH = 1.0                                  # l_1 + l_2 of the default arm [m]
 
@@ -35,12 +37,13 @@ def combos(case: str):
     out += [("f_goal", {"controller.f_goal[1]": str(f), **told}) for f in (1.0, 5.0, 10.0)]
     out += [("p_goal y", {"controller.p_goal[2]": str(y), **told}) for y in (-0.5, -0.2)]
     out += [("T_s", {"controller.T_s": str(t), **told}) for t in (0.002, 0.005, 0.01)]
-    k_P = 100.0
-    out += [("k_P x 1/2, x 2", {"controller.k_P": str(k_P * a), **told}) for a in (0.5, 2.0)]
-    if scheme == 1:
-        out += [("k_F x 1/2, x 2", {"controller.k_F": str(30.0 * a),
-                                    "controller.k_I": str(150.0 * a), **told})
+    slow = SLOW[scheme]
+    out += [("k_P x 1/2, x 2", {"controller.k_P": str(slow["k_P"] * a), **told})
+            for a in (0.5, 2.0)]
+    if scheme == 1:           # the preset has k_F = 0: the integral gain k_I is varied
+        out += [("k_I x 1/2, x 2", {"controller.k_I": str(slow["k_I"] * a), **told})
                 for a in (0.5, 2.0)]
+        out += [("k_F (preset 0)", {"controller.k_F": str(k), **told}) for k in (1.0, 3.0)]
     out += [("unmodelled dynamics: plant 3 modes per link", {"plant.modes_per_link": "3"}),
             ("unmodelled dynamics x k_e = 20", {"plant.modes_per_link": "3", "plant.k_e": "20"}),
             ("10 % mismatch m_p (plant 0.11)", {"plant.m_p": "0.11"}),

@@ -6,9 +6,9 @@ unstable.
 
     python benchmarks/paper_gains_variants.py        # prints a Markdown table
 
-Variants that change only parameters or the reading of the printed matrices; the ones
-that need another model or control law (rigid kinematics in the slow law, first-order
-kinematics, De Luca-Siciliano's truncated dynamics) are not covered here.
+Variants that change parameters, the reading of the printed matrices or the tip
+kinematics of the slow law (ControllerParams.slow_kinematics); De Luca-Siciliano's
+truncated closed-form dynamics would need another plant model and is not covered.
 """
 from __future__ import annotations
 
@@ -56,6 +56,18 @@ def variants():
         lambda c: replace(case_params(c, paper=True), T_s=5e-4)
     yield "z_s at delta = 0 as printed (z_s_at_state = false)", base, \
         lambda c: replace(case_params(c, paper=True), z_s_at_state=False)
+    for kin, what in (("rigid", "rigid kinematics k(theta, 0) in the slow law"),
+                      ("first_order", "first-order kinematics k(theta, 0) + J_delta delta")):
+        yield what, base, lambda c, kin=kin: replace(case_params(c, paper=True),
+                                                     slow_kinematics=kin)
+        yield what + ", LQ reading", base, lambda c, kin=kin: replace(
+            case_params(c, paper=True, **matlab), slow_kinematics=kin)
+    rigid_lq = lambda c: replace(case_params(c, paper=True, **matlab),   # noqa: E731
+                                 slow_kinematics="rigid")
+    yield "rigid kinematics, LQ reading, 2 % modal damping", _damped(base, 0.02), rigid_lq
+    yield "rigid kinematics, LQ reading, 10 % modal damping", _damped(base, 0.10), rigid_lq
+    yield "rigid kinematics, LQ reading, T_s = 0.5 ms", base, \
+        lambda c: replace(rigid_lq(c), T_s=5e-4)
     yield "designed gains with the default slow gains (reference)", base, \
         lambda c: case_params(c)
 

@@ -80,7 +80,7 @@ def test_rigid_overbar_z_s_leaves_a_standing_fast_torque(plant):
     prm = ControllerParams(K1=PAPER_K1, K2=PAPER_K2, z_s_at_state=False)
     ctrl = CompositeController(arm, prm)
     xi = prm.k_P * (np.array([0.65, -0.35]) - [0.55, -0.35]) / prm.k_I
-    cs = ControllerState(2000, xi, np.zeros(2), np.zeros(2))
+    cs = ControllerState(2000, xi, np.zeros(2), np.zeros(2), np.zeros(4))
     out, _ = ctrl.step(cs, *_meas(arm, x, plant))
     print("u_f with overbar z_s at equilibrium:", out.u_f)
     assert np.abs(out.u_f).max() > 0.05
@@ -91,7 +91,7 @@ def test_controller_is_a_pure_function(plant):
     ctrl = CompositeController(arm, ControllerParams(K1=PAPER_K1, K2=PAPER_K2))
     x = contact_equilibrium(plant, (0.6, -0.5), (2.5, 0.0))
     x[6:] = 0.01
-    cs = ControllerState(100, np.array([0.01, 0.0]), np.zeros(2), np.zeros(2))
+    cs = ControllerState(100, np.array([0.01, 0.0]), np.zeros(2), np.zeros(2), np.zeros(4))
     o1, s1 = ctrl.step(cs, *_meas(arm, x, plant))
     o2, s2 = ctrl.step(cs, *_meas(arm, x, plant))
     for a, b in zip(o1, o2):
@@ -151,9 +151,32 @@ def test_torque_limit_clips_and_holds_the_force_integral(arm, plant):
     for _ in range(5):
         out_free, s_free = free.step_state(s_free, x, f)
         out_lim, s_lim = lim.step_state(s_lim, x, f)
-    assert np.abs(out_free.tau).max() > 100
+    assert np.abs(out_free.tau).max() > 40                      # 55 N m asked
     np.testing.assert_array_equal(np.abs(out_lim.tau), [3.0, 2.0])
     assert np.abs(s_free.xi).max() > 0 and np.array_equal(s_lim.xi, np.zeros(2))
     np.testing.assert_array_equal(out_lim.u_s, out_free.u_s)      # the commands, unclipped
     with pytest.raises(ValueError, match="tau_max"):
         ControllerParams(tau_max=(0.0, 1.0))
+
+
+def test_slow_kinematics_variants_are_the_expansions_of_k(arm):
+    """slow_kinematics: "rigid" is k(theta, 0), off the exact tip by O(delta);
+    "first_order" k(theta, 0) + J_delta(theta, 0) delta, off by O(delta^2); the rates
+    are J(theta, 0) applied to dtheta or to dq."""
+    theta = np.array([-1.1, 1.3])
+    dq = np.array([0.2, -0.1, 0.03, -0.01, 0.02, 0.005])
+    errs = {}
+    for kin in ("rigid", "first_order"):
+        ctrl = CompositeController(arm, ControllerParams(slow_kinematics=kin))
+        for s in (1e-2, 5e-3):
+            delta = s * np.array([-1.0, 0.2, -0.5, 0.1])
+            full = arm.terms(np.r_[theta, delta], dq)
+            rig = arm.overbar_terms(theta, dq[:2])
+            p, dp = ctrl._slow_tip(full, rig, delta, dq)
+            errs[kin, s] = np.abs(p - full.p).max()
+            J0 = rig.J
+            np.testing.assert_allclose(dp, J0[:, :2] @ dq[:2] if kin == "rigid" else J0 @ dq)
+    assert 1.8 < errs["rigid", 1e-2] / errs["rigid", 5e-3] < 2.2                 # O(delta)
+    assert 3.6 < errs["first_order", 1e-2] / errs["first_order", 5e-3] < 4.4     # O(delta^2)
+    with pytest.raises(ValueError, match="slow_kinematics"):
+        ControllerParams(slow_kinematics="linear")

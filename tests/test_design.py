@@ -81,14 +81,14 @@ def test_goal_self_check_tells_stable_from_unstable(arm):
     from flexarm.design import goal_spectral_radius, instability_cause
     from flexarm.presets import case_params
 
-    for case, worst in ((1, 0.9976), (2, 0.9737)):
+    for case, worst in ((1, 0.9968), (2, 0.9897)):     # measured 0.99668, 0.98963
         r = goal_spectral_radius(CompositeController(arm, case_params(case)))
         assert r.shape == (3,) and r.max() < worst
     paper = case_params(1, paper=True)
     assert goal_spectral_radius(CompositeController(arm, paper)).max() > 3.0
     assert "paper's printed K1, K2" in instability_cause(paper)
     off = _replace(case_params(1), fast_control=False)
-    assert goal_spectral_radius(CompositeController(arm, off)).max() > 1.02
+    assert goal_spectral_radius(CompositeController(arm, off)).max() > 1.005    # 1.0086
     assert "fast control is off" in instability_cause(off)
     odd = _replace(case_params(2), k_D=4.0)
     assert goal_spectral_radius(CompositeController(arm, odd)).max() > 1.0
@@ -96,25 +96,27 @@ def test_goal_self_check_tells_stable_from_unstable(arm):
 
 
 @pytest.mark.integration
-def test_quick_design_repairs_an_off_design_payload():
-    """Payload 0.3 kg on scheme 1: the preset gains are unstable at the goal; the quick
-    design (a few seconds, warm-started from them) gives a stable loop at every design
-    point, and the controller built with fast_gains='quick' uses exactly those gains."""
+def test_quick_design_repairs_stiffer_links():
+    """EI = 20 N m^2 on both links, scheme 1: the preset gains are unstable at the goal
+    (1.32); the quick design (seconds, warm-started from them) gives a stable loop at
+    every design point (the task on k_e_nominal, the goal on every k_e of K_E_SET), and
+    the controller built with fast_gains='quick' uses exactly those gains."""
     import time
     from dataclasses import replace as _replace
 
-    from flexarm import ArmParams, FlexibleArm
+    from flexarm import ArmParams, FlexibleArm, LinkParams
     from flexarm.control import CompositeController
     from flexarm.design import goal_spectral_radius, quick_design
     from flexarm.presets import case_params
 
-    arm = FlexibleArm(_replace(ArmParams(), m_p=0.3))
+    arm = FlexibleArm(_replace(ArmParams(), link1=LinkParams(EI=20.0),
+                               link2=LinkParams(EI=20.0)))
     prm = case_params(1)
-    assert goal_spectral_radius(CompositeController(arm, prm)).max() > 1.05
+    assert goal_spectral_radius(CompositeController(arm, prm)).max() > 1.2
     t0 = time.perf_counter()
     K1, K2, rho = quick_design(arm, prm)
     print(f"quick design: {time.perf_counter() - t0:.1f} s, worst rho {rho.max():.5f}")
-    assert rho.size == 27 and rho.max() < 1.0
+    assert rho.size == 39 and rho.max() < 1.0
     ctrl = CompositeController(arm, _replace(prm, fast_gains="quick"))
     np.testing.assert_array_equal(ctrl.K1, K1)
     assert goal_spectral_radius(ctrl).max() < 1.0

@@ -26,7 +26,7 @@ def test_sweep_on_two_local_workers_records_failures_and_goes_on(plant_fmu, cont
 
 
 def test_serial_sweep_reuses_one_fmu_pair_and_matches(plant_fmu, controller_fmu):
-    grid = {"plant.k_e": ["50", "500", "50"]}
+    grid = {"controller.k_I": ["15", "500", "15"]}
     rows = run_sweep("case1", grid, plant_fmu, controller_fmu, t_end=6.0, serial=True)
     assert rows[0]["stable"] and not rows[1]["stable"] and rows[1]["error"]
     # after a diverged run the reset pair gives the same result as the first run

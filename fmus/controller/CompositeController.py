@@ -120,12 +120,13 @@ class CompositeController(Slave):
 
     def internal_state(self):
         s = self.state
-        return np.concatenate([[s.k], s.xi, s.p_c, s.dp_c, [self.start_time]])
+        return np.concatenate([[s.k], s.xi, s.p_c, s.dp_c, s.w, [self.start_time]])
 
     def restore_internal(self, arr):
-        if arr.shape != (8,) or arr[0] != int(arr[0]):
-            raise FmiError("the state is not a controller state (8 values, integer k)")
+        n = 8 + self.law.arm.n_delta
+        if arr.shape != (n,) or arr[0] != int(arr[0]):
+            raise FmiError(f"the state is not a controller state ({n} values, integer k)")
         self.state = ControllerState(int(arr[0]), arr[1:3].copy(), arr[3:5].copy(),
-                                     arr[5:7].copy())
-        self.start_time = float(arr[7])
+                                     arr[5:7].copy(), arr[7:n - 1].copy())
+        self.start_time = float(arr[n - 1])
 

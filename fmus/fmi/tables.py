@@ -201,6 +201,9 @@ CONTROLLER_TABLE: Tuple[Var, ...] = (
         "cause)", unit="1"),
     Var("z_s_at_state", "parameter", True, "evaluate eqn 12 at the measured state (true) "
         "or at delta = 0 as in the paper (false)", type="Boolean"),
+    Var("tau_w", "parameter", _CP.tau_w, "washout time constant of z_f: u_f = K1 dz_f + "
+        "K2 (z_f - w), w the low-pass of z_f, so u_f vanishes at rest even with a model "
+        "mismatch; 0: eqn 19 as printed", **_rng(ControllerParams, "tau_w")),
     *ARM_VARS,
 )
 
@@ -276,7 +279,7 @@ def controller_params(values: Dict[str, object]) -> ControllerParams:
                                          "q_z", "q_dz", "r")},
         trajectory=traj, fast_gains="designed" if src == "custom" else src,
         z_s_at_state=bool(values["z_s_at_state"]), tau_max=_vec(values, "tau_max", 2),
-        k_e_nominal=float(values["k_e_nominal"]), **K)
+        k_e_nominal=float(values["k_e_nominal"]), tau_w=float(values["tau_w"]), **K)
     return prm
 
 

@@ -149,7 +149,7 @@ class SampledLoop:
     """The closed loop as a map X_{k+1} = Phi(X_k) over one sample, at a fixed time
     after the trajectories have ended (time-invariant).
 
-    X = [x (2n); xi (2); p_c (2); dp_c (2)], and with ``delay`` > 0 (the plant gets each
+    X = [x (2n); xi (2); p_c (2); dp_c (2); w (m)], and with ``delay`` > 0 (the plant gets each
     new torque ``delay`` plant steps late, see :func:`sample_advance`) also the torque
     of the previous sample (2).  ``t_hold`` [s] is the time at which the trajectories
     are evaluated (default: after both have ended).
@@ -167,14 +167,20 @@ class SampledLoop:
         self.k_hold = int(round(self.t_hold / ctrl.params.T_s))
 
     def pack(self, x, cs: ControllerState, tau_prev=None) -> np.ndarray:
-        parts = [x, cs.xi, cs.p_c, cs.dp_c] + ([tau_prev] if self.delay else [])
+        parts = [x, cs.xi, cs.p_c, cs.dp_c, cs.w] + ([tau_prev] if self.delay else [])
         return np.concatenate(parts)
+
+    @property
+    def n_ctrl(self) -> int:
+        """Number of controller states in X (xi, p_c, dp_c, w); the previous torque, if
+        any, follows them."""
+        return 6 + self.ctrl.arm.n_delta
 
     def unpack(self, X):
         """(x, controller state) of X; the previous torque, if any, is X[-2:]."""
         nx = self.plant.n_x
         return X[:nx], ControllerState(self.k_hold, X[nx:nx + 2], X[nx + 2:nx + 4],
-                                       X[nx + 4:nx + 6])
+                                       X[nx + 4:nx + 6], X[nx + 6:nx + self.n_ctrl])
 
     def __call__(self, X) -> np.ndarray:
         X = np.asarray(X, dtype=float)
@@ -215,7 +221,8 @@ class SampledLoop:
         xi = prm.k_P * (np.asarray(p_eq) - p_d) / prm.k_I if prm.k_I > 0 else np.zeros(2)
         p_c = np.asarray(p_eq) - p_d
         cs = ControllerState(self.k_hold, xi if prm.scheme == 1 else np.zeros(2),
-                             p_c if prm.scheme == 2 else np.zeros(2), np.zeros(2))
+                             p_c if prm.scheme == 2 else np.zeros(2), np.zeros(2),
+                             np.zeros(self.ctrl.arm.n_delta))
         if not self.delay:
             return self.fixed_point(self.pack(x, cs))
         # with a delay the fixed point is the undelayed one plus its (constant) torque
@@ -231,11 +238,11 @@ class SampledLoop:
         the controller states the scheme uses, less the exactly neutral tangential
         integrator (xi_t in scheme 1, p_c,t in scheme 2: f stays normal to the plane,
         so f_d - f has no tangential part); without contact (k_e = 0) the normal one
-        is neutral too."""
-        nx = self.plant.n_x
+        is neutral too.  The washout states w are kept when they move (tau_w > 0)."""
+        nx, nc = self.plant.n_x, self.n_ctrl
         nv = np.asarray(self.plant.contact.n, dtype=float)
         Rn = np.array([nv, [-nv[1], nv[0]]])
-        T = np.eye(nx + 6 + (2 if self.delay else 0))
+        T = np.eye(nx + nc + (2 if self.delay else 0))
         for off in (nx, nx + 2, nx + 4):
             T[off:off + 2, off:off + 2] = Rn
         free = self.plant.contact.k_e == 0.0        # no contact: f = 0, all neutral
@@ -243,8 +250,11 @@ class SampledLoop:
             keep = list(range(nx)) + ([] if free else [nx])
         else:
             keep = list(range(nx)) + ([] if free else [nx + 2]) + [nx + 4, nx + 5]
+        prm = self.ctrl.params
+        if prm.tau_w > 0 and prm.fast_control:
+            keep += list(range(nx + 6, nx + nc))
         if self.delay:
-            keep += [nx + 6, nx + 7]                 # the previous torque
+            keep += [nx + nc, nx + nc + 1]           # the previous torque
         return T, keep
 
     def reduced_jacobian(self, X_star) -> np.ndarray:

@@ -25,7 +25,12 @@ Fast control (eqn 19) on z = K delta (eqn 8)::
 
     u_f = K1 dz_f/dt_f + K2 z_f,   z_f = z - z_s,   dz_f/dt_f = epsilon K ddelta
 
-with z_s from eqn 12.  By eqn 11, H_dd^-1 H_td^T = -B_dt B_tt^-1, so
+with z_s from eqn 12.  Optional washout (``tau_w`` > 0, an extension; 0 is eqn 19 as
+printed): z_f is replaced by z_f - w, w its first-order low-pass (time constant tau_w),
+so u_f vanishes at every equilibrium even when the controller's model of the arm is not
+the plant (a payload or EI mismatch leaves K delta - z_s != 0 at rest, and a standing
+u_f would bias the tip along the plane, where the slow law has no integral action).
+By eqn 11, H_dd^-1 H_td^T = -B_dt B_tt^-1, so
 z_s = -B_dt B_tt^-1 (u_s - c_t) - c_d - g_d - J_d^T f.  The paper evaluates these terms
 at delta = 0 ("overbar"); with static deflections of 18 % of the link that leaves a
 standing u_f at equilibrium, so by default they are evaluated at the measured state
@@ -55,7 +60,7 @@ __all__ = ["ControllerParams", "ControllerState", "ControlOutput", "FastDesign",
            "CompositeController", "design_fast_gains", "fast_system",
            "PAPER_K1", "PAPER_K2"]
 
-from .presets import PAPER_K1, PAPER_K2
+from .presets import PAPER_K1, PAPER_K2, TAU_W
 
 
 @dataclass(frozen=True)
@@ -64,8 +69,9 @@ class ControllerParams:
 
     Slow gains of the paper (section 6): scheme 1 k_P = 100, k_D = 4, k_F = 100,
     k_I = 500; scheme 2 k_P = 100, k_D = 22, k_A = 0.7813, k_V = 13.75.  The defaults
-    are scheme 1's with k_F = 30, k_I = 150: the paper's force gains leave this model
-    unstable at 5 ms (see the README); use :func:`flexarm.presets.case_params` for
+    are the presets of :data:`flexarm.presets.SLOW` (scheme 1 k_F = 0, k_I = 15;
+    scheme 2 k_A = 2, k_V = 30), retuned to hold for k_e from 20 to 500 N/m without
+    being told k_e (docs/controller.md); use :func:`flexarm.presets.case_params` for
     either case.  Units: k_P [N/m] (scheme
     1) or [1/s^2] (scheme 2), k_D [N m s/rad] or [1/s], k_F [-], k_I [1/s],
     k_A [N s^2/m], k_V [N s/m].
@@ -88,10 +94,10 @@ class ControllerParams:
     fast_control: bool = True
     k_P: float = bounded(100.0, 0.0, lo_open=True)
     k_D: float = bounded(4.0, 0.0)
-    k_F: float = bounded(30.0, 0.0)
-    k_I: float = bounded(150.0, 0.0, unit="1/s")
-    k_A: float = bounded(0.7813, 0.0, lo_open=True, unit="N.s2/m")
-    k_V: float = bounded(13.75, 0.0, lo_open=True, unit="N.s/m")
+    k_F: float = bounded(0.0, 0.0)
+    k_I: float = bounded(15.0, 0.0, unit="1/s")
+    k_A: float = bounded(2.0, 0.0, lo_open=True, unit="N.s2/m")
+    k_V: float = bounded(30.0, 0.0, lo_open=True, unit="N.s/m")
     #: the lower bound keeps a doStep's work bounded (at most MAX_SAMPLES samples)
     T_s: float = bounded(0.005, 1e-4, 0.1, unit="s")
     trajectory: Trajectory = field(default_factory=Trajectory)
@@ -102,9 +108,17 @@ class ControllerParams:
     K1: Optional[Tuple[Tuple[float, ...], ...]] = None
     K2: Optional[Tuple[Tuple[float, ...], ...]] = None
     z_s_at_state: bool = True
+    #: washout time constant of z_f [s] (0: eqn 19 as printed): u_f = K1 dz_f/dt_f +
+    #: K2 (z_f - w), dw/dt = (z_f - w) / tau_w, exact ZOH at T_s; the designed gains
+    #: are made for the default (flexarm.presets.TAU_W)
+    tau_w: float = bounded(TAU_W, 0.0, unit="s")
+    #: tip kinematics in the slow law: "exact" k(theta, delta) (default, as the paper
+    #: says), "rigid" k(theta, 0) or "first_order" k(theta, 0) + J_delta delta (for
+    #: analysis: benchmarks/paper_gains_variants.py)
+    slow_kinematics: str = "exact"
     #: actuator limit per joint: tau is clipped to [-tau_max, tau_max] (the case
     #: studies peak at 7.4 and 2.1 N m); while a joint saturates the force integral xi
-    #: is held (anti-windup by conditional integration)
+    #: and the washout state w are held (anti-windup by conditional integration)
     tau_max: Tuple[float, float] = bounded((20.0, 20.0), 0.0, lo_open=True, unit="N.m")
     #: contact stiffness the controller assumes for its own stability check (the control
     #: law itself needs no model of the environment): flexarm.design.goal_spectral_radius
@@ -117,21 +131,26 @@ class ControllerParams:
         check_fields(self)
         if (self.K1 is None) != (self.K2 is None):
             raise ValueError("K1 and K2 must be given together")
+        if self.slow_kinematics not in ("exact", "rigid", "first_order"):
+            raise ValueError(f"slow_kinematics = {self.slow_kinematics!r} must be 'exact', "
+                             "'rigid' or 'first_order'")
         if self.fast_gains not in ("designed", "paper", "lq", "quick"):
-            raise ValueError(f"fast_gains = {self.fast_gains!r} must be 'designed', 'paper' "
-                             "or 'lq'")
+            raise ValueError(f"fast_gains = {self.fast_gains!r} must be 'designed', 'paper', "
+                             "'lq' or 'quick'")
 
 
 class ControllerState(NamedTuple):
     """Discrete controller state, updated once per sample.
 
     k : sample index (t_k = k T_s); xi (2,) force-error integral [N s] (scheme 1);
-    p_c (2,) [m], dp_c (2,) [m/s] compliance offset of eqn 31 (scheme 2).
+    p_c (2,) [m], dp_c (2,) [m/s] compliance offset of eqn 31 (scheme 2); w (m,) [N]
+    the low-pass of z_f removed by the washout (zero while ``tau_w`` = 0).
     """
     k: int
     xi: np.ndarray
     p_c: np.ndarray
     dp_c: np.ndarray
+    w: np.ndarray
 
 
 class ControlOutput(NamedTuple):
@@ -245,13 +264,16 @@ class CompositeController:
         object.__setattr__(self, "_pc_map",
                            ((1.0, (1.0 - E) / a, (prm.T_s - (1.0 - E) / a) / prm.k_V),
                             (0.0, E, (1.0 - E) / prm.k_V)))
+        # washout low-pass w_{k+1} = w_k + a_w (z_f - w_k), exact for z_f held over T_s
+        object.__setattr__(self, "_a_w", -math.expm1(-prm.T_s / prm.tau_w)
+                           if prm.tau_w > 0 else 0.0)
 
     def initial_state(self) -> ControllerState:
         z = np.zeros(2)
-        return ControllerState(0, z, z.copy(), z.copy())
+        return ControllerState(0, z, z.copy(), z.copy(), np.zeros(self.arm.n_delta))
 
     def _fast_variables(self, full, rig, u_s, delta, ddelta, f):
-        """(dz_f/dt_f, z_f), each (m,) [N]: eqns 8, 12, 19."""
+        """(dz_f/dt_f, z_f), each (m,) [N]: eqns 8, 12 (before the washout)."""
         arm = self.arm
         src = full if self.params.z_s_at_state else rig
         B, c, g, Jd = src.B, src.c, src.g, src.J[:, 2:]
@@ -270,18 +292,32 @@ class CompositeController:
         dq = np.concatenate([dtheta, ddelta])
         full = self.arm.terms(np.concatenate([theta, delta]), dq)
         rig = self.arm.overbar_terms(theta, dtheta)
-        return full, rig, f, self._slow(state, full, rig, dtheta, dq, f)
+        delta = np.asarray(delta, dtype=float)
+        return full, rig, f, self._slow(state, full, rig, dtheta, delta, dq, f)
 
     def fast_variables(self, state: ControllerState, theta, dtheta, delta, ddelta, f):
-        """(dz_f/dt_f, z_f) that ``step`` would feed to eqn 19 (for analysis)."""
+        """(dz_f/dt_f, z_f - w) that ``step`` would feed to eqn 19 (for analysis)."""
         full, rig, f, slow = self._evaluate(state, theta, dtheta, delta, ddelta, f)
-        return self._fast_variables(full, rig, slow[0], delta, ddelta, f)
+        dz_f, z_f = self._fast_variables(full, rig, slow[0], delta, ddelta, f)
+        return dz_f, z_f - state.w
 
-    def _slow(self, state, full, rig, dtheta, dq, f):
+    def _slow_tip(self, full, rig, delta, dq):
+        """Tip position p (2,) [m] and velocity (2,) [m/s] the slow law uses
+        (``slow_kinematics``): "exact" k(theta, delta) and J dq; "rigid" k(theta, 0) and
+        J_theta(theta, 0) dtheta; "first_order" k(theta, 0) + J_delta(theta, 0) delta and
+        J(theta, 0) dq."""
+        kin = self.params.slow_kinematics
+        if kin == "exact":
+            return full.p, full.J @ dq
+        if kin == "rigid":
+            return rig.p, rig.J[:, :2] @ dq[:2]
+        return rig.p + rig.J[:, 2:] @ delta, rig.J @ dq
+
+    def _slow(self, state, full, rig, dtheta, delta, dq, f):
         """u_s (2,), the next (xi, p_c, dp_c), and p_d, f_d: eqns 20-21 or 27-31."""
         prm = self.params
         t = state.k * prm.T_s
-        p = full.p
+        p, dp = self._slow_tip(full, rig, delta, dq)
         p_d, dp_d, ddp_d = prm.trajectory.p_d(t)
         f_d = prm.trajectory.f_d(t)[0]
         e_f = f_d - f
@@ -293,7 +329,7 @@ class CompositeController:
         else:
             ddp_c = (e_f - prm.k_V * dp_c) / prm.k_A
             p_r, dp_r, ddp_r = p_d + p_c, dp_d + dp_c, ddp_d + ddp_c
-            a_s = ddp_r + prm.k_D * (dp_r - full.J @ dq) + prm.k_P * (p_r - p)
+            a_s = ddp_r + prm.k_D * (dp_r - dp) + prm.k_P * (p_r - p)
             u_s = rig.B[:2, :2] @ np.linalg.solve(rig.J[:, :2], a_s - rig.h) + rig.c[:2]
             (a11, a12, b1), (_, a22, b2) = self._pc_map
             p_c, dp_c = a11 * p_c + a12 * dp_c + b1 * e_f, a22 * dp_c + b2 * e_f
@@ -315,18 +351,20 @@ class CompositeController:
         prm = self.params
         full, rig, f, (u_s, xi, p_c, dp_c, p_d, f_d) = self._evaluate(
             state, theta, dtheta, delta, ddelta, f)
+        w = state.w
         if prm.fast_control:
             dz_f, z_f = self._fast_variables(full, rig, u_s, delta, ddelta, f)
-            u_f = self.K1 @ dz_f + self.K2 @ z_f
+            u_f = self.K1 @ dz_f + self.K2 @ (z_f - w)
+            w = w + self._a_w * (z_f - w)
         else:
             u_f = np.zeros(2)
         tau = full.g[:2] + full.J[:, :2].T @ f + u_s + u_f
         lim = self._tau_max
         if np.any(np.abs(tau) > lim):           # actuators saturate: hold the integral
-            tau = np.clip(tau, -lim, lim)
-            xi = state.xi
+            tau = np.clip(tau, -lim, lim)       # and the washout's low-pass
+            xi, w = state.xi, state.w
         out = ControlOutput(tau, u_s, u_f, p_d, f_d, full.p)
-        return out, ControllerState(state.k + 1, xi, p_c, dp_c)
+        return out, ControllerState(state.k + 1, xi, p_c, dp_c, w)
 
     def step_state(self, state: ControllerState, x, f):
         """:meth:`step` with the measurements taken from a plant state x = [q; dq]

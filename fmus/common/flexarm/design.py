@@ -35,7 +35,8 @@ from .params import ContactParams
 from .plant import Plant
 
 __all__ = ["DesignPoint", "LoopMatrices", "loop_matrices", "spectral_radius", "design_structured_gains",
-           "path_equilibria", "goal_spectral_radius", "instability_cause", "nominal_plant",
+           "path_equilibria", "robust_matrices", "design_for", "K_E_SET", "GAIN_MARGIN",
+           "goal_spectral_radius", "instability_cause", "nominal_plant",
            "quick_design"]
 
 
@@ -43,11 +44,14 @@ class DesignPoint(NamedTuple):
     """An equilibrium of the task: tip p (2,) [m], force f (2,) [N]; ``contact`` False
     for a point in free space (the plane removed, f = 0); ``delay`` plant steps by which
     each new tau reaches the plant (0: a controller-first master; 1: a master that steps
-    all FMUs in parallel and then exchanges values, as OSP libcosim does)."""
+    all FMUs in parallel and then exchanges values, as OSP libcosim does); ``gain``
+    scales u_f (a gain margin: u_f weakened by a saturating actuator, or changed by a
+    model mismatch)."""
     p: tuple
     f: tuple
     contact: bool = True
     delay: int = 0
+    gain: float = 1.0
 
 
 class LoopMatrices(NamedTuple):
@@ -116,7 +120,7 @@ def loop_matrices(plant: Plant, prm: ControllerParams, point: DesignPoint,
         e[j] = eps
         B[:nx, j] = (L.advance(x, tau, tau + e) - L.advance(x, tau, tau - e)) / (2 * eps)
     if L.delay:
-        B[nx + 6:] = np.eye(2)                # the new torque is next sample's tau_prev
+        B[nx + L.n_ctrl:] = np.eye(2)         # the new torque is next sample's tau_prev
 
     def fast_vars(Xr):
         xx, cc = L.unpack(T.T @ Xr)
@@ -128,7 +132,7 @@ def loop_matrices(plant: Plant, prm: ControllerParams, point: DesignPoint,
     Xr = T @ X
     C = np.column_stack([(fast_vars(Xr + eps * e) - fast_vars(Xr - eps * e)) / (2 * eps)
                          for e in np.eye(X.size)])
-    return LoopMatrices(A[np.ix_(keep, keep)], B[keep], C[:, keep], X)
+    return LoopMatrices(A[np.ix_(keep, keep)], point.gain * B[keep], C[:, keep], X)
 
 
 def spectral_radius(mats: Sequence[LoopMatrices], K1, K2) -> np.ndarray:
@@ -194,24 +198,77 @@ def design_structured_gains(mats: Sequence[LoopMatrices], n_starts: int = 8,
     return Kr[:, :m].copy(), Kr[:, m:].copy(), spectral_radius(mats, Kr[:, :m], Kr[:, m:])
 
 
-def design_for(prm: ControllerParams, plant: Plant | None = None, n_starts: int = 8,
-               seed: int = 0, mu: float = 1e-5, progress=None):
-    """Design structured fast gains for slow gains ``prm`` over :func:`path_equilibria`
-    of its trajectory.  Returns (K1, K2, rho per design point, design points).
-    ``progress(message)`` receives one line per stage (linearization, each start)."""
-    plant = Plant() if plant is None else plant
+#: environment stiffnesses [N/m] the preset fast gains are designed over: the envelope's
+#: range (parallel control needs no model of the environment, so one K1, K2 must hold
+#: for all of them)
+K_E_SET = (20.0, 50.0, 100.0, 200.0, 500.0)
+
+
+#: gain margin the fast gains are designed for, per scheme: each design point also with
+#: u_f scaled by these factors.  Scheme 1: none (over K_E_SET no design with a margin
+#: was found stable: 0.8-1.25 reached 1.0005, docs/controller.md)
+GAIN_MARGIN = {1: (), 2: (0.7, 1.4)}
+
+
+def robust_matrices(arm, prm: ControllerParams, k_e_set=K_E_SET, h_int: float = 1e-3,
+                    quick: bool = False, gains=None, progress=None):
+    """Loop matrices and design points over a set of environments and a gain margin:
+    for each k_e in ``k_e_set`` the :func:`nominal_plant` with that stiffness and the
+    task's :func:`path_equilibria` (torque at once, 1 ms and one sample late), each
+    also with u_f scaled by every factor in ``gains`` (default: the scheme's
+    :data:`GAIN_MARGIN`).  ``quick`` keeps the whole path
+    only for ``prm.k_e_nominal`` and the goal alone for the other k_e; the other gains
+    only at the goal on k_e_nominal.  Points without an equilibrium (beyond the arm's reach) are left out, except
+    for k_e_nominal.  Returns (mats, [(k_e, DesignPoint)])."""
+    nsub, h = _plant_steps(prm.T_s, h_int)
+    gains = GAIN_MARGIN[prm.scheme] if gains is None else tuple(gains)
     tr = prm.trajectory
-    pts = path_equilibria(tr.p_start, tr.p_goal, tr.f_goal, plant.contact)
-    mats = []
-    for i, pt in enumerate(pts, 1):
-        mats.append(loop_matrices(plant, prm, pt))
+    kes = list(dict.fromkeys([float(prm.k_e_nominal)] + [float(k) for k in k_e_set]))
+    if not np.any(tr.f_goal):
+        kes = kes[:1]                       # a goal in free space: no environment
+    mats, tags = [], []
+    for ke in kes:
+        plant = nominal_plant(arm, replace(prm, k_e_nominal=ke))
+        pts = path_equilibria(tr.p_start, tr.p_goal, tr.f_goal, plant.contact,
+                              delays=(0, 1, nsub))
+        goal = [pt.contact and np.allclose(pt.f, pts[4].f) and np.allclose(pt.p, pts[4].p)
+                for pt in pts]
+        n0 = len(mats)
+        for pt, at_goal in zip(pts, goal):
+            if quick and ke != prm.k_e_nominal and not at_goal:
+                continue
+            try:
+                M = loop_matrices(plant, prm, pt, h)
+            except (RuntimeError, ValueError, np.linalg.LinAlgError):
+                if ke == prm.k_e_nominal:
+                    raise
+                continue            # e.g. the tip would rest beyond the arm's reach
+            extra = gains if not quick or (at_goal and ke == prm.k_e_nominal) else ()
+            for g in (1.0,) + tuple(extra):
+                mats.append(M._replace(B_u=g * M.B_u))
+                tags.append((ke, pt._replace(gain=g)))
         if progress is not None:
-            progress(f"linearized the sampled loop at design point {i}/{len(pts)}")
+            progress(f"linearized the sampled loop at {len(mats) - n0} design points, "
+                     f"k_e = {ke:g} N/m")
+    return mats, tags
+
+
+def design_for(prm: ControllerParams, arm=None, k_e_set=K_E_SET, gains=None,
+               n_starts: int = 8, seed: int = 0, mu: float = 1e-5, K0=None, progress=None):
+    """Design structured fast gains for slow gains ``prm`` over :func:`robust_matrices`
+    (the task's path in every environment of ``k_e_set``, with the gain margin
+    ``gains``).  Returns (K1, K2, rho per
+    design point, [(k_e, design point)]).  ``progress(message)`` receives one line per
+    stage (linearization, each start)."""
+    from .model import FlexibleArm
+    from .params import ArmParams
+    arm = FlexibleArm(ArmParams()) if arm is None else arm
+    mats, tags = robust_matrices(arm, prm, k_e_set, gains=gains, progress=progress)
     report = None if progress is None else (
         lambda i, n, r: progress(f"start {i}/{n}: best worst-case spectral radius {r:.5f}"))
-    K1, K2, rho = design_structured_gains(mats, n_starts=n_starts, seed=seed, mu=mu,
+    K1, K2, rho = design_structured_gains(mats, n_starts=n_starts, seed=seed, mu=mu, K0=K0,
                                           progress=report)
-    return K1, K2, rho, pts
+    return K1, K2, rho, tags
 
 
 def main(argv=None) -> int:
@@ -238,6 +295,15 @@ def main(argv=None) -> int:
                     help="warm start from the presets, a few seconds (else the full "
                     "multi-start design, minutes)")
     ap.add_argument("--out", help="write the gains to this JSON file")
+    ap.add_argument("--k-e", type=lambda v: tuple(float(x) for x in v.split(",")),
+                    default=K_E_SET, metavar="K1,K2,...",
+                    help="environment stiffnesses [N/m] to design over (default "
+                    f"{','.join(f'{k:g}' for k in K_E_SET)})")
+    ap.add_argument("--gain-margin", type=lambda v: tuple(float(x) for x in v.split(",") if x),
+                    default=None, metavar="A,B",
+                    help="also hold every design point with u_f scaled by these (default: "
+                    "scheme 1 none, scheme 2 0.7,1.4)")
+    ap.add_argument("--start", metavar="FILE", help="a gains file to start from")
     ap.add_argument("--starts", type=int, default=8)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--mu", type=float, default=1e-5)
@@ -268,13 +334,18 @@ def main(argv=None) -> int:
     if args.quick:
         K1, K2, rho = quick_design(arm, prm, progress=progress)
     else:
-        K1, K2, rho, pts = design_for(prm, nominal_plant(arm, prm),
-                                      n_starts=args.starts, seed=args.seed, mu=args.mu,
-                                      progress=progress)
-        for pt, r in zip(pts, rho):
-            print(f"# p = ({pt.p[0]:.4f}, {pt.p[1]:.4f}) f = ({pt.f[0]:.2f}, {pt.f[1]:.2f}) "
-                  f"{'contact' if pt.contact else 'free   '} delay {pt.delay} plant steps  "
-                  f"spectral radius {r:.5f}")
+        K0 = None
+        if args.start:
+            with open(args.start) as fh:
+                g = json.load(fh)
+            K0 = (g["K1"], g["K2"])
+        K1, K2, rho, tags = design_for(prm, arm, k_e_set=args.k_e, gains=args.gain_margin,
+                                       n_starts=args.starts,
+                                       seed=args.seed, mu=args.mu, K0=K0, progress=progress)
+        for (ke, pt), r in zip(tags, rho):
+            print(f"# k_e = {ke:5g} p = ({pt.p[0]:.4f}, {pt.p[1]:.4f}) f = ({pt.f[0]:.2f}, "
+                  f"{pt.f[1]:.2f}) {'contact' if pt.contact else 'free   '} delay {pt.delay} "
+                  f"u_f x {pt.gain:g}  spectral radius {r:.5f}")
     progress(f"done: worst spectral radius {rho.max():.5f} over {rho.size} design points")
     fmt = lambda K: "(" + ", ".join("(" + ", ".join(f"{v:.6g}" for v in row) + ")"
                                     for row in K) + ")"
@@ -356,21 +427,18 @@ def nominal_plant(arm, prm: ControllerParams) -> Plant:
     return Plant(arm, ContactParams(k_e=prm.k_e_nominal, n=tuple(f / fn), p_o=tuple(tr.p_goal)))
 
 
-def quick_design(arm, prm: ControllerParams, K0=None, progress=None):
+def quick_design(arm, prm: ControllerParams, K0=None, progress=None,
+                 k_e_set=K_E_SET):
     """Fast gains for the controller parameters ``prm`` on ``arm`` in a few seconds:
     the structured design of :func:`design_structured_gains` over the task's design
-    points (:func:`path_equilibria`, torque at once, 1 ms and one sample late) on the
-    :func:`nominal_plant`, warm-started from ``K0`` (default: the preset gains of the
-    scheme) with a short continuation.  Deterministic.  Returns (K1, K2, rho per
-    design point); the start is kept when the optimization does not improve on it."""
+    points on the :func:`nominal_plant` and the goal in each environment of
+    ``k_e_set`` (:func:`robust_matrices` with ``quick``), warm-started from ``K0``
+    (default: the preset gains of the scheme) with a short continuation.
+    Deterministic.  Returns (K1, K2, rho per design point); the start is kept when the
+    optimization does not improve on it."""
     from .presets import DESIGNED_GAINS
 
-    plant = nominal_plant(arm, prm)
-    tr = prm.trajectory
-    nsub, h = _plant_steps(prm.T_s, 1e-3)
-    pts = path_equilibria(tr.p_start, tr.p_goal, tr.f_goal, plant.contact,
-                          delays=(0, 1, nsub))
-    mats = [loop_matrices(plant, prm, pt, h) for pt in pts]
+    mats, _ = robust_matrices(arm, prm, k_e_set, quick=True)
     m = arm.n_delta
     K0 = DESIGNED_GAINS[prm.scheme] if K0 is None else K0
     K0 = (np.asarray(K0[0], float), np.asarray(K0[1], float))
@@ -378,15 +446,17 @@ def quick_design(arm, prm: ControllerParams, K0=None, progress=None):
         K0 = (np.zeros((2, m)), np.zeros((2, m)))         # another number of modes
     best = (spectral_radius(mats, *K0).max(), K0)
     K = np.hstack(K0).ravel()
-    for i, beta in enumerate((100.0, 1000.0, 3000.0), 1):
+    betas = (100.0, 300.0, 1000.0, 3000.0)
+    for i, beta in enumerate(betas, 1):          # 250 evaluations each: about 7 s in all
         K = minimize(_lse, K, args=(mats, beta, 1e-5, m), jac=True, method="L-BFGS-B",
-                     options={"maxiter": 400}).x
+                     options={"maxiter": 1000, "maxfun": 250}).x
         Kr = K.reshape(2, 2 * m)
         r = spectral_radius(mats, Kr[:, :m], Kr[:, m:]).max()
         if r < best[0]:
             best = (r, (Kr[:, :m].copy(), Kr[:, m:].copy()))
         if progress is not None:
-            progress(f"quick design, stage {i}/3: worst spectral radius {best[0]:.5f}")
+            progress(f"quick design, stage {i}/{len(betas)}: worst spectral radius "
+                     f"{best[0]:.5f}")
     K1, K2 = best[1]
     return K1, K2, spectral_radius(mats, K1, K2)
 

@@ -18,20 +18,30 @@ PAPER_SLOW = {
     2: dict(k_P=100.0, k_D=22.0, k_A=0.7813, k_V=13.75),
 }
 
-#: Slow gains used by default: the paper's, except scheme 1's force gains (see README).
+#: Slow gains used by default, retuned for environments the controller is not told
+#: about (k_e from 20 to 500 N/m, see docs/controller.md): scheme 1 without the
+#: proportional force term (k_F k_e adds to the normal stiffness of the slow law and
+#: breaks the time-scale separation on stiff planes), scheme 2 with a slower, better
+#: damped compliance (k_A ddp_c + k_V dp_c = f_d - f).
 SLOW = {
-    1: dict(k_P=100.0, k_D=4.0, k_F=30.0, k_I=150.0),
-    2: dict(k_P=100.0, k_D=22.0, k_A=0.7813, k_V=13.75),
+    1: dict(k_P=100.0, k_D=4.0, k_F=0.0, k_I=15.0),
+    2: dict(k_P=100.0, k_D=22.0, k_A=2.0, k_V=30.0),
 }
 
-#: Designed fast gains (K1, K2) for the SLOW gains of each scheme.
+#: Washout time constant of z_f [s] the designed gains are made for (ControllerParams.tau_w).
+TAU_W = 0.1
+
+#: Designed fast gains (K1, K2) for the SLOW gains of each scheme and TAU_W, over the
+#: task's path (27 design points) in every environment of flexarm.design.K_E_SET, and
+#: for scheme 2 also with u_f scaled by 0.7 and 1.4 (flexarm.design.GAIN_MARGIN); worst
+#: spectral radius in brackets.  Each design started from the previous one.
 DESIGNED_GAINS = {
-    # python -m flexarm.design --scheme 1 --set k_F=30 --set k_I=150
-    1: (((-3.51675, 0.173151, -0.293243, 0.0212038), (-4.18038, 0.620352, -0.548468, 0.00332297)),
-        ((4.5964, 1.25084, 0.867345, 0.537648), (3.57879, 0.0492408, 2.00342, -0.125754))),
-    # python -m flexarm.design --scheme 2 --set k_D=22
-    2: (((-0.254169, 0.513577, 0.491319, -0.011848), (0.0601355, 0.00300521, 0.159997, -0.00586228)),
-        ((5.10608, 0.852301, -0.691063, -0.0781524), (2.51093, -1.02172, 0.080353, -0.127443))),
+    # python -m flexarm.design --scheme 1 --starts 0 --start FILE  (0.99778, 135 points)
+    1: (((0.482379, 1.04407, -1.09987, 0.00712088), (-0.651496, 0.202544, -0.220772, 0.00101574)),
+        ((0.784835, 1.95833, 1.16437, -0.376689), (1.04978, 0.616085, 0.0784239, -0.0889478))),
+    # python -m flexarm.design --scheme 2 --starts 0 --start FILE  (0.99649, 405 points)
+    2: (((0.316752, 0.0628582, 0.244455, 0.0344373), (0.0517898, -0.0558308, 0.0859674, 0.0131754)),
+        ((1.23126, -0.511182, 0.950878, 0.176665), (0.0273834, -0.0557055, 0.401137, -0.290367))),
 }
 
 
@@ -47,7 +57,7 @@ def case_params(case: int, paper: bool = False, **overrides):
     if case not in (1, 2):
         raise ValueError(f"case = {case!r} must be 1 or 2")
     if paper:
-        base = dict(PAPER_SLOW[case], fast_gains="paper")
+        base = dict(PAPER_SLOW[case], fast_gains="paper", tau_w=0.0)
     else:
         base = dict(SLOW[case], fast_gains="designed")
     base.update(overrides)

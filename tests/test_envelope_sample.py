@@ -1,0 +1,60 @@
+"""A sample of the operating envelope (benchmarks/envelope.py has the whole grid):
+10-s runs in-process, each settling as the envelope counts it: over the last second
+|f - f_d| < 1 % of f_d and the tip within 1 mm of eqn 25."""
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from flexarm import ArmParams, FlexibleArm, LinkParams
+from flexarm.closedloop import simulate_closed_loop
+from flexarm.control import CompositeController
+from flexarm.params import ContactParams
+from flexarm.plant import Plant
+from flexarm.presets import case_params
+
+
+def settles(plant_arm, ctrl_arm, case, k_e):
+    plant = Plant(plant_arm, ContactParams(k_e=k_e))
+    r = simulate_closed_loop(plant, CompositeController(ctrl_arm, case_params(case)), 10.0)
+    assert r.error is None, r.error
+    last = r.t >= 9.0 - 1e-9
+    p_inf = np.array([0.55 + 5.0 / k_e, -0.35])                   # eqn 25
+    f_err = np.abs(r.f[last, 0] - 5.0).max()
+    p_err = np.abs(r.p[last] - p_inf).max()
+    print(f"case {case}, k_e = {k_e}: force error {f_err:.2e} N, tip error {p_err:.2e} m")
+    return f_err < 0.05 and p_err < 1e-3
+
+
+@pytest.mark.parametrize("case", [1, 2])
+@pytest.mark.parametrize("k_e", [30.0, 200.0, 500.0])
+def test_environment_the_controller_is_not_told(arm, case, k_e):
+    """The plant's k_e from 30 to 500 N/m; the controller keeps its presets (it assumes
+    k_e_nominal = 50 and needs no model of the environment)."""
+    assert settles(arm, arm, case, k_e)
+
+
+@pytest.mark.parametrize("case", [1, 2])
+def test_ten_percent_stiffer_links_than_the_controller_knows(arm, case):
+    """EI 11 N m^2 in the plant, 10 in the controller: with the washout (tau_w) u_f
+    vanishes at rest, so the mismatch leaves no tip bias."""
+    stiff = FlexibleArm(replace(ArmParams(), link1=LinkParams(EI=11.0),
+                                link2=LinkParams(EI=11.0)))
+    assert settles(stiff, arm, case, 50.0)
+
+
+def test_the_washout_removes_the_mismatch_bias(arm):
+    """The same mismatch (scheme 2) with tau_w = 0, eqn 19 as printed and the same
+    gains: the standing u_f moves the tip along the plane, where the slow law has no
+    integral action (measured 0.63 mm; with the washout 3e-8 m)."""
+    stiff = FlexibleArm(replace(ArmParams(), link1=LinkParams(EI=11.0),
+                                link2=LinkParams(EI=11.0)))
+    plant = Plant(stiff, ContactParams(k_e=50.0))
+    err = {}
+    for tau_w in (0.0, 0.1):
+        r = simulate_closed_loop(plant, CompositeController(arm, case_params(2, tau_w=tau_w)),
+                                 10.0)
+        assert r.error is None
+        err[tau_w] = np.abs(r.p[-1] - [0.65, -0.35]).max()
+    print(f"tip error without washout {err[0.0]:.2e} m, with {err[0.1]:.2e} m")
+    assert err[0.0] > 1e-4 and err[0.1] < 1e-3 * err[0.0]
