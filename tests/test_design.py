@@ -120,3 +120,27 @@ def test_quick_design_repairs_stiffer_links():
     ctrl = CompositeController(arm, _replace(prm, fast_gains="quick"))
     np.testing.assert_array_equal(ctrl.K1, K1)
     assert goal_spectral_radius(ctrl).max() < 1.0
+
+
+def test_linearization_predicts_spillover_into_unmodelled_modes():
+    """The sampled loop with a 3-mode-per-link plant and the 2-mode controller (it
+    measures the first two modes of each link): at the goal, case 1's presets are
+    unstable (the envelope's 3-mode runs of case 1 diverge at 8.1 s) and case 2's,
+    designed with a gain margin, are stable (those runs settle)."""
+    from dataclasses import replace as _replace
+
+    from flexarm import ArmParams, FlexibleArm, LinkParams
+    from flexarm.params import ContactParams
+    from flexarm.plant import Plant
+
+    arm2 = FlexibleArm(ArmParams())
+    arm3 = FlexibleArm(_replace(ArmParams(), link1=LinkParams(n_modes=3),
+                                link2=LinkParams(n_modes=3)))
+    plant3 = Plant(arm3, ContactParams(k_e=50.0))
+    goal = path_equilibria()[4]
+    rho = {c: spectral_radius([loop_matrices(plant3, case_params(c), goal, ctrl_arm=arm2)],
+                              *DESIGNED_GAINS[c])[0] for c in (1, 2)}
+    print(f"3 modes per link in the plant: spectral radius at the goal {rho}")
+    assert rho[1] > 1.005 and rho[2] < 1.0
+    with pytest.raises(ValueError, match="modes per link"):
+        loop_matrices(Plant(arm2), case_params(1), goal, ctrl_arm=arm3)

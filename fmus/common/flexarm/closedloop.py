@@ -158,6 +158,13 @@ class SampledLoop:
     def __init__(self, plant: Plant, ctrl: CompositeController, h_int: float = 1e-3,
                  t_hold: float | None = None, delay: int = 0):
         self.plant, self.ctrl = plant, ctrl
+        # the controller measures the first modes of each link (its own model may have
+        # fewer than the plant: unmodelled dynamics)
+        mp = (plant.arm.params.link1.n_modes, plant.arm.params.link2.n_modes)
+        mc = (ctrl.arm.params.link1.n_modes, ctrl.arm.params.link2.n_modes)
+        if mc[0] > mp[0] or mc[1] > mp[1]:
+            raise ValueError(f"the controller models {mc} modes per link, the plant has {mp}")
+        self._modes = np.r_[np.arange(mc[0]), mp[0] + np.arange(mc[1])]
         self.nsub = _substeps(ctrl.params.T_s, h_int)
         self.h_int = h_int
         self.delay = int(delay)
@@ -165,6 +172,14 @@ class SampledLoop:
         tr = ctrl.params.trajectory
         self.t_hold = max(tr.t_move, tr.t_force) + 1.0 if t_hold is None else t_hold
         self.k_hold = int(round(self.t_hold / ctrl.params.T_s))
+
+    def measure(self, x):
+        """(theta, dtheta, delta, ddelta) the controller reads from a plant state x."""
+        n = self.plant.arm.n_q
+        return x[:2], x[n:n + 2], x[2:n][self._modes], x[n + 2:][self._modes]
+
+    def _control(self, cs, x):
+        return self.ctrl.step(cs, *self.measure(x), self.plant.outputs(x)[2])
 
     def pack(self, x, cs: ControllerState, tau_prev=None) -> np.ndarray:
         parts = [x, cs.xi, cs.p_c, cs.dp_c, cs.w] + ([tau_prev] if self.delay else [])
@@ -185,8 +200,7 @@ class SampledLoop:
     def __call__(self, X) -> np.ndarray:
         X = np.asarray(X, dtype=float)
         x, cs = self.unpack(X)
-        f = self.plant.outputs(x)[2]
-        out, cs = self.ctrl.step_state(cs, x, f)
+        out, cs = self._control(cs, x)
         tau_prev = X[-2:] if self.delay else out.tau
         return self.pack(self.advance(x, tau_prev, out.tau), cs, out.tau)
 
@@ -229,7 +243,7 @@ class SampledLoop:
         X = SampledLoop(self.plant, self.ctrl, self.h_int, self.t_hold).case_fixed_point(
             p_eq, f_eq)
         x, cs = self.unpack(X)
-        tau = self.ctrl.step_state(cs, x, self.plant.outputs(x)[2])[0].tau
+        tau = self._control(cs, x)[0].tau
         return np.concatenate([X, tau])
 
     def reduction(self):

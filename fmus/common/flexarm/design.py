@@ -87,8 +87,9 @@ def path_equilibria(p_start=(0.55, -0.55), p_goal=(0.55, -0.35), f_goal=(5.0, 0.
 
 
 def loop_matrices(plant: Plant, prm: ControllerParams, point: DesignPoint,
-                  h_int: float = 1e-3) -> LoopMatrices:
-    """A0, B_u, C of the sampled loop at a design point.
+                  h_int: float = 1e-3, ctrl_arm=None) -> LoopMatrices:
+    """A0, B_u, C of the sampled loop at a design point; the controller's arm model is
+    ``ctrl_arm`` (default the plant's; it may have fewer modes per link).
 
     The controller's trajectory is set to end at that equilibrium: in contact, p_d is
     the point of the undeformed plane below p (eqn 25) and f_d = f (eqn 26); in free
@@ -97,22 +98,23 @@ def loop_matrices(plant: Plant, prm: ControllerParams, point: DesignPoint,
     p_eq, f_eq = point.p, point.f
     if not point.contact:
         plant = Plant(plant.arm, replace(plant.contact, k_e=0.0))
-    m = plant.arm.n_delta
+    m = (plant.arm if ctrl_arm is None else ctrl_arm).n_delta
     zero = tuple((0.0,) * m for _ in range(2))
     nv = np.asarray(plant.contact.n, float)
     p_eq = np.asarray(p_eq, float)
     p_d = p_eq - nv * float(nv @ (p_eq - np.asarray(plant.contact.p_o))) if point.contact \
         else p_eq
     traj = replace(prm.trajectory, p_goal=tuple(p_d), f_goal=tuple(map(float, f_eq)))
-    ctrl = CompositeController(plant.arm, replace(prm, fast_control=True, K1=zero, K2=zero,
-                                                  trajectory=traj))
+    ctrl = CompositeController(plant.arm if ctrl_arm is None else ctrl_arm,
+                               replace(prm, fast_control=True, K1=zero, K2=zero,
+                                       trajectory=traj))
     L = SampledLoop(plant, ctrl, h_int=h_int, delay=point.delay)
     X = L.case_fixed_point(p_eq, f_eq)        # with a delay, the torque is appended
     T, keep = L.reduction()
     A = T @ L.jacobian(X) @ T.T
     nx = plant.n_x
     x, cs = L.unpack(X)
-    tau = ctrl.step_state(cs, x, plant.outputs(x)[2])[0].tau
+    tau = L._control(cs, x)[0].tau
     eps = 1e-6
     B = np.zeros((X.size, 2))
     for j in range(2):
@@ -124,10 +126,7 @@ def loop_matrices(plant: Plant, prm: ControllerParams, point: DesignPoint,
 
     def fast_vars(Xr):
         xx, cc = L.unpack(T.T @ Xr)
-        ff = plant.outputs(xx)[2]
-        n = plant.arm.n_q
-        return np.concatenate(ctrl.fast_variables(cc, xx[:2], xx[n:n + 2], xx[2:n],
-                                                  xx[n + 2:], ff))
+        return np.concatenate(ctrl.fast_variables(cc, *L.measure(xx), plant.outputs(xx)[2]))
 
     Xr = T @ X
     C = np.column_stack([(fast_vars(Xr + eps * e) - fast_vars(Xr - eps * e)) / (2 * eps)
