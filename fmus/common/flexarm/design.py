@@ -291,8 +291,8 @@ def main(argv=None) -> int:
                     help="a field of ArmParams (m_p, J_p, ...) or EI, rho, length of both "
                     "links")
     ap.add_argument("--quick", action="store_true",
-                    help="warm start from the presets, a few seconds (else the full "
-                    "multi-start design, minutes)")
+                    help="a few seconds: the task on k_e_nominal and the goal on the other "
+                    "k_e (else every design point in every environment, 4-10 minutes)")
     ap.add_argument("--out", help="write the gains to this JSON file")
     ap.add_argument("--k-e", type=lambda v: tuple(float(x) for x in v.split(",")),
                     default=K_E_SET, metavar="K1,K2,...",
@@ -302,8 +302,11 @@ def main(argv=None) -> int:
                     default=None, metavar="A,B",
                     help="also hold every design point with u_f scaled by these (default: "
                     "scheme 1 none, scheme 2 0.7,1.4)")
-    ap.add_argument("--start", metavar="FILE", help="a gains file to start from")
-    ap.add_argument("--starts", type=int, default=8)
+    ap.add_argument("--start", metavar="FILE", help="a gains file to start from (default: "
+                    "the scheme's presets)")
+    ap.add_argument("--starts", type=int, default=0,
+                    help="random starts besides zero gains and the start gains (each some "
+                    "minutes over the 135-405 design points)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--mu", type=float, default=1e-5)
     args = ap.parse_args(argv)
@@ -333,7 +336,8 @@ def main(argv=None) -> int:
     if args.quick:
         K1, K2, rho = quick_design(arm, prm, progress=progress)
     else:
-        K0 = None
+        from .presets import DESIGNED_GAINS
+        K0 = DESIGNED_GAINS[args.scheme]
         if args.start:
             with open(args.start) as fh:
                 g = json.load(fh)
@@ -394,18 +398,19 @@ def instability_cause(prm: ControllerParams) -> str:
                 "use fast_gains = 1 (designed)")
     if prm.fast_gains == "lq" or prm.K1 is not None:
         return ("these fast gains (LQ on eqn 15 or given K1, K2) do not stabilize the sampled "
-                "loop; design gains with python -m flexarm.design")
+                "loop; design gains with fast_gains = 4 or python -m flexarm.design --quick")
     preset = SLOW[prm.scheme]
     changed = [f"{k} = {getattr(prm, k):g} (preset {v:g})" for k, v in preset.items()
                if getattr(prm, k) != v]
     if changed:
         return (f"the designed K1, K2 are for scheme {prm.scheme}'s preset slow gains, not "
-                f"for {', '.join(changed)}; design gains for these with python -m "
-                f"flexarm.design --scheme {prm.scheme} " + " ".join(
+                f"for {', '.join(changed)}; design gains for these with fast_gains = 4 or "
+                f"python -m flexarm.design --quick --scheme {prm.scheme} " + " ".join(
                     f"--set {k}={getattr(prm, k):g}" for k in preset
                     if getattr(prm, k) != preset[k]))
     return ("the designed K1, K2 do not cover this task, arm or environment (goal, payload, "
-            "k_e_nominal, T_s); design gains for it with python -m flexarm.design")
+            "k_e_nominal, T_s); design gains for it with fast_gains = 4 or python -m "
+            "flexarm.design --quick")
 
 
 def _plant_steps(T_s: float, h_int: float):
