@@ -288,11 +288,11 @@ class CompositeController:
         sample: (full, rig, dtheta, f, (u_s, xi, p_c, dp_c, p_d, f_d))."""
         theta = np.asarray(theta, dtype=float)
         dtheta = np.asarray(dtheta, dtype=float)
+        delta = np.asarray(delta, dtype=float)
         f = np.asarray(f, dtype=float)
         dq = np.concatenate([dtheta, ddelta])
         full = self.arm.terms(np.concatenate([theta, delta]), dq)
         rig = self.arm.overbar_terms(theta, dtheta)
-        delta = np.asarray(delta, dtype=float)
         return full, rig, f, self._slow(state, full, rig, dtheta, delta, dq, f)
 
     def fast_variables(self, state: ControllerState, theta, dtheta, delta, ddelta, f):

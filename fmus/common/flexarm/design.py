@@ -98,16 +98,16 @@ def loop_matrices(plant: Plant, prm: ControllerParams, point: DesignPoint,
     p_eq, f_eq = point.p, point.f
     if not point.contact:
         plant = Plant(plant.arm, replace(plant.contact, k_e=0.0))
-    m = (plant.arm if ctrl_arm is None else ctrl_arm).n_delta
+    ctrl_arm = plant.arm if ctrl_arm is None else ctrl_arm
+    m = ctrl_arm.n_delta
     zero = tuple((0.0,) * m for _ in range(2))
     nv = np.asarray(plant.contact.n, float)
     p_eq = np.asarray(p_eq, float)
     p_d = p_eq - nv * float(nv @ (p_eq - np.asarray(plant.contact.p_o))) if point.contact \
         else p_eq
     traj = replace(prm.trajectory, p_goal=tuple(p_d), f_goal=tuple(map(float, f_eq)))
-    ctrl = CompositeController(plant.arm if ctrl_arm is None else ctrl_arm,
-                               replace(prm, fast_control=True, K1=zero, K2=zero,
-                                       trajectory=traj))
+    ctrl = CompositeController(ctrl_arm, replace(prm, fast_control=True, K1=zero, K2=zero,
+                                                 trajectory=traj))
     L = SampledLoop(plant, ctrl, h_int=h_int, delay=point.delay)
     X = L.case_fixed_point(p_eq, f_eq)        # with a delay, the torque is appended
     T, keep = L.reduction()
@@ -215,10 +215,10 @@ def robust_matrices(arm, prm: ControllerParams, k_e_set=K_E_SET, h_int: float = 
     for each k_e in ``k_e_set`` the :func:`nominal_plant` with that stiffness and the
     task's :func:`path_equilibria` (torque at once, 1 ms and one sample late), each
     also with u_f scaled by every factor in ``gains`` (default: the scheme's
-    :data:`GAIN_MARGIN`).  ``quick`` keeps the whole path
-    only for ``prm.k_e_nominal`` and the goal alone for the other k_e; the other gains
-    only at the goal on k_e_nominal.  Points without an equilibrium (beyond the arm's reach) are left out, except
-    for k_e_nominal.  Returns (mats, [(k_e, DesignPoint)])."""
+    :data:`GAIN_MARGIN`).  ``quick`` keeps the whole path only for ``prm.k_e_nominal``
+    and the goal alone for the other k_e, and the other gains only at the goal on
+    k_e_nominal.  Points without an equilibrium (beyond the arm's reach) are left out,
+    except for k_e_nominal.  Returns (mats, [(k_e, DesignPoint)])."""
     nsub, h = _plant_steps(prm.T_s, h_int)
     gains = GAIN_MARGIN[prm.scheme] if gains is None else tuple(gains)
     tr = prm.trajectory
@@ -230,8 +230,8 @@ def robust_matrices(arm, prm: ControllerParams, k_e_set=K_E_SET, h_int: float = 
         plant = nominal_plant(arm, replace(prm, k_e_nominal=ke))
         pts = path_equilibria(tr.p_start, tr.p_goal, tr.f_goal, plant.contact,
                               delays=(0, 1, nsub))
-        goal = [pt.contact and np.allclose(pt.f, pts[4].f) and np.allclose(pt.p, pts[4].p)
-                for pt in pts]
+        goal = [pt.contact and np.allclose(pt.f, pts[4].f)        # pts[4]: the goal
+                and np.allclose(pt.p, pts[4].p) for pt in pts]
         n0 = len(mats)
         for pt, at_goal in zip(pts, goal):
             if quick and ke != prm.k_e_nominal and not at_goal:
