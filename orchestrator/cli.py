@@ -84,8 +84,8 @@ class _Progress:
 
 
 #: controller parameters that do not change the conditions the fast gains are designed for
-_NOT_DESIGN = ("fast_control", "fast_gains", "tau_max[1]", "tau_max[2]", "z_s_at_state",
-               "q_z", "q_dz", "r")
+_NOT_DESIGN = ("fast_control", "fast_gains", "tau_max[1]", "tau_max[2]", "u_f_share",
+               "z_s_at_state", "q_z", "q_dz", "r")
 
 
 def _gains_file(path) -> dict:

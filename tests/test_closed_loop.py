@@ -134,3 +134,32 @@ def test_delayed_torque_is_tolerated(plant, case, delay):
     assert r.error is None
     assert np.abs(r.f[_at(r, 7.0):, 0] - 5.0).max() < 0.05
     assert np.abs(r.p[_at(r, 7.0):] - P_EQ).max() < 2e-3
+
+
+def _zero_first_sample(plant, prm, t_end=10.0):
+    """A master that starts every connector at 0 (fmpy's simulate_ssp): the first sample
+    sees theta = delta = f = 0, later ones the plant one 1 ms step late.  Returns (tau of
+    the first sample, final tip p, final f); p is None if the run stopped early."""
+    zero, m = np.zeros(2), plant.arm.n_delta
+    r = simulate_closed_loop(plant, CompositeController(plant.arm, prm), t_end, delay=1,
+                             first_inputs=(zero, zero, np.zeros(m), np.zeros(m), zero))
+    return r.tau[0], (None if r.error else r.p[-1]), r.f[-1]
+
+
+@pytest.mark.parametrize("tau_max", [(20.0, 20.0), (20.0, 10.0), (10.0, 10.0)])
+def test_recovers_from_a_zero_first_sample(plant, tau_max):
+    """Case 1 from a master's zero first sample (about -270 N m asked, clipped for 5 ms:
+    joint 2 leaves at -3.4 rad/s) settles at eqn 25's equilibrium with the fast action
+    bounded to a quarter of the actuator limit (u_f_share, the default)."""
+    tau0, p, f = _zero_first_sample(plant, case_params(1, tau_max=tau_max))
+    np.testing.assert_array_equal(tau0, -np.array(tau_max))
+    assert p is not None
+    np.testing.assert_allclose(p, [0.65, -0.35], atol=1e-3)
+    assert abs(f[0] - 5.0) < 0.05
+
+
+def test_unbounded_fast_action_loses_the_zero_first_sample(plant):
+    """The same start with u_f bounded by tau_max only (u_f_share = 1): the fast law
+    (|u_f| to hundreds of N m asked) overturns the saturated slow law; not settled."""
+    _, p, f = _zero_first_sample(plant, case_params(1, u_f_share=1.0))
+    assert p is None or np.abs(p - [0.65, -0.35]).max() > 0.01 or abs(f[0] - 5.0) > 0.05

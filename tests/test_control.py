@@ -80,7 +80,7 @@ def test_rigid_overbar_z_s_leaves_a_standing_fast_torque(plant):
     prm = ControllerParams(K1=PAPER_K1, K2=PAPER_K2, z_s_at_state=False)
     ctrl = CompositeController(arm, prm)
     xi = prm.k_P * (np.array([0.65, -0.35]) - [0.55, -0.35]) / prm.k_I
-    cs = ControllerState(2000, xi, np.zeros(2), np.zeros(2), np.zeros(4))
+    cs = ControllerState(2000, xi, np.zeros(2), np.zeros(2), np.zeros(4), np.zeros(4))
     out, _ = ctrl.step(cs, *_meas(arm, x, plant))
     print("u_f with overbar z_s at equilibrium:", out.u_f)
     assert np.abs(out.u_f).max() > 0.05
@@ -91,7 +91,8 @@ def test_controller_is_a_pure_function(plant):
     ctrl = CompositeController(arm, ControllerParams(K1=PAPER_K1, K2=PAPER_K2))
     x = contact_equilibrium(plant, (0.6, -0.5), (2.5, 0.0))
     x[6:] = 0.01
-    cs = ControllerState(100, np.array([0.01, 0.0]), np.zeros(2), np.zeros(2), np.zeros(4))
+    cs = ControllerState(100, np.array([0.01, 0.0]), np.zeros(2), np.zeros(2), np.zeros(4),
+                         np.zeros(4))
     o1, s1 = ctrl.step(cs, *_meas(arm, x, plant))
     o2, s2 = ctrl.step(cs, *_meas(arm, x, plant))
     for a, b in zip(o1, o2):
@@ -180,3 +181,28 @@ def test_slow_kinematics_variants_are_the_expansions_of_k(arm):
     assert 3.6 < errs["first_order", 1e-2] / errs["first_order", 5e-3] < 4.4     # O(delta^2)
     with pytest.raises(ValueError, match="slow_kinematics"):
         ControllerParams(slow_kinematics="linear")
+
+
+def test_fast_action_yields_first_under_saturation(arm, plant):
+    """While tau would exceed tau_max, u_f is bounded by u_f_share tau_max before tau is
+    clipped; unsaturated, u_f is the law's (eqn 19) whatever u_f_share."""
+    from flexarm.closedloop import initial_plant_state
+
+    x = initial_plant_state(plant)
+    x[plant.arm.n_q + 1] = -8.0              # joint 2 kicked: a large u_f is asked
+    f = np.zeros(2)
+
+    def first(**kw):
+        c = CompositeController(arm, ControllerParams(**kw))
+        return c.step_state(c.initial_state(), x, f)[0]
+
+    free = first(tau_max=(1e9, 1e9))
+    assert np.abs(free.u_f).max() > 20 and np.abs(free.tau).max() > 20
+    for share in (0.25, 1.0):
+        out = first(tau_max=(20.0, 20.0), u_f_share=share)
+        assert np.all(np.abs(out.u_f) <= share * 20.0 + 1e-12)
+        np.testing.assert_array_equal(out.u_s, free.u_s)
+        assert np.all(np.abs(out.tau) <= 20.0)
+    assert np.all(np.abs(first(tau_max=(1e9, 1e9), u_f_share=0.01).u_f) == np.abs(free.u_f))
+    with pytest.raises(ValueError, match="u_f_share"):
+        ControllerParams(u_f_share=0.0)

@@ -95,10 +95,6 @@ def test_fmu_env_prints_a_usable_environment(tmp_path, fmu_dir, host_binary, ext
     assert rc == 0 and st == [0] * 5, err
 
 
-@pytest.mark.xfail(strict=True, raises=Exception,
-                   reason="regressed with the k_e-robust presets: the zero start's clipped "
-                   "-20 N m for one sample (dtheta_2 = -3.4 rad/s) is not recovered "
-                   "under saturation (docs/controller.md)")
 def test_fmpy_simulate_ssp_runs_the_exported_case(tmp_path, fmu_dir):
     """fmpy's own SSP simulation starts every connector at 0 (the controller's first
     sample sees theta = 0 and asks for about -270 N m); with the torque limit the plant

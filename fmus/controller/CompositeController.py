@@ -120,13 +120,15 @@ class CompositeController(Slave):
 
     def internal_state(self):
         s = self.state
-        return np.concatenate([[s.k], s.xi, s.p_c, s.dp_c, s.w, [self.start_time]])
+        return np.concatenate([[s.k], s.xi, s.p_c, s.dp_c, s.w, s.v, [self.start_time]])
 
     def restore_internal(self, arr):
-        n = 8 + self.law.arm.n_delta
+        m = self.law.arm.n_delta
+        n = 8 + 2 * m
         if arr.shape != (n,) or arr[0] != int(arr[0]):
             raise FmiError(f"the state is not a controller state ({n} values, integer k)")
         self.state = ControllerState(int(arr[0]), arr[1:3].copy(), arr[3:5].copy(),
-                                     arr[5:7].copy(), arr[7:n - 1].copy())
+                                     arr[5:7].copy(), arr[7:7 + m].copy(),
+                                     arr[7 + m:7 + 2 * m].copy())
         self.start_time = float(arr[n - 1])
 

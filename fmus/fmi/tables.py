@@ -192,6 +192,9 @@ CONTROLLER_TABLE: Tuple[Var, ...] = (
     *vector("tau_max", _CP.tau_max, "parameter", "actuator limit of joint {i}: tau is "
             "clipped to [-tau_max, tau_max]; the force integral is held while saturated",
             **_rng(ControllerParams, "tau_max")),
+    Var("u_f_share", "parameter", _CP.u_f_share, "while a joint saturates the fast action "
+        "yields first: |u_f[i]| <= u_f_share tau_max[i] before tau is clipped; 1: tau "
+        "clipped only", **_rng(ControllerParams, "u_f_share")),
     Var("k_e_nominal", "parameter", _CP.k_e_nominal, "contact stiffness the controller "
         "assumes for its stability check (rho_goal); the control law needs no model of the "
         "environment", **_rng(ControllerParams, "k_e_nominal")),
@@ -204,6 +207,9 @@ CONTROLLER_TABLE: Tuple[Var, ...] = (
     Var("tau_w", "parameter", _CP.tau_w, "washout time constant of z_f: u_f = K1 dz_f + "
         "K2 (z_f - w), w the low-pass of z_f, so u_f vanishes at rest even with a model "
         "mismatch; 0: eqn 19 as printed", **_rng(ControllerParams, "tau_w")),
+    Var("tau_v", "parameter", _CP.tau_v, "washout time constant of dz_f/dt_f: u_f = K1 "
+        "(dz_f - v) + K2 (z_f - w), v the low-pass of dz_f, so a slow motion gives no slow "
+        "u_f; 0: eqn 19 as printed", **_rng(ControllerParams, "tau_v")),
     *ARM_VARS,
 )
 
@@ -279,7 +285,9 @@ def controller_params(values: Dict[str, object]) -> ControllerParams:
                                          "q_z", "q_dz", "r")},
         trajectory=traj, fast_gains="designed" if src == "custom" else src,
         z_s_at_state=bool(values["z_s_at_state"]), tau_max=_vec(values, "tau_max", 2),
-        k_e_nominal=float(values["k_e_nominal"]), tau_w=float(values["tau_w"]), **K)
+        k_e_nominal=float(values["k_e_nominal"]), tau_w=float(values["tau_w"]),
+        tau_v=float(values["tau_v"]),
+        u_f_share=float(values["u_f_share"]), **K)
     return prm
 
 

@@ -71,7 +71,8 @@ def sample_advance(plant: Plant, h_int: float, nsub: int, delay: int = 0):
 
 def simulate_closed_loop(plant: Plant, ctrl: CompositeController, t_end: float,
                          h_int: float = 1e-3, x0=None, advance=None,
-                         delay: int = 0) -> ClosedLoopResult:
+                         delay: int = 0, first_inputs=None,
+                         tau_pulse=None) -> ClosedLoopResult:
     """Run the sampled closed loop for t_end [s]; stops early (``error`` set) if the
     plant diverges.
 
@@ -83,6 +84,12 @@ def simulate_closed_loop(plant: Plant, ctrl: CompositeController, t_end: float,
     T_s / h_int RK4 steps of h_int (what the plant FMU does with 1 ms steps), the new
     torque reaching the plant ``delay`` steps late (see :func:`sample_advance`; the
     first sample's torque acts at once).
+
+    Disturbances (what a master may do; :mod:`benchmarks.kick_recovery`):
+    ``first_inputs`` = (theta, dtheta, delta, ddelta, f), shapes (2,), (2,), (m,), (m,),
+    (2,), replaces the first sample's measurements (a master that starts every
+    connector at 0 passes zeros); ``tau_pulse`` = (tau (2,) [N m], n) holds tau instead
+    of the controller's torque over the first n samples (the controller still runs).
     """
     T_s = ctrl.params.T_s
     nsub = _substeps(T_s, h_int)
@@ -106,7 +113,12 @@ def simulate_closed_loop(plant: Plant, ctrl: CompositeController, t_end: float,
     for k in range(N + 1):
         p, _, f = plant.outputs(x)
         if k < N or N == 0:           # no sample at t_end: its row holds the last one
-            out, cs = ctrl.step_state(cs, x, f)
+            if k == 0 and first_inputs is not None:
+                out, cs = ctrl.step(cs, *first_inputs)
+            else:
+                out, cs = ctrl.step_state(cs, x, f)
+            if tau_pulse is not None and k < tau_pulse[1]:
+                out = out._replace(tau=np.asarray(tau_pulse[0], dtype=float))
         xs[k] = x
         rec["f"][k], rec["p"][k] = f, p
         for name in ("tau", "u_s", "u_f", "p_d", "f_d"):
@@ -149,7 +161,7 @@ class SampledLoop:
     """The closed loop as a map X_{k+1} = Phi(X_k) over one sample, at a fixed time
     after the trajectories have ended (time-invariant).
 
-    X = [x (2n); xi (2); p_c (2); dp_c (2); w (m)], and with ``delay`` > 0 (the plant gets each
+    X = [x (2n); xi (2); p_c (2); dp_c (2); w (m); v (m)], and with ``delay`` > 0 (the plant gets each
     new torque ``delay`` plant steps late, see :func:`sample_advance`) also the torque
     of the previous sample (2).  ``t_hold`` [s] is the time at which the trajectories
     are evaluated (default: after both have ended).
@@ -182,20 +194,21 @@ class SampledLoop:
         return self.ctrl.step(cs, *self.measure(x), self.plant.outputs(x)[2])
 
     def pack(self, x, cs: ControllerState, tau_prev=None) -> np.ndarray:
-        parts = [x, cs.xi, cs.p_c, cs.dp_c, cs.w] + ([tau_prev] if self.delay else [])
+        parts = [x, cs.xi, cs.p_c, cs.dp_c, cs.w, cs.v] + ([tau_prev] if self.delay else [])
         return np.concatenate(parts)
 
     @property
     def n_ctrl(self) -> int:
-        """Number of controller states in X (xi, p_c, dp_c, w); the previous torque, if
-        any, follows them."""
-        return 6 + self.ctrl.arm.n_delta
+        """Number of controller states in X (xi, p_c, dp_c, w, v); the previous torque,
+        if any, follows them."""
+        return 6 + 2 * self.ctrl.arm.n_delta
 
     def unpack(self, X):
         """(x, controller state) of X; the previous torque, if any, is X[-2:]."""
-        nx = self.plant.n_x
+        nx, m = self.plant.n_x, self.ctrl.arm.n_delta
         return X[:nx], ControllerState(self.k_hold, X[nx:nx + 2], X[nx + 2:nx + 4],
-                                       X[nx + 4:nx + 6], X[nx + 6:nx + self.n_ctrl])
+                                       X[nx + 4:nx + 6], X[nx + 6:nx + 6 + m],
+                                       X[nx + 6 + m:nx + 6 + 2 * m])
 
     def __call__(self, X) -> np.ndarray:
         X = np.asarray(X, dtype=float)
@@ -236,7 +249,7 @@ class SampledLoop:
         p_c = np.asarray(p_eq) - p_d
         cs = ControllerState(self.k_hold, xi if prm.scheme == 1 else np.zeros(2),
                              p_c if prm.scheme == 2 else np.zeros(2), np.zeros(2),
-                             np.zeros(self.ctrl.arm.n_delta))
+                             np.zeros(self.ctrl.arm.n_delta), np.zeros(self.ctrl.arm.n_delta))
         if not self.delay:
             return self.fixed_point(self.pack(x, cs))
         # with a delay the fixed point is the undelayed one plus its (constant) torque
@@ -252,7 +265,8 @@ class SampledLoop:
         the controller states the scheme uses, less the exactly neutral tangential
         integrator (xi_t in scheme 1, p_c,t in scheme 2: f stays normal to the plane,
         so f_d - f has no tangential part); without contact (k_e = 0) the normal one
-        is neutral too.  The washout states w are kept when they move (tau_w > 0)."""
+        is neutral too.  The washout states w, v are kept when they move (tau_w > 0,
+        tau_v > 0)."""
         nx, nc = self.plant.n_x, self.n_ctrl
         nv = np.asarray(self.plant.contact.n, dtype=float)
         Rn = np.array([nv, [-nv[1], nv[0]]])
@@ -265,8 +279,11 @@ class SampledLoop:
         else:
             keep = list(range(nx)) + ([] if free else [nx + 2]) + [nx + 4, nx + 5]
         prm = self.ctrl.params
+        m = self.ctrl.arm.n_delta
         if prm.tau_w > 0 and prm.fast_control:
-            keep += list(range(nx + 6, nx + nc))
+            keep += list(range(nx + 6, nx + 6 + m))
+        if prm.tau_v > 0 and prm.fast_control:
+            keep += list(range(nx + 6 + m, nx + 6 + 2 * m))
         if self.delay:
             keep += [nx + nc, nx + nc + 1]           # the previous torque
         return T, keep

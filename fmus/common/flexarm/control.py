@@ -30,6 +30,12 @@ printed): z_f is replaced by z_f - w, w its first-order low-pass (time constant 
 so u_f vanishes at every equilibrium even when the controller's model of the arm is not
 the plant (a payload or EI mismatch leaves K delta - z_s != 0 at rest, and a standing
 u_f would bias the tip along the plane, where the slow law has no integral action).
+Likewise (``tau_v`` > 0) dz_f/dt_f is replaced by dz_f/dt_f - v, v its low-pass: eqn 19
+neglects dz_s/dt, so during a slow motion or force build-up epsilon K ddelta follows
+epsilon dz_s/dt and K1 turns it into a slow u_f that the washout removes.
+While the actuators saturate, u_f is bounded by ``u_f_share`` tau_max per joint before
+tau is clipped (an extension): a correction near the slow manifold, it must not
+overturn the slow law after a large disturbance.
 By eqn 11, H_dd^-1 H_td^T = -B_dt B_tt^-1, so
 z_s = -B_dt B_tt^-1 (u_s - c_t) - c_d - g_d - J_d^T f.  The paper evaluates these terms
 at delta = 0 ("overbar"); with static deflections of 18 % of the link that leaves a
@@ -112,6 +118,9 @@ class ControllerParams:
     #: K2 (z_f - w), dw/dt = (z_f - w) / tau_w, exact ZOH at T_s; the designed gains
     #: are made for the default (flexarm.presets.TAU_W)
     tau_w: float = bounded(TAU_W, 0.0, unit="s")
+    #: washout time constant of dz_f/dt_f [s] (0: eqn 19 as printed): u_f = K1 (dz_f/dt_f
+    #: - v) + K2 (z_f - w), dv/dt = (dz_f/dt_f - v) / tau_v, exact ZOH at T_s
+    tau_v: float = bounded(0.0, 0.0, unit="s")
     #: tip kinematics in the slow law: "exact" k(theta, delta) (default, as the paper
     #: says), "rigid" k(theta, 0) or "first_order" k(theta, 0) + J_delta delta (for
     #: analysis: benchmarks/paper_gains_variants.py)
@@ -120,6 +129,12 @@ class ControllerParams:
     #: studies peak at 7.4 and 2.1 N m); while a joint saturates the force integral xi
     #: and the washout state w are held (anti-windup by conditional integration)
     tau_max: Tuple[float, float] = bounded((20.0, 20.0), 0.0, lo_open=True, unit="N.m")
+    #: while the actuators saturate, the fast action yields first: |u_f_i| is bounded
+    #: by u_f_share * tau_max_i before tau is clipped (an extension; 1: tau is only
+    #: clipped).  After a large disturbance (a master's zero first sample: 5 ms at the
+    #: torque limit) the unbounded fast law overturns the saturated slow law and the
+    #: loop does not recover (docs/controller.md, "Self-check, actuator limit").
+    u_f_share: float = bounded(0.25, 0.0, 1.0, lo_open=True)
     #: contact stiffness the controller assumes for its own stability check (the control
     #: law itself needs no model of the environment): flexarm.design.goal_spectral_radius
     k_e_nominal: float = bounded(50.0, 0.0, lo_open=True, unit="N/m")
@@ -144,13 +159,15 @@ class ControllerState(NamedTuple):
 
     k : sample index (t_k = k T_s); xi (2,) force-error integral [N s] (scheme 1);
     p_c (2,) [m], dp_c (2,) [m/s] compliance offset of eqn 31 (scheme 2); w (m,) [N]
-    the low-pass of z_f removed by the washout (zero while ``tau_w`` = 0).
+    the low-pass of z_f removed by the washout (zero while ``tau_w`` = 0); v (m,) [N]
+    the low-pass of dz_f/dt_f (zero while ``tau_v`` = 0).
     """
     k: int
     xi: np.ndarray
     p_c: np.ndarray
     dp_c: np.ndarray
     w: np.ndarray
+    v: np.ndarray
 
 
 class ControlOutput(NamedTuple):
@@ -267,10 +284,13 @@ class CompositeController:
         # washout low-pass w_{k+1} = w_k + a_w (z_f - w_k), exact for z_f held over T_s
         object.__setattr__(self, "_a_w", -math.expm1(-prm.T_s / prm.tau_w)
                            if prm.tau_w > 0 else 0.0)
+        object.__setattr__(self, "_a_v", -math.expm1(-prm.T_s / prm.tau_v)
+                           if prm.tau_v > 0 else 0.0)
 
     def initial_state(self) -> ControllerState:
         z = np.zeros(2)
-        return ControllerState(0, z, z.copy(), z.copy(), np.zeros(self.arm.n_delta))
+        m = self.arm.n_delta
+        return ControllerState(0, z, z.copy(), z.copy(), np.zeros(m), np.zeros(m))
 
     def _fast_variables(self, full, rig, u_s, delta, ddelta, f):
         """(dz_f/dt_f, z_f), each (m,) [N]: eqns 8, 12 (before the washout)."""
@@ -296,10 +316,10 @@ class CompositeController:
         return full, rig, f, self._slow(state, full, rig, dtheta, delta, dq, f)
 
     def fast_variables(self, state: ControllerState, theta, dtheta, delta, ddelta, f):
-        """(dz_f/dt_f, z_f - w) that ``step`` would feed to eqn 19 (for analysis)."""
+        """(dz_f/dt_f - v, z_f - w) that ``step`` would feed to eqn 19 (for analysis)."""
         full, rig, f, slow = self._evaluate(state, theta, dtheta, delta, ddelta, f)
         dz_f, z_f = self._fast_variables(full, rig, slow[0], delta, ddelta, f)
-        return dz_f, z_f - state.w
+        return dz_f - state.v, z_f - state.w
 
     def _slow_tip(self, full, rig, delta, dq):
         """Tip position p (2,) [m] and velocity (2,) [m/s] the slow law uses
@@ -351,20 +371,23 @@ class CompositeController:
         prm = self.params
         full, rig, f, (u_s, xi, p_c, dp_c, p_d, f_d) = self._evaluate(
             state, theta, dtheta, delta, ddelta, f)
-        w = state.w
+        w, v = state.w, state.v
         if prm.fast_control:
             dz_f, z_f = self._fast_variables(full, rig, u_s, delta, ddelta, f)
-            u_f = self.K1 @ dz_f + self.K2 @ (z_f - w)
+            u_f = self.K1 @ (dz_f - v) + self.K2 @ (z_f - w)
             w = w + self._a_w * (z_f - w)
+            v = v + self._a_v * (dz_f - v)
         else:
             u_f = np.zeros(2)
-        tau = full.g[:2] + full.J[:, :2].T @ f + u_s + u_f
+        base = full.g[:2] + full.J[:, :2].T @ f + u_s
         lim = self._tau_max
-        if np.any(np.abs(tau) > lim):           # actuators saturate: hold the integral
-            tau = np.clip(tau, -lim, lim)       # and the washout's low-pass
-            xi, w = state.xi, state.w
+        if np.any(np.abs(base + u_f) > lim):    # actuators saturate: the fast action
+            u_f_lim = prm.u_f_share * lim       # yields first, the integral and the
+            u_f = np.clip(u_f, -u_f_lim, u_f_lim)   # washout's low-passes are held
+            xi, w, v = state.xi, state.w, state.v
+        tau = np.clip(base + u_f, -lim, lim)
         out = ControlOutput(tau, u_s, u_f, p_d, f_d, full.p)
-        return out, ControllerState(state.k + 1, xi, p_c, dp_c, w)
+        return out, ControllerState(state.k + 1, xi, p_c, dp_c, w, v)
 
     def step_state(self, state: ControllerState, x, f):
         """:meth:`step` with the measurements taken from a plant state x = [q; dq]
