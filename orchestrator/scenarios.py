@@ -9,7 +9,7 @@ from __future__ import annotations
 from typing import Dict, Iterable, Tuple
 
 from flexarm_fmi.tables import CONTROLLER_TABLE, PLANT_TABLE
-from flexarm.presets import SLOW
+from flexarm.presets import scheme_defaults
 
 __all__ = ["CASES", "scenario", "parse_overrides", "table_values", "model_mismatch"]
 
@@ -24,7 +24,7 @@ def scenario(case: str, fast_control: bool = True) -> Tuple[Dict[str, object], D
     if case not in CASES:
         raise ValueError(f"unknown case '{case}' (cases: {', '.join(CASES)})")
     scheme = 1 if case == "case1" else 2
-    ctrl: Dict[str, object] = {"scheme": scheme, "fast_gains": 1, **SLOW[scheme]}
+    ctrl: Dict[str, object] = {"scheme": scheme, "fast_gains": 1, **scheme_defaults(scheme)}
     if not fast_control:
         ctrl["fast_control"] = False
     return {}, ctrl

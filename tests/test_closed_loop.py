@@ -109,9 +109,10 @@ def test_from_papers_printed_state(plant, case):
 def test_fast_torque_dies_out_from_papers_state(plant, case):
     """Paper, Figs 10 and 18: u_f dies out much faster than u.  From the paper's printed
     state (an initial transient, as in the paper) |u_f| stays below 1 % of its peak
-    from 6 s on in both cases (measured 0.59 % and 0.00 %).  The issue's second mark,
-    below 10 % from 1 s on, is not reached with the presets, which are designed for
-    k_e from 20 to 500 N/m: 31 % and 17 % (docs/controller.md)."""
+    from 6 s on in both cases (measured 0.59 % and 0.02 %), and below 10 % from 1 s on
+    in case 2 (4.9 %, with the washout of dz_f, tau_v).  Case 1 does not reach the 1-s
+    mark (31 %): its force builds up from 0.6 to 1.5 s through the slow integral
+    (k_I = 15), and u_f follows that transient (docs/controller.md)."""
     ctrl = CompositeController(plant.arm, case_params(case))
     x0 = np.r_[PAPER_THETA0, PAPER_DELTA0, np.zeros(plant.arm.n_q)]
     r = simulate_closed_loop(plant, ctrl, 10.0, x0=x0)
@@ -119,7 +120,7 @@ def test_fast_torque_dies_out_from_papers_state(plant, case):
     uf1, uf6 = (ufn[_at(r, t):].max() / ufn.max() for t in (1.0, 6.0))
     print(f"case {case}: after 1 s |u_f| <= {uf1:.1%} of its peak, after 6 s {uf6:.2%}")
     assert uf6 < 0.01
-    assert uf1 < 0.35
+    assert uf1 < (0.35 if case == 1 else 0.10)
 
 
 @pytest.mark.parametrize("case", [1, 2])

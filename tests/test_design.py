@@ -81,7 +81,7 @@ def test_goal_self_check_tells_stable_from_unstable(arm):
     from flexarm.design import goal_spectral_radius, instability_cause
     from flexarm.presets import case_params
 
-    for case, worst in ((1, 0.9968), (2, 0.9897)):     # measured 0.99668, 0.98963
+    for case, worst in ((1, 0.9968), (2, 0.9856)):     # measured 0.99668, 0.98553
         r = goal_spectral_radius(CompositeController(arm, case_params(case)))
         assert r.shape == (3,) and r.max() < worst
     paper = case_params(1, paper=True)
@@ -116,7 +116,7 @@ def test_quick_design_repairs_stiffer_links():
     t0 = time.perf_counter()
     K1, K2, rho = quick_design(arm, prm)
     print(f"quick design: {time.perf_counter() - t0:.1f} s, worst rho {rho.max():.5f}")
-    assert rho.size == 39 and rho.max() < 1.0
+    assert rho.size == 27 + 4 * 3 and rho.max() < 1.0
     ctrl = CompositeController(arm, _replace(prm, fast_gains="quick"))
     np.testing.assert_array_equal(ctrl.K1, K1)
     assert goal_spectral_radius(ctrl).max() < 1.0
@@ -144,3 +144,23 @@ def test_linearization_predicts_spillover_into_unmodelled_modes():
     assert rho[1] > 1.005 and rho[2] < 1.0
     with pytest.raises(ValueError, match="modes per link"):
         loop_matrices(Plant(arm2), case_params(1), goal, ctrl_arm=arm3)
+
+
+@pytest.mark.parametrize("beta", [30.0, 3000.0])
+def test_design_objective_gradient_matches_finite_differences(mats, beta):
+    """The log-sum-exp bound on the spectral radius and its gradient in K (one matrix
+    product per design point, from the eigenvector sensitivities) agree with central
+    differences, and the bound lies within log(N) / beta above the true maximum."""
+    from flexarm.design import _lse
+
+    M = mats[2][:4]
+    K = np.hstack(DESIGNED_GAINS[2]).ravel()
+    f, g = _lse(K, M, beta, 1e-5, 4)
+    eps = 1e-7
+    fd = np.array([(_lse(K + eps * e, M, beta, 1e-5, 4)[0]
+                    - _lse(K - eps * e, M, beta, 1e-5, 4)[0]) / (2 * eps)
+                   for e in np.eye(K.size)])
+    np.testing.assert_allclose(g, fd, rtol=1e-4, atol=1e-6 * np.abs(fd).max())
+    top = spectral_radius(M, *DESIGNED_GAINS[2]).max()
+    n = sum(m.A0.shape[0] for m in M)
+    assert top <= f - 1e-5 * K @ K <= top + np.log(n) / beta + 1e-12

@@ -9,7 +9,7 @@ import numpy as np
 from flexarm import FlexibleArm
 from flexarm.control import CompositeController as ControlLaw, ControllerState
 from flexarm.design import goal_spectral_radius, instability_cause
-from flexarm.presets import SLOW
+from flexarm.presets import scheme_defaults
 from flexarm_fmi import tables
 from flexarm_fmi.slave import DISCARD, WARNING, FmiError, Slave
 
@@ -44,10 +44,10 @@ class CompositeController(Slave):
         self.state = None
 
     def resolve_defaults(self):
-        """Slow gains the host left alone take the preset of the chosen scheme (so
-        ``scheme = 2`` alone gives scheme 2's gains, for which its fast gains are
-        designed); the values used are published in the parameters."""
-        for name, value in SLOW[int(self["scheme"])].items():
+        """Slow gains (and tau_v, u_f_share) the host left alone take the preset of the
+        chosen scheme (so ``scheme = 2`` alone gives scheme 2's gains, for which its fast
+        gains are designed); the values used are published in the parameters."""
+        for name, value in scheme_defaults(int(self["scheme"])).items():
             if not self.was_set(name):
                 self[name] = value
 

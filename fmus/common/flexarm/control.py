@@ -76,8 +76,9 @@ class ControllerParams:
     Slow gains of the paper (section 6): scheme 1 k_P = 100, k_D = 4, k_F = 100,
     k_I = 500; scheme 2 k_P = 100, k_D = 22, k_A = 0.7813, k_V = 13.75.  The defaults
     are the presets of :data:`flexarm.presets.SLOW` (scheme 1 k_F = 0, k_I = 15;
-    scheme 2 k_A = 2, k_V = 30), retuned to hold for k_e from 20 to 500 N/m without
-    being told k_e (docs/controller.md); use :func:`flexarm.presets.case_params` for
+    scheme 2 k_A = 0.7, k_V = 5), retuned to hold for k_e from 20 to 500 N/m without
+    being told k_e (docs/controller.md); scheme 2's preset also has tau_v = 0.1 s,
+    the default here is scheme 1's 0.  Use :func:`flexarm.presets.case_params` for
     either case.  Units: k_P [N/m] (scheme
     1) or [1/s^2] (scheme 2), k_D [N m s/rad] or [1/s], k_F [-], k_I [1/s],
     k_A [N s^2/m], k_V [N s/m].
@@ -102,8 +103,8 @@ class ControllerParams:
     k_D: float = bounded(4.0, 0.0)
     k_F: float = bounded(0.0, 0.0)
     k_I: float = bounded(15.0, 0.0, unit="1/s")
-    k_A: float = bounded(2.0, 0.0, lo_open=True, unit="N.s2/m")
-    k_V: float = bounded(30.0, 0.0, lo_open=True, unit="N.s/m")
+    k_A: float = bounded(0.7, 0.0, lo_open=True, unit="N.s2/m")
+    k_V: float = bounded(5.0, 0.0, lo_open=True, unit="N.s/m")
     #: the lower bound keeps a doStep's work bounded (at most MAX_SAMPLES samples)
     T_s: float = bounded(0.005, 1e-4, 0.1, unit="s")
     trajectory: Trajectory = field(default_factory=Trajectory)

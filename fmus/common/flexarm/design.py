@@ -36,6 +36,7 @@ from .plant import Plant
 
 __all__ = ["DesignPoint", "LoopMatrices", "loop_matrices", "spectral_radius", "design_structured_gains",
            "path_equilibria", "robust_matrices", "design_for", "K_E_SET", "GAIN_MARGIN",
+           "QUICK_PATH_START",
            "goal_spectral_radius", "instability_cause", "nominal_plant",
            "quick_design"]
 
@@ -141,22 +142,23 @@ def spectral_radius(mats: Sequence[LoopMatrices], K1, K2) -> np.ndarray:
 
 
 def _lse(Kv, mats, beta, mu, m):
+    """Smooth maximum (log-sum-exp, sharpness beta) of |lambda| over every eigenvalue of
+    every loop matrix, plus mu |K|^2, and its gradient in K (flattened 2 x 2m)."""
     K = Kv.reshape(2, 2 * m)
-    mods, grads = [], []
+    eig = []
     for M in mats:
         w, V = np.linalg.eig(M.A0 + M.B_u @ K @ M.C)
         W = np.linalg.inv(V)
-        WB, CV = W @ M.B_u, M.C @ V
-        for i in range(w.size):
-            dl = np.outer(WB[i], CV[:, i])                  # d lambda_i / dK
-            a = max(abs(w[i]), 1e-300)
-            mods.append(a)
-            grads.append(np.real(np.conj(w[i]) * dl) / a)
-    mods = np.array(mods)
-    top = mods.max()
-    e = np.exp(beta * (mods - top))
-    g = sum(ei * gi for ei, gi in zip(e, grads)) / e.sum()
-    return top + np.log(e.sum()) / beta + mu * Kv @ Kv, g.ravel() + 2 * mu * Kv
+        eig.append((w, W @ M.B_u, M.C @ V))        # d lambda_i / dK = WB[i] (x) CV[:, i]
+    mods = [np.maximum(np.abs(w), 1e-300) for w, _, _ in eig]
+    top = max(a.max() for a in mods)
+    total, g = 0.0, np.zeros((2, 2 * m))
+    for (w, WB, CV), a in zip(eig, mods):
+        e = np.exp(beta * (a - top))
+        total += e.sum()
+        coef = e * np.conj(w) / a                    # weight of d|lambda_i| = Re(...)
+        g += np.real((WB.T * coef) @ CV.T)
+    return top + np.log(total) / beta + mu * Kv @ Kv, g.ravel() / total + 2 * mu * Kv
 
 
 def design_structured_gains(mats: Sequence[LoopMatrices], n_starts: int = 8,
@@ -208,6 +210,13 @@ K_E_SET = (20.0, 50.0, 100.0, 200.0, 500.0)
 #: was found stable: 0.8-1.25 reached 1.0005, docs/controller.md)
 GAIN_MARGIN = {1: (), 2: (0.7, 1.4)}
 
+#: whether the quick design also holds the path's start (at the goal's force) on the
+#: k_e other than k_e_nominal, per scheme (it always holds the goal there).  Measured in
+#: the envelope (docs/controller.md, "Designs that keep up with the user"): scheme 2
+#: with EI = 5 on k_e = 500 diverges along the path without it; scheme 1 with it settles
+#: in 30 of 42 envelope runs, against 34 without (its radius at the task's points rises)
+QUICK_PATH_START = {1: False, 2: True}
+
 
 def robust_matrices(arm, prm: ControllerParams, k_e_set=K_E_SET, h_int: float = 1e-3,
                     quick: bool = False, gains=None, progress=None):
@@ -216,8 +225,8 @@ def robust_matrices(arm, prm: ControllerParams, k_e_set=K_E_SET, h_int: float = 
     task's :func:`path_equilibria` (torque at once, 1 ms and one sample late), each
     also with u_f scaled by every factor in ``gains`` (default: the scheme's
     :data:`GAIN_MARGIN`).  ``quick`` keeps the whole path only for ``prm.k_e_nominal``
-    and the goal alone for the other k_e, and the other gains only at the goal on
-    k_e_nominal.  Points without an equilibrium (beyond the arm's reach) are left out,
+    and for the other k_e the goal (and the path's start with the goal's force, where
+    :data:`QUICK_PATH_START`), and the other gains only at the goal on k_e_nominal.  Points without an equilibrium (beyond the arm's reach) are left out,
     except for k_e_nominal.  Returns (mats, [(k_e, DesignPoint)])."""
     nsub, h = _plant_steps(prm.T_s, h_int)
     gains = GAIN_MARGIN[prm.scheme] if gains is None else tuple(gains)
@@ -230,11 +239,15 @@ def robust_matrices(arm, prm: ControllerParams, k_e_set=K_E_SET, h_int: float = 
         plant = nominal_plant(arm, replace(prm, k_e_nominal=ke))
         pts = path_equilibria(tr.p_start, tr.p_goal, tr.f_goal, plant.contact,
                               delays=(0, 1, nsub))
-        goal = [pt.contact and np.allclose(pt.f, pts[4].f)        # pts[4]: the goal
-                and np.allclose(pt.p, pts[4].p) for pt in pts]
+        # pts[4]: the goal, pts[0]: the path's start with the goal's force
+        goal = [pt.contact and np.allclose(pt.f, pts[4].f) and np.allclose(pt.p, pts[4].p)
+                for pt in pts]
+        ends = [pt.contact and np.allclose(pt.f, pts[4].f)
+                and (np.allclose(pt.p, pts[4].p) or np.allclose(pt.p, pts[0].p)) for pt in pts]
         n0 = len(mats)
-        for pt, at_goal in zip(pts, goal):
-            if quick and ke != prm.k_e_nominal and not at_goal:
+        for pt, at_goal, at_end in zip(pts, goal, ends):
+            if quick and ke != prm.k_e_nominal and not (
+                    at_end if QUICK_PATH_START[prm.scheme] else at_goal):
                 continue
             try:
                 M = loop_matrices(plant, prm, pt, h)
@@ -451,7 +464,7 @@ def quick_design(arm, prm: ControllerParams, K0=None, progress=None,
     best = (spectral_radius(mats, *K0).max(), K0)
     K = np.hstack(K0).ravel()
     betas = (100.0, 300.0, 1000.0, 3000.0)
-    for i, beta in enumerate(betas, 1):          # 250 evaluations each: about 7 s in all
+    for i, beta in enumerate(betas, 1):          # 250 evaluations each: 3-6 s in all
         K = minimize(_lse, K, args=(mats, beta, 1e-5, m), jac=True, method="L-BFGS-B",
                      options={"maxiter": 1000, "maxfun": 250}).x
         Kr = K.reshape(2, 2 * m)

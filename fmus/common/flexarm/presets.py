@@ -18,15 +18,29 @@ PAPER_SLOW = {
     2: dict(k_P=100.0, k_D=22.0, k_A=0.7813, k_V=13.75),
 }
 
-#: Slow gains used by default, retuned for environments the controller is not told
-#: about (k_e from 20 to 500 N/m, see docs/controller.md): scheme 1 without the
-#: proportional force term (k_F k_e adds to the normal stiffness of the slow law and
-#: breaks the time-scale separation on stiff planes), scheme 2 with a slower, better
-#: damped compliance (k_A ddp_c + k_V dp_c = f_d - f).
+#: Slow gains (and the washout of dz_f, tau_v) used by default, retuned for
+#: environments the controller is not told about (k_e from 20 to 500 N/m, see
+#: docs/controller.md): scheme 1 without the proportional force term (k_F k_e adds to
+#: the normal stiffness of the slow law and breaks the time-scale separation on stiff
+#: planes); scheme 2 with a light compliance (k_A ddp_c + k_V dp_c = f_d - f: decay
+#: rate k_V / (2 k_A) = 3.6 1/s for k_e >= 9 N/m, where the paper's and the previous
+#: presets' slowest pole on soft planes was about k_e / k_V) and the washout of dz_f.
 SLOW = {
-    1: dict(k_P=100.0, k_D=4.0, k_F=0.0, k_I=15.0),
-    2: dict(k_P=100.0, k_D=22.0, k_A=2.0, k_V=30.0),
+    1: dict(k_P=100.0, k_D=4.0, k_F=0.0, k_I=15.0, tau_v=0.0),
+    2: dict(k_P=100.0, k_D=22.0, k_A=0.7, k_V=5.0, tau_v=0.1),
 }
+
+#: ControllerParams.u_f_share per scheme: while a joint saturates, u_f is bounded by
+#: this share of tau_max.  Measured with benchmarks/kick_recovery.py (docs/controller.md):
+#: case 1 recovers from 25 of 25 large disturbances with 0.25 and from 10 with 1; case 2
+#: from 7 of 20 with 0.25 and 11 with 1.
+U_F_SHARE = {1: 0.25, 2: 1.0}
+
+
+def scheme_defaults(scheme: int) -> dict:
+    """The ControllerParams fields a scheme's preset sets (SLOW and U_F_SHARE)."""
+    return dict(SLOW[scheme], u_f_share=U_F_SHARE[scheme])
+
 
 #: Washout time constant of z_f [s] the designed gains are made for (ControllerParams.tau_w).
 TAU_W = 0.1
@@ -39,9 +53,10 @@ DESIGNED_GAINS = {
     # python -m flexarm.design --scheme 1 --starts 0 --start FILE  (0.99778, 135 points)
     1: (((0.482379, 1.04407, -1.09987, 0.00712088), (-0.651496, 0.202544, -0.220772, 0.00101574)),
         ((0.784835, 1.95833, 1.16437, -0.376689), (1.04978, 0.616085, 0.0784239, -0.0889478))),
-    # python -m flexarm.design --scheme 2 --starts 0 --start FILE  (0.99649, 405 points)
-    2: (((0.316752, 0.0628582, 0.244455, 0.0344373), (0.0517898, -0.0558308, 0.0859674, 0.0131754)),
-        ((1.23126, -0.511182, 0.950878, 0.176665), (0.0273834, -0.0557055, 0.401137, -0.290367))),
+    # python -m flexarm.design --scheme 2 --starts 0 --start FILE  (0.99457, 405 points;
+    # started from a design without tau_v, itself from the quick design)
+    2: (((0.671633, 0.167937, 0.511541, -0.0248029), (0.179707, -0.00961912, 0.146962, -0.00238268)),
+        ((3.48382, 0.818271, 2.06688, 0.132732), (-0.178325, -0.098803, 1.10872, -0.0299493))),
 }
 
 
@@ -59,6 +74,6 @@ def case_params(case: int, paper: bool = False, **overrides):
     if paper:
         base = dict(PAPER_SLOW[case], fast_gains="paper", tau_w=0.0)
     else:
-        base = dict(SLOW[case], fast_gains="designed")
+        base = dict(scheme_defaults(case), fast_gains="designed")
     base.update(overrides)
     return ControllerParams(scheme=case, **base)
