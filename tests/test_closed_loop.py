@@ -109,8 +109,8 @@ def test_from_papers_printed_state(plant, case):
 def test_fast_torque_dies_out_from_papers_state(plant, case):
     """Paper, Figs 10 and 18: u_f dies out much faster than u.  From the paper's printed
     state (an initial transient, as in the paper) |u_f| stays below 1 % of its peak
-    from 6 s on in both cases (measured 0.59 % and 0.02 %), and below 10 % from 1 s on
-    in case 2 (4.9 %, with the washout of dz_f, tau_v).  Case 1 does not reach the 1-s
+    from 6 s on in both cases (measured 0.59 % and 0.04 %), and below 10 % from 1 s on
+    in case 2 (5.6 %, with the washout of dz_f, tau_v).  Case 1 does not reach the 1-s
     mark (31 %): its force builds up from 0.6 to 1.5 s through the slow integral
     (k_I = 15), and u_f follows that transient (docs/controller.md)."""
     ctrl = CompositeController(plant.arm, case_params(case))

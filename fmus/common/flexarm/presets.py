@@ -24,16 +24,18 @@ PAPER_SLOW = {
 #: the normal stiffness of the slow law and breaks the time-scale separation on stiff
 #: planes); scheme 2 with a light compliance (k_A ddp_c + k_V dp_c = f_d - f: decay
 #: rate k_V / (2 k_A) = 3.6 1/s for k_e >= 9 N/m, where the paper's and the previous
-#: presets' slowest pole on soft planes was about k_e / k_V) and the washout of dz_f.
+#: presets' slowest pole on soft planes was about k_e / k_V), the washout of dz_f, and
+#: k_P = 200 1/s^2 (with 100 a 10 % payload mismatch left the tip 1.4 mm off: the
+#: missed weight acts along the vertical plane, where there is no integral action).
 SLOW = {
     1: dict(k_P=100.0, k_D=4.0, k_F=0.0, k_I=15.0, tau_v=0.0),
-    2: dict(k_P=100.0, k_D=22.0, k_A=0.7, k_V=5.0, tau_v=0.1),
+    2: dict(k_P=200.0, k_D=22.0, k_A=0.7, k_V=5.0, tau_v=0.1),
 }
 
 #: ControllerParams.u_f_share per scheme: while a joint saturates, u_f is bounded by
 #: this share of tau_max.  Measured with benchmarks/kick_recovery.py (docs/controller.md):
 #: case 1 recovers from 25 of 25 large disturbances with 0.25 and from 10 with 1; case 2
-#: from 7 of 20 with 0.25 and 11 with 1.
+#: (k_P = 100) from 7 of 20 with 0.25 and 11 with 1 (k_P = 200: 6 and 7).
 U_F_SHARE = {1: 0.25, 2: 1.0}
 
 
@@ -53,10 +55,10 @@ DESIGNED_GAINS = {
     # python -m flexarm.design --scheme 1 --starts 0 --start FILE  (0.99778, 135 points)
     1: (((0.482379, 1.04407, -1.09987, 0.00712088), (-0.651496, 0.202544, -0.220772, 0.00101574)),
         ((0.784835, 1.95833, 1.16437, -0.376689), (1.04978, 0.616085, 0.0784239, -0.0889478))),
-    # python -m flexarm.design --scheme 2 --starts 0 --start FILE  (0.99457, 405 points;
-    # started from a design without tau_v, itself from the quick design)
-    2: (((0.671633, 0.167937, 0.511541, -0.0248029), (0.179707, -0.00961912, 0.146962, -0.00238268)),
-        ((3.48382, 0.818271, 2.06688, 0.132732), (-0.178325, -0.098803, 1.10872, -0.0299493))),
+    # python -m flexarm.design --scheme 2 --starts 0 --start FILE  (0.99564, 405 points;
+    # started from the quick design for these slow gains)
+    2: (((0.562011, 0.168674, 0.525943, -0.026798), (0.149996, -0.00920184, 0.147245, -0.00326796)),
+        ((3.88365, 0.956875, 2.43674, 0.0483487), (-0.0257673, -0.0855866, 1.14839, -0.0444166))),
 }
 
 
