@@ -77,9 +77,10 @@ class ControllerParams:
     k_I = 500; scheme 2 k_P = 100, k_D = 22, k_A = 0.7813, k_V = 13.75.  The defaults
     are the presets of :data:`flexarm.presets.SLOW` (scheme 1 k_F = 0, k_I = 15;
     scheme 2 k_A = 0.7, k_V = 5), retuned to hold for k_e from 20 to 500 N/m without
-    being told k_e (docs/controller.md); scheme 2's preset also has tau_v = 0.1 s,
-    the default here is scheme 1's 0.  Use :func:`flexarm.presets.case_params` for
-    either case.  Units: k_P [N/m] (scheme
+    being told k_e (docs/controller.md).  Scheme 2's preset also has k_P = 200,
+    tau_v = 0.1 s and u_f_share = 1, where the defaults here are scheme 1's (100, 0,
+    0.25): use :func:`flexarm.presets.case_params` (or ``scheme_defaults``) for either
+    case.  Units: k_P [N/m] (scheme
     1) or [1/s^2] (scheme 2), k_D [N m s/rad] or [1/s], k_F [-], k_I [1/s],
     k_A [N s^2/m], k_V [N s/m].
 
@@ -128,7 +129,7 @@ class ControllerParams:
     slow_kinematics: str = "exact"
     #: actuator limit per joint: tau is clipped to [-tau_max, tau_max] (the case
     #: studies peak at 7.4 and 2.1 N m); while a joint saturates the force integral xi
-    #: and the washout state w are held (anti-windup by conditional integration)
+    #: and the washout states w, v are held (anti-windup by conditional integration)
     tau_max: Tuple[float, float] = bounded((20.0, 20.0), 0.0, lo_open=True, unit="N.m")
     #: while the actuators saturate, the fast action yields first: |u_f_i| is bounded
     #: by u_f_share * tau_max_i before tau is clipped (an extension; 1: tau is only
