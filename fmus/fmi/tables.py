@@ -194,7 +194,8 @@ CONTROLLER_TABLE: Tuple[Var, ...] = (
             **_rng(ControllerParams, "tau_max")),
     Var("u_f_share", "parameter", _CP.u_f_share, "while a joint saturates the fast action "
         "yields first: |u_f[i]| <= u_f_share tau_max[i] before tau is clipped; 1: tau "
-        "clipped only", **_rng(ControllerParams, "u_f_share")),
+        "clipped only; preset 0.25 (scheme 1), 1 (scheme 2)",
+        **_rng(ControllerParams, "u_f_share")),
     Var("k_e_nominal", "parameter", _CP.k_e_nominal, "contact stiffness the controller "
         "assumes for its stability check (rho_goal); the control law needs no model of the "
         "environment", **_rng(ControllerParams, "k_e_nominal")),
@@ -209,7 +210,8 @@ CONTROLLER_TABLE: Tuple[Var, ...] = (
         "mismatch; 0: eqn 19 as printed", **_rng(ControllerParams, "tau_w")),
     Var("tau_v", "parameter", _CP.tau_v, "washout time constant of dz_f/dt_f: u_f = K1 "
         "(dz_f - v) + K2 (z_f - w), v the low-pass of dz_f, so a slow motion gives no slow "
-        "u_f; 0: eqn 19 as printed", **_rng(ControllerParams, "tau_v")),
+        "u_f; 0: eqn 19 as printed; preset 0 (scheme 1), 0.1 (scheme 2)",
+        **_rng(ControllerParams, "tau_v")),
     *ARM_VARS,
 )
 

@@ -226,8 +226,9 @@ def robust_matrices(arm, prm: ControllerParams, k_e_set=K_E_SET, h_int: float = 
     also with u_f scaled by every factor in ``gains`` (default: the scheme's
     :data:`GAIN_MARGIN`).  ``quick`` keeps the whole path only for ``prm.k_e_nominal``
     and for the other k_e the goal (and the path's start with the goal's force, where
-    :data:`QUICK_PATH_START`), and the other gains only at the goal on k_e_nominal.  Points without an equilibrium (beyond the arm's reach) are left out,
-    except for k_e_nominal.  Returns (mats, [(k_e, DesignPoint)])."""
+    :data:`QUICK_PATH_START`), and the other gains only at the goal on k_e_nominal.
+    Points without an equilibrium (beyond the arm's reach) are left out, except for
+    k_e_nominal.  Returns (mats, [(k_e, DesignPoint)])."""
     nsub, h = _plant_steps(prm.T_s, h_int)
     gains = GAIN_MARGIN[prm.scheme] if gains is None else tuple(gains)
     tr = prm.trajectory
@@ -235,19 +236,19 @@ def robust_matrices(arm, prm: ControllerParams, k_e_set=K_E_SET, h_int: float = 
     if not np.any(tr.f_goal):
         kes = kes[:1]                       # a goal in free space: no environment
     mats, tags = [], []
+
+    def at(pt, ref):          # pt is the equilibrium ref (in contact) with any delay
+        return pt.contact and np.allclose(pt.f, ref.f) and np.allclose(pt.p, ref.p)
+
     for ke in kes:
         plant = nominal_plant(arm, replace(prm, k_e_nominal=ke))
         pts = path_equilibria(tr.p_start, tr.p_goal, tr.f_goal, plant.contact,
-                              delays=(0, 1, nsub))
-        # pts[4]: the goal, pts[0]: the path's start with the goal's force
-        goal = [pt.contact and np.allclose(pt.f, pts[4].f) and np.allclose(pt.p, pts[4].p)
-                for pt in pts]
-        ends = [pt.contact and np.allclose(pt.f, pts[4].f)
-                and (np.allclose(pt.p, pts[4].p) or np.allclose(pt.p, pts[0].p)) for pt in pts]
+                              delays=(0, 1, nsub))   # pts[4]: the goal, pts[0]: the start
         n0 = len(mats)
-        for pt, at_goal, at_end in zip(pts, goal, ends):
+        for pt in pts:
+            at_goal = at(pt, pts[4])
             if quick and ke != prm.k_e_nominal and not (
-                    at_end if QUICK_PATH_START[prm.scheme] else at_goal):
+                    at_goal or (QUICK_PATH_START[prm.scheme] and at(pt, pts[0]))):
                 continue
             try:
                 M = loop_matrices(plant, prm, pt, h)
@@ -464,7 +465,7 @@ def quick_design(arm, prm: ControllerParams, K0=None, progress=None,
     best = (spectral_radius(mats, *K0).max(), K0)
     K = np.hstack(K0).ravel()
     betas = (100.0, 300.0, 1000.0, 3000.0)
-    for i, beta in enumerate(betas, 1):          # 250 evaluations each: 3-6 s in all
+    for i, beta in enumerate(betas, 1):          # 250 evaluations each: 3-10 s in all
         K = minimize(_lse, K, args=(mats, beta, 1e-5, m), jac=True, method="L-BFGS-B",
                      options={"maxiter": 1000, "maxfun": 250}).x
         Kr = K.reshape(2, 2 * m)
