@@ -208,6 +208,12 @@ def fast_system(arm: FlexibleArm, theta) -> Tuple[np.ndarray, np.ndarray]:
     return A, B
 
 
+def _lowpass_gain(T: float, tau: float) -> float:
+    """a in y_{k+1} = y_k + a (x_k - y_k): the first-order low-pass dy/dt = (x - y) / tau
+    with x held over T, exactly; 0 (y stays) for tau = 0."""
+    return -math.expm1(-T / tau) if tau > 0 else 0.0
+
+
 def _zoh(A, B, T):
     n, p = B.shape
     M = np.zeros((n + p, n + p))
@@ -283,11 +289,9 @@ class CompositeController:
         object.__setattr__(self, "_pc_map",
                            ((1.0, (1.0 - E) / a, (prm.T_s - (1.0 - E) / a) / prm.k_V),
                             (0.0, E, (1.0 - E) / prm.k_V)))
-        # washout low-pass w_{k+1} = w_k + a_w (z_f - w_k), exact for z_f held over T_s
-        object.__setattr__(self, "_a_w", -math.expm1(-prm.T_s / prm.tau_w)
-                           if prm.tau_w > 0 else 0.0)
-        object.__setattr__(self, "_a_v", -math.expm1(-prm.T_s / prm.tau_v)
-                           if prm.tau_v > 0 else 0.0)
+        # the washouts' low-passes of z_f (w) and of dz_f/dt_f (v)
+        object.__setattr__(self, "_a_w", _lowpass_gain(prm.T_s, prm.tau_w))
+        object.__setattr__(self, "_a_v", _lowpass_gain(prm.T_s, prm.tau_v))
 
     def initial_state(self) -> ControllerState:
         z = np.zeros(2)

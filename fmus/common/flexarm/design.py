@@ -305,8 +305,9 @@ def main(argv=None) -> int:
                     help="a field of ArmParams (m_p, J_p, ...) or EI, rho, length of both "
                     "links")
     ap.add_argument("--quick", action="store_true",
-                    help="a few seconds: the task on k_e_nominal and the goal on the other "
-                    "k_e (else every design point in every environment, 4-10 minutes)")
+                    help="a few seconds: the task on k_e_nominal and the goal (scheme 2: and "
+                    "the path's start) on the other k_e (else every design point in every "
+                    "environment, 4-14 minutes)")
     ap.add_argument("--out", help="write the gains to this JSON file")
     ap.add_argument("--k-e", type=lambda v: tuple(float(x) for x in v.split(",")),
                     default=K_E_SET, metavar="K1,K2,...",
@@ -449,8 +450,9 @@ def quick_design(arm, prm: ControllerParams, K0=None, progress=None,
                  k_e_set=K_E_SET):
     """Fast gains for the controller parameters ``prm`` on ``arm`` in a few seconds:
     the structured design of :func:`design_structured_gains` over the task's design
-    points on the :func:`nominal_plant` and the goal in each environment of
-    ``k_e_set`` (:func:`robust_matrices` with ``quick``), warm-started from ``K0``
+    points on the :func:`nominal_plant` and the goal (and, per :data:`QUICK_PATH_START`,
+    the path's start) in each environment of ``k_e_set`` (:func:`robust_matrices` with
+    ``quick``), warm-started from ``K0``
     (default: the preset gains of the scheme) with a short continuation.
     Deterministic.  Returns (K1, K2, rho per design point); the start is kept when the
     optimization does not improve on it."""
