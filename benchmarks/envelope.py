@@ -7,8 +7,9 @@ extremes of the others.  Changes told to the controller (payload, EI, goal, forc
 gains) run with fast_gains = 4: the controller designs its gains for them at
 initialization.  k_e is the plant's alone (the controller assumes k_e_nominal = 50 N/m).
 A run settles when over its last second |f - f_d| < 1 % of |f_d| and the tip is within
-1 mm of eqn 25.  Combinations whose equilibrium (eqn 25) lies beyond the arm's reach are
-left out and listed.  Writes envelope.csv and envelope.md (the table) into --out.
+1 mm of eqn 25.  Combinations whose task has static equilibria (eqn 25, along the path)
+beyond the arm's reach, or with a link deflected beyond the plant model's validity
+(0.3 of its length), are left out and listed with the reason.  Writes envelope.csv and envelope.md (the table) into --out.
 """
 from __future__ import annotations
 
@@ -18,12 +19,12 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 
+from flexarm.design import task_validity
 from flexarm.presets import SLOW
+from flexarm_fmi import tables
 
 ROOT = Path(__file__).resolve().parents[1]
-REACH = 1.0                                  # l_1 + l_2 of the default arm [m]
 
 
 def combos(case: str):
@@ -46,6 +47,10 @@ def combos(case: str):
         out += [("k_F (preset 0)", {"controller.k_F": str(k), **told}) for k in (1.0, 3.0)]
     out += [("unmodelled dynamics: plant 3 modes per link", {"plant.modes_per_link": "3"}),
             ("unmodelled dynamics x k_e = 20", {"plant.modes_per_link": "3", "plant.k_e": "20"}),
+            ("unmodelled dynamics, 1 % damped", {"plant.modes_per_link": "3",
+                                                 "plant.zeta_unmodelled": "0.01"}),
+            ("unmodelled dynamics, 1 % damped x k_e = 20",
+             {"plant.modes_per_link": "3", "plant.zeta_unmodelled": "0.01", "plant.k_e": "20"}),
             ("10 % mismatch m_p (plant 0.11)", {"plant.m_p": "0.11"}),
             ("10 % mismatch EI (plant 11)", {"plant.EI[1]": "11", "plant.EI[2]": "11"})]
     for k in (20, 500):
@@ -56,11 +61,19 @@ def combos(case: str):
     return out
 
 
-def beyond_reach(combo) -> bool:
-    k_e = float(combo.get("plant.k_e", 50.0))
-    f = float(combo.get("controller.f_goal[1]", 5.0))
-    y = float(combo.get("controller.p_goal[2]", -0.35))
-    return np.hypot(0.55 + f / k_e, y) > 0.98 * REACH
+def outside_model(case: str, combo) -> str | None:
+    """Why the run's task cannot be held inside the plant model, or None: its static
+    equilibria on the plant's plane along the path (flexarm.design.task_validity) are
+    beyond the arm's reach or deflect a link beyond the plant's validity bound."""
+    from orchestrator.reference import build_inprocess
+    from orchestrator.scenarios import parse_overrides, scenario
+
+    plant_set, ctrl_set = scenario(case, True)
+    over_p, over_c = parse_overrides(f"{k}={v}" for k, v in combo.items())
+    plant_set.update(over_p)
+    ctrl_set.update(over_c)
+    plant, _, _, _, cv = build_inprocess(plant_set, ctrl_set, controller=False)
+    return task_validity(plant, tables.controller_params(cv).trajectory)
 
 
 def main(argv=None) -> int:
@@ -78,7 +91,11 @@ def main(argv=None) -> int:
     jobs, skipped = [], []
     for case in ("case1", "case2"):
         for dim, combo in combos(case):
-            (skipped if beyond_reach(combo) else jobs).append((case, dim, combo))
+            why = outside_model(case, combo)
+            if why is None:
+                jobs.append((case, dim, combo))
+            else:
+                skipped.append((case, combo, why))
     t0 = time.perf_counter()
     with LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
                       dashboard_address=":0") as cluster, Client(cluster) as client:
@@ -122,9 +139,10 @@ def main(argv=None) -> int:
         summary.append(f"{case}: {ok} of {len(sub)} settle ({100 * ok / len(sub):.0f} %)")
     text = ("Measured with `python benchmarks/envelope.py` (10-s runs through the FMUs, "
             f"{time.perf_counter() - t0:.0f} s on 2 workers). " + "; ".join(summary) + ".\n\n"
-            + "Left out, equilibrium beyond reach: " + (", ".join(
-                f"{c} {' '.join(f'{k}={v}' for k, v in cb.items() if k != 'controller.fast_gains')}"
-                for c, _, cb in skipped) or "none") + ".\n\n" + "\n".join(lines) + "\n")
+            + "Left out, the task's own equilibria outside the plant model (no controller "
+            "can hold them; `flexarm.design.task_validity`):" + ("".join(
+                f"\n- {c} {' '.join(f'{k}={v}' for k, v in cb.items() if k != 'controller.fast_gains')}: {why}"
+                for c, cb, why in skipped) or " none") + "\n\n" + "\n".join(lines) + "\n")
     (out / "envelope.md").write_text(text)
     print("\n".join(summary))
     return 0

@@ -95,6 +95,35 @@ def test_goal_self_check_tells_stable_from_unstable(arm):
     assert "--scheme 2 --set k_D=4" in instability_cause(odd)
 
 
+def test_task_validity_names_equilibria_outside_the_model():
+    """The task's own static equilibria (tip on the plane pressing f_goal along the
+    path) must lie inside the plant model.  EI = 5 N m^2 on both links pressing 5 N on
+    k_e = 50: link 1's tip deflects 0.167 m at the path's start, beyond 0.3 of its
+    0.5 m (any controller must cross the plant's guard); on k_e = 500 the tip rests
+    0.09 m nearer the base and the worst point deflects 0.142 m (inside).  10 N on k_e
+    = 20 puts the tip at x = 1.05 m, beyond the 1 m arm."""
+    from dataclasses import replace as _replace
+
+    from flexarm import ArmParams, ContactParams, FlexibleArm, LinkParams, Plant
+    from flexarm.closedloop import contact_equilibrium
+    from flexarm.design import task_validity
+    from flexarm.trajectory import Trajectory
+
+    soft = FlexibleArm(_replace(ArmParams(), link1=LinkParams(EI=5.0), link2=LinkParams(EI=5.0)))
+    why = task_validity(Plant(soft, ContactParams(k_e=50.0)), Trajectory())
+    assert why is not None and "0% of the path" in why and "link 1" in why
+    x = contact_equilibrium(Plant(soft, ContactParams(k_e=50.0)), (0.65, -0.55), (5.0, 0.0))
+    w1 = Plant(soft).tip_deflections(x)[0]
+    assert abs(w1) > 0.15 and f"{w1:.4g} m" in why                       # -0.1666
+    assert task_validity(Plant(soft, ContactParams(k_e=500.0)), Trajectory()) is None
+    assert task_validity(Plant(soft, ContactParams(k_e=0.0)), Trajectory()) is None
+    paper = FlexibleArm(ArmParams())
+    for k_e in (20.0, 50.0, 500.0):
+        assert task_validity(Plant(paper, ContactParams(k_e=k_e)), Trajectory()) is None
+    far = task_validity(Plant(paper, ContactParams(k_e=20.0)), Trajectory(f_goal=(10.0, 0.0)))
+    assert far is not None and "beyond the arm's reach" in far and "(1.05, -0.55)" in far
+
+
 @pytest.mark.integration
 def test_quick_design_repairs_stiffer_links():
     """EI = 20 N m^2 on both links, scheme 1: the preset gains are unstable at the goal

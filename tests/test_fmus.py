@@ -332,6 +332,27 @@ def test_controller_knows_when_it_is_unstable(controller_fmu):
     assert rho < 0.998 and not warn
 
 
+def test_controller_warns_of_a_task_outside_the_model(controller_fmu):
+    """EI = 5 N m^2 told to the controller: on its assumed plane the task's static
+    equilibrium already deflects link 1 by 0.167 m, beyond the plant's validity bound;
+    one warning says so at initialization (the paper's arm gets none)."""
+    def warnings(params):
+        log = []
+        fmu = FmuInstance(controller_fmu, "c", log)
+        fmu.set(params)
+        fmu.slave.setupExperiment(startTime=0.0)
+        fmu.slave.enterInitializationMode()
+        fmu.slave.exitInitializationMode()
+        fmu.free()
+        return [m for m in log if "[WARNING]" in m and "outside the plant model" in m]
+
+    warn = warnings({"EI[1]": 5.0, "EI[2]": 5.0})
+    assert len(warn) == 1
+    assert "k_e_nominal = 50 N/m" in warn[0] and "link 1 is deflected by -0.1666 m" in warn[0]
+    assert "fmi2Discard" in warn[0]
+    assert warnings({}) == []
+
+
 def test_plant_with_three_modes_per_link(plant_fmu):
     """modes_per_link = 3: the state has 3 modes per link, the outputs keep the first two
     of each (delta[3] is link 2's first mode), the tip and the energy come from all, and
@@ -352,4 +373,37 @@ def test_plant_with_three_modes_per_link(plant_fmu):
     np.testing.assert_allclose(out[4:6], [0.55, -0.55], atol=1e-9)
     assert out[6] == m3.arm.K[3]                         # link 2's first mode
     assert abs(s.delta[2]) > 1e-6                        # a third mode that is not shown
+    fmu.free()
+
+
+def test_plant_damps_its_unmodelled_modes(plant_fmu):
+    """zeta_unmodelled gives the modes beyond the second their damping ratio
+    (flexarm.model.with_damping_ratio): the FMU follows the in-process plant built
+    from the same values to 1e-9 over 0.2 s from the paper's printed state with tau = 0;
+    the energy it reports falls 50 times more than RK4's own drift of the undamped
+    plant, and outside [0, 1] the value is refused."""
+    from orchestrator.reference import build_inprocess
+
+    over = {"modes_per_link": 3, "zeta_unmodelled": 0.02, "static_start": False}
+    plant, _, x0, _, _ = build_inprocess(over, {}, controller=False)
+    assert plant.arm.D[2] > 0.0 and plant.arm.D[5] > 0.0
+    bare, *_ = build_inprocess({**over, "zeta_unmodelled": 0.0}, {}, controller=False)
+    x_bare = bare.advance(x0, np.zeros(2), 1e-3, 200)
+    drift = bare.energy(x0) - bare.energy(x_bare)               # RK4's own: 2e-7 J
+    fmu, _ = _open(plant_fmu, "z", over)
+    E = [_get(fmu, ["energy"])[0]]
+    x = x0
+    for i in range(200):
+        fmu.slave.doStep(i * 1e-3, 1e-3)
+        x = plant.advance(x, np.zeros(2), 1e-3)
+        E.append(_get(fmu, ["energy"])[0])
+    np.testing.assert_allclose(_get(fmu, ["theta[1]", "theta[2]", "p[1]", "p[2]"]),
+                               np.r_[x[:2], plant.outputs(x)[0]], atol=1e-9)
+    assert E[0] - E[-1] > 20 * abs(drift)                       # 1.1e-5 J dissipated
+    assert np.abs(plant.outputs(x)[0] - bare.outputs(x_bare)[0]).max() > 1e-7   # 1.2e-6 m
+    fmu.free()
+    fmu = FmuInstance(plant_fmu, "bad", [])
+    fmu.slave.setupExperiment(startTime=0.0)
+    with pytest.raises(FMICallException):
+        fmu.slave.setReal([fmu.vr["zeta_unmodelled"]], [-0.1])
     fmu.free()

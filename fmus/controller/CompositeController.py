@@ -8,7 +8,7 @@ import numpy as np
 
 from flexarm import FlexibleArm
 from flexarm.control import CompositeController as ControlLaw, ControllerState
-from flexarm.design import goal_spectral_radius, instability_cause
+from flexarm.design import goal_spectral_radius, instability_cause, nominal_plant, task_validity
 from flexarm.presets import scheme_defaults
 from flexarm_fmi import tables
 from flexarm_fmi.slave import DISCARD, WARNING, FmiError, Slave
@@ -61,6 +61,13 @@ class CompositeController(Slave):
                 for i in (1, 2):
                     for j in (1, 2, 3, 4):
                         self[f"{name}[{i},{j}]"] = float(K[i - 1, j - 1])
+        plane = nominal_plant(arm, prm)
+        why = task_validity(plane, prm.trajectory)
+        if why is not None:          # no controller can hold it: say so before the run
+            where = (f"on the plane this controller assumes (k_e_nominal = "
+                     f"{plane.contact.k_e:g} N/m)" if plane.contact.k_e else "in free space")
+            self.log(f"{where}, {why}; the plant stops with fmi2Discard when it gets there",
+                     WARNING)
         rho = goal_spectral_radius(self.law)
         self["rho_goal"] = float(rho.max())
         if rho.max() > 1.0:

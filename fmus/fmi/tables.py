@@ -14,6 +14,7 @@ import numpy as np
 
 from flexarm.closedloop import initial_plant_state
 from flexarm.control import ControllerParams
+from flexarm.model import with_damping_ratio
 from flexarm.params import ArmParams, ContactParams, LinkParams, field_range
 from flexarm.plant import Plant
 from flexarm.presets import DESIGNED_GAINS, SLOW
@@ -118,6 +119,11 @@ PLANT_TABLE: Tuple[Var, ...] = (
             unit="kg"),
     *vector("d", (0.0, 0.0), "calculatedParameter", "d_i = l_i / 2, centre of mass of "
             "link {i}", unit="m"),
+    # appended: the value references of the variables above stay those of earlier builds
+    Var("zeta_unmodelled", "parameter", 0.0, "damping ratio of each link's modes beyond "
+        "the second (modes_per_link > 2), D = 2 zeta omega m (0: undamped, as the paper's "
+        "links; structural damping of metal links is typically 0.005-0.02)", unit="1",
+        min=0.0, max=1.0),
 )
 
 #: fast_gains codes of the controller FMU
@@ -233,18 +239,20 @@ def _vec(values, name, n):
 
 def arm_params(values: Dict[str, object]) -> ArmParams:
     """ArmParams from the values of :data:`ARM_VARS` (and the plant's ``modes_per_link``
-    when present: modes beyond the second of each link are undamped)."""
+    and ``zeta_unmodelled`` when present: the damping ratio of the modes beyond the
+    second of each link, :func:`flexarm.model.with_damping_ratio`)."""
     l, rho, EI, D = (_vec(values, k, n) for k, n in (("l", 2), ("rho", 2), ("EI", 2), ("D", 4)))
     m_h, J_h = _vec(values, "m_h", 2), _vec(values, "J_h", 2)
     m = int(values.get("modes_per_link", 2))
     links = [LinkParams(length=l[i], rho=rho[i], EI=EI[i], n_modes=m,
                         damping=D[2 * i:2 * i + 2] + (0.0,) * (m - 2)) for i in (0, 1)]
-    return ArmParams(link1=links[0], link2=links[1], m_h1=m_h[0], m_h2=m_h[1], J_h1=J_h[0],
-                     J_h2=J_h[1], J_h2_rotor=float(values["J_h2_rotor"]),
-                     m_p=float(values["m_p"]), J_p=float(values["J_p"]),
-                     J_modes_1=None if values["J_modes_1_computed"]
-                     else float(values["J_modes_1"]),
-                     g0=float(values["g0"]))
+    arm = ArmParams(link1=links[0], link2=links[1], m_h1=m_h[0], m_h2=m_h[1], J_h1=J_h[0],
+                    J_h2=J_h[1], J_h2_rotor=float(values["J_h2_rotor"]),
+                    m_p=float(values["m_p"]), J_p=float(values["J_p"]),
+                    J_modes_1=None if values["J_modes_1_computed"]
+                    else float(values["J_modes_1"]),
+                    g0=float(values["g0"]))
+    return with_damping_ratio(arm, float(values.get("zeta_unmodelled", 0.0)), 3)
 
 
 def contact_params(values: Dict[str, object]) -> ContactParams:

@@ -35,7 +35,8 @@ from .params import ContactParams
 from .plant import Plant
 
 __all__ = ["DesignPoint", "LoopMatrices", "loop_matrices", "spectral_radius", "design_structured_gains",
-           "path_equilibria", "robust_matrices", "design_for", "K_E_SET", "GAIN_MARGIN",
+           "path_equilibria", "task_validity", "robust_matrices", "design_for", "K_E_SET",
+           "GAIN_MARGIN",
            "QUICK_PATH_START",
            "goal_spectral_radius", "instability_cause", "nominal_plant",
            "quick_design"]
@@ -85,6 +86,44 @@ def path_equilibria(p_start=(0.55, -0.55), p_goal=(0.55, -0.35), f_goal=(5.0, 0.
     p0 = np.asarray(p_start, float)
     pts += [DesignPoint(tuple(p0 - n * d), (0.0, 0.0), False) for d in (0.01, 0.05)]
     return [pt._replace(delay=dl) for dl in delays for pt in pts]
+
+
+def task_validity(plant: Plant, trajectory) -> str | None:
+    """None when the task's quasi-static path stays inside the plant model, else why not.
+
+    The path is that of :func:`path_equilibria`: the tip at rest on the plant's plane
+    (eqn 25) pressing the goal force at five points from ``trajectory.p_start`` to
+    ``p_goal`` (in free space, f_goal = 0 or k_e = 0: resting at those points).  Each
+    such static equilibrium must exist (within the arm's reach) and keep every link
+    tip deflection below the plant's validity bound (:meth:`Plant.invalid_state`,
+    0.3 of the link length); no controller can hold a task whose own equilibria lie
+    outside, so such a task is a limit of the model, not of the control.  Returns a
+    one-line reason naming the first point that fails, or None.
+    """
+    from .closedloop import contact_equilibrium
+    from .statics import static_equilibrium
+
+    tr = trajectory
+    free = plant.contact.k_e == 0.0 or not np.any(tr.f_goal)
+    pts = [] if free else path_equilibria(tr.p_start, tr.p_goal, tr.f_goal, plant.contact,
+                                          delays=(0,))[:5]
+    for i, s in enumerate((0.0, 0.25, 0.5, 0.75, 1.0)):
+        p_d = (1 - s) * np.asarray(tr.p_start, float) + s * np.asarray(tr.p_goal, float)
+        p, f = (p_d, np.zeros(2)) if free else (np.asarray(pts[i].p), np.asarray(pts[i].f))
+        where = (f"the task's static equilibrium at {s:.0%} of the path (tip at "
+                 f"({p[0]:.4g}, {p[1]:.4g}) m pressing {np.linalg.norm(f):.4g} N)")
+        try:
+            if free:
+                st = static_equilibrium(plant.arm, p)
+                x = np.concatenate([st.theta, st.delta, np.zeros(plant.arm.n_q)])
+            else:
+                x = contact_equilibrium(plant, p, f)
+        except ValueError:
+            return f"{where} does not exist: beyond the arm's reach"
+        why = plant.invalid_state(x)
+        if why is not None:
+            return f"{where} is outside the plant model: {why}"
+    return None
 
 
 def loop_matrices(plant: Plant, prm: ControllerParams, point: DesignPoint,

@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import ctypes
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -50,7 +50,7 @@ from . import _ckernel
 from .modes import clamped_mass_modes
 from .params import ArmParams
 
-__all__ = ["FlexibleArm", "DynamicsTerms", "RigidTerms"]
+__all__ = ["FlexibleArm", "DynamicsTerms", "RigidTerms", "with_damping_ratio"]
 
 
 class DynamicsTerms(NamedTuple):
@@ -375,3 +375,21 @@ class FlexibleArm:
             B=t.B, H_tt=H[:2, :2], H_td=H[:2, 2:], H_dd=H[2:, 2:], B_tt=t.B[:2, :2].copy(),
             c_t=t.c[:2], c_d=t.c[2:], g_t=t.g[:2], g_d=t.g[2:],
             J_t=t.J[:, :2], J_d=t.J[:, 2:], p=t.p, h=t.h)
+
+
+def with_damping_ratio(params: ArmParams, zeta: float, first_mode: int = 1) -> ArmParams:
+    """``params`` with the modes of each link from the ``first_mode``-th on (1-based)
+    damped at the damping ratio ``zeta`` [-] of the clamped-mass mode:
+    D_ij = 2 zeta omega_ij m_i [N s/m] (eqn 5; modal mass m_i = rho_i l_i and
+    k_ij = omega_ij^2 m_i, :mod:`flexarm.modes`); the earlier modes keep their damping.
+    E.g. ``with_damping_ratio(p, 0.01, 3)`` gives the modes beyond the second, which
+    a 2-mode controller does not model, 1 % structural damping."""
+    if not zeta >= 0.0:
+        raise ValueError(f"zeta = {zeta!r} must be >= 0")
+    links = []
+    for L, (M, J) in zip(params.links, params.modal_tip_loads):
+        mo = clamped_mass_modes(L.length, L.rho, L.EI, M, J, L.n_modes)
+        D = tuple(2.0 * zeta * float(w) * L.rho * L.length if j + 1 >= first_mode else d
+                  for j, (w, d) in enumerate(zip(mo.omega, L.damping)))
+        links.append(replace(L, damping=D))
+    return replace(params, link1=links[0], link2=links[1])
