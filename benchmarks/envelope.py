@@ -7,7 +7,8 @@ extremes of the others.  Changes told to the controller (payload, EI, goal, forc
 gains) run with fast_gains = 4: the controller designs its gains for them at
 initialization.  k_e is the plant's alone (the controller assumes k_e_nominal = 50 N/m).
 A run settles when over its last second |f - f_d| < 1 % of |f_d| and the tip is within
-1 mm of eqn 25.  Combinations whose task has static equilibria (eqn 25, along the path)
+1 mm of eqn 25 (flexarm.closedloop.steady_state, the criterion of the orchestrator's
+summary).  Combinations whose task has static equilibria (eqn 25, along the path)
 beyond the arm's reach, or with a link deflected beyond the plant model's validity
 (0.3 of its length), are left out and listed with the reason.  Writes envelope.csv and envelope.md (the table) into --out.
 """
@@ -111,9 +112,7 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     table = []
     for (case, dim, combo), r in zip(jobs, rows):
-        f_d = float(combo.get("controller.f_goal[1]", 5.0))
-        ef, ep = r["steady_force_error"], r["steady_position_error"]
-        settled = ef is not None and ef < 0.01 * f_d and ep < 1e-3
+        ef, ep, settled = r["steady_force_error"], r["steady_position_error"], r["settled"]
         table.append(dict(case=case, dimension=dim,
                           change=" ".join(f"{k}={v}" for k, v in combo.items()
                                           if k != "controller.fast_gains"),

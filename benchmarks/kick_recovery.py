@@ -8,7 +8,8 @@ starts: the zero first sample of a master that starts every connector at 0 (fmpy
 simulate_ssp; case 1 only: scheme 2's slow law is singular at theta_2 = 0) and the
 torque held at the limit for 5, 5, 10, 20 ms with signs (-,-), (+,-), (-,-), (+,+);
 each for tau_max (20, 20), (20, 10), (10, 10), (30, 30), (20, 8) N m.  A run settles
-when |f - f_d| < 0.05 N and the tip is within 1 mm of eqn 25's equilibrium at 10 s.
+as in the envelope (flexarm.closedloop.steady_state): over its last second |f - f_d| <
+1 % of f_d and the tip within 1 mm of eqn 25's equilibrium.
 Prints a markdown table (docs/controller.md quotes it).
 """
 from __future__ import annotations
@@ -32,11 +33,8 @@ def settles(plant, prm, start) -> bool:
     kw = (dict(first_inputs=(zero, zero, np.zeros(m), np.zeros(m), zero)) if start == "zero"
           else dict(tau_pulse=(np.multiply(start[0], prm.tau_max), start[1])))
     r = simulate_closed_loop(plant, CompositeController(plant.arm, prm), 10.0, delay=1, **kw)
-    if r.error:
-        return False
-    f_d = prm.trajectory.f_goal[0]
-    p_eq = np.array(prm.trajectory.p_goal) + np.array([f_d / plant.contact.k_e, 0.0])
-    return bool(abs(r.f[-1, 0] - f_d) < 0.05 and np.linalg.norm(r.p[-1] - p_eq) < 1e-3)
+    s = r.steady_state(plant.contact)
+    return s is not None and s.settled
 
 
 def main(argv=None) -> int:

@@ -31,16 +31,11 @@ def write_csv(result, path: Path) -> Path:
 def expected_equilibrium(plant_vals: Dict, ctrl_vals: Dict):
     """(p_inf, f_inf) of eqns 25-26 from the plane and the final set points; None when
     k_e = 0 (the plane exerts no force: no equilibrium with a force along n)."""
-    n = np.array([plant_vals["n[1]"], plant_vals["n[2]"]], float)
-    p_o = np.array([plant_vals["p_o[1]"], plant_vals["p_o[2]"]], float)
-    k_e = float(plant_vals["k_e"])
-    if k_e <= 0.0:
-        return None
-    p_d = np.array([ctrl_vals["p_goal[1]"], ctrl_vals["p_goal[2]"]], float)
-    f_d = np.array([ctrl_vals["f_goal[1]"], ctrl_vals["f_goal[2]"]], float)
-    N = np.outer(n, n)
-    p_inf = (np.eye(2) - N) @ p_d + N @ (f_d / k_e + p_o)
-    return p_inf, k_e * N @ (p_inf - p_o)
+    from flexarm.closedloop import equilibrium_eqn25
+    from flexarm_fmi.tables import contact_params
+    return equilibrium_eqn25(contact_params(plant_vals),
+                             (ctrl_vals["p_goal[1]"], ctrl_vals["p_goal[2]"]),
+                             (ctrl_vals["f_goal[1]"], ctrl_vals["f_goal[2]"]))
 
 
 def _last_outside(t, err, band):
@@ -58,7 +53,8 @@ SUMMARY_UNITS = {
     "t_end": "s", "diverged_at": "s", "equilibrium_eqn25.p_inf": "m",
     "equilibrium_eqn25.f_inf": "N", "final.p": "m", "final.f": "N",
     "steady_state_last_1s.max_force_error": "N",
-    "steady_state_last_1s.max_position_error": "m", "force_error_during_motion": "N",
+    "steady_state_last_1s.max_position_error": "m", "steady_state_last_1s.settled": "1",
+    "force_error_during_motion": "N",
     "max_tracking_error_y_during_motion": "m", "settling_time_force_2pct": "s",
     "settling_time_force_0.1pct": "s", "settling_time_position_2mm": "s",
     "peak_abs_u_f": "N.m", "t_peak_u_f": "s", "u_f_below_1pct_of_peak_from": "s",
@@ -87,6 +83,7 @@ def _changed(values: Dict, table) -> Dict:
 def summarize(result, plant_vals: Dict, ctrl_vals: Dict, case: str) -> Dict:
     """Figures of merit of a run (SI units, see SUMMARY_UNITS); on a run that stopped
     early the figures that need the whole run are None."""
+    from flexarm.closedloop import steady_state
     from flexarm_fmi.tables import CONTROLLER_TABLE, PLANT_TABLE
 
     t = result.time
@@ -99,13 +96,14 @@ def summarize(result, plant_vals: Dict, ctrl_vals: Dict, case: str) -> Dict:
     p_inf, f_inf = eq if eq is not None else (np.full(2, np.nan), np.full(2, np.nan))
     t_end = float(t[-1])
     done = result.error is None and eq is not None     # figures of the whole run exist
-    last = t >= t_end - 1.0
     t_force, t_move = float(ctrl_vals["t_force"]), float(ctrl_vals["t_move"])
     motion = (t >= t_force) & (t <= t_move)
     ufn = np.linalg.norm(u_f, axis=1)
     peak = float(ufn.max()) if ufn.size else 0.0
     fnorm = max(float(np.linalg.norm(f_inf)), 1e-12)
     wall = result.wall_time
+
+    steady = steady_state(t, f, p, p_inf, f_inf) if done else None
 
     def whole(x):
         return x if done else None
@@ -123,10 +121,11 @@ def summarize(result, plant_vals: Dict, ctrl_vals: Dict, case: str) -> Dict:
         "equilibrium_eqn25": None if eq is None else {"p_inf": p_inf.tolist(),
                                                       "f_inf": f_inf.tolist()},
         "final": {"p": p[-1].tolist(), "f": f[-1].tolist()},
-        "steady_state_last_1s": whole({
-            "max_force_error": float(np.abs(f[last] - f_inf).max()),
-            "max_position_error": float(np.abs(p[last] - p_inf).max()),
-        }),
+        "steady_state_last_1s": None if steady is None else {
+            "max_force_error": steady.force_error,
+            "max_position_error": steady.position_error,
+            "settled": steady.settled,
+        },
         "force_error_during_motion": float(np.abs(f[motion] - f_d[motion]).max())
         if motion.any() else None,
         "max_tracking_error_y_during_motion": float(np.abs(p[t <= t_move, 1]

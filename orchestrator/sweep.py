@@ -109,10 +109,11 @@ def run_one(case: str, combo: Dict[str, str], plant_fmu: str, controller_fmu: st
                   and ss["max_position_error"] < STABLE_POSITION)
         row.update(steady_force_error=None if failed else ss["max_force_error"],
                    steady_position_error=None if failed else ss["max_position_error"],
+                   settled=not failed and ss["settled"],
                    settling_time_force=None if failed else s["settling_time_force_2pct"],
                    stable=bool(stable), error=res.error or "")
     except Exception as exc:                              # recorded, the sweep goes on
-        row.update(steady_force_error=None, steady_position_error=None,
+        row.update(steady_force_error=None, steady_position_error=None, settled=False,
                    settling_time_force=None, stable=False, error=f"{exc}")
     row["wall_time"] = time.perf_counter() - t0
     return row

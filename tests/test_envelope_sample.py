@@ -18,12 +18,10 @@ def settles(plant_arm, ctrl_arm, case, k_e):
     plant = Plant(plant_arm, ContactParams(k_e=k_e))
     r = simulate_closed_loop(plant, CompositeController(ctrl_arm, case_params(case)), 10.0)
     assert r.error is None, r.error
-    last = r.t >= 9.0 - 1e-9
-    p_inf = np.array([0.55 + 5.0 / k_e, -0.35])                   # eqn 25
-    f_err = np.abs(r.f[last, 0] - 5.0).max()
-    p_err = np.abs(r.p[last] - p_inf).max()
-    print(f"case {case}, k_e = {k_e}: force error {f_err:.2e} N, tip error {p_err:.2e} m")
-    return f_err < 0.05 and p_err < 1e-3
+    s = r.steady_state(plant.contact)            # eqn 25: p_inf = (0.55 + 5 / k_e, -0.35)
+    print(f"case {case}, k_e = {k_e}: force error {s.force_error:.2e} N, tip error "
+          f"{s.position_error:.2e} m")
+    return s.settled
 
 
 @pytest.mark.parametrize("case", [1, 2])

@@ -18,7 +18,49 @@ from .plant import Plant
 from .statics import static_equilibrium
 
 __all__ = ["ClosedLoopResult", "simulate_closed_loop", "initial_plant_state",
-           "SampledLoop", "contact_equilibrium", "sample_advance"]
+           "SampledLoop", "contact_equilibrium", "sample_advance", "equilibrium_eqn25",
+           "SteadyState", "steady_state", "SETTLE_WINDOW", "SETTLE_FORCE", "SETTLE_POSITION"]
+
+#: The settling criterion of the operating envelope: over the last SETTLE_WINDOW [s] of
+#: a run, every component of f - f_inf below SETTLE_FORCE times |f_inf| and every
+#: tip coordinate within SETTLE_POSITION [m] of p_inf (eqns 25-26).
+SETTLE_WINDOW = 1.0
+SETTLE_FORCE = 0.01
+SETTLE_POSITION = 1e-3
+
+
+def equilibrium_eqn25(contact, p_d, f_d):
+    """(p_inf, f_inf), each (2,), of eqns 25-26 for the plane ``contact``
+    (:class:`ContactParams`) and the final set points p_d [m], f_d [N]:
+    p_inf = (I - n n^T) p_d + n n^T (f_d / k_e + p_o), f_inf = k_e n n^T (p_inf - p_o).
+    None when k_e = 0 (no plane: no equilibrium with a force along n)."""
+    if contact.k_e <= 0.0:
+        return None
+    n = np.asarray(contact.n, dtype=float)
+    p_o = np.asarray(contact.p_o, dtype=float)
+    N = np.outer(n, n)
+    p_inf = (np.eye(2) - N) @ np.asarray(p_d, float) + N @ (np.asarray(f_d, float)
+                                                            / contact.k_e + p_o)
+    return p_inf, contact.k_e * N @ (p_inf - p_o)
+
+
+class SteadyState(NamedTuple):
+    """Largest |f - f_inf| [N] and |p - p_inf| [m] (over components) in the window, and
+    whether they meet the settling criterion (SETTLE_FORCE, SETTLE_POSITION)."""
+    force_error: float
+    position_error: float
+    settled: bool
+
+
+def steady_state(t, f, p, p_inf, f_inf, window: float = SETTLE_WINDOW) -> SteadyState:
+    """The settling criterion on samples t (N,) [s], f, p (N, 2) over the last ``window``
+    s against eqn 25's p_inf, f_inf (2,) (:func:`equilibrium_eqn25`)."""
+    t = np.asarray(t, float)
+    last = t >= t[-1] - window - 1e-9
+    ef = float(np.abs(np.asarray(f)[last] - f_inf).max())
+    ep = float(np.abs(np.asarray(p)[last] - p_inf).max())
+    ok = ef < SETTLE_FORCE * float(np.linalg.norm(f_inf)) and ep < SETTLE_POSITION
+    return SteadyState(ef, ep, bool(ok))
 
 
 class ClosedLoopResult(NamedTuple):
@@ -35,6 +77,15 @@ class ClosedLoopResult(NamedTuple):
     p_d: np.ndarray
     f_d: np.ndarray
     error: str | None
+
+    def steady_state(self, contact, window: float = SETTLE_WINDOW):
+        """:func:`steady_state` against eqn 25 for the plane ``contact`` and the run's
+        final set points (the last row's p_d, f_d); None if the run stopped early or
+        there is no plane (k_e = 0)."""
+        eq = equilibrium_eqn25(contact, self.p_d[-1], self.f_d[-1])
+        if self.error is not None or eq is None:
+            return None
+        return steady_state(self.t, self.f, self.p, *eq, window=window)
 
 
 def initial_plant_state(plant: Plant, p_start=(0.55, -0.55)) -> np.ndarray:
