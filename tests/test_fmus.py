@@ -337,12 +337,7 @@ def test_controller_warns_of_a_task_outside_the_model(controller_fmu):
     equilibrium already deflects link 1 by 0.167 m, beyond the plant's validity bound;
     one warning says so at initialization (the paper's arm gets none)."""
     def warnings(params):
-        log = []
-        fmu = FmuInstance(controller_fmu, "c", log)
-        fmu.set(params)
-        fmu.slave.setupExperiment(startTime=0.0)
-        fmu.slave.enterInitializationMode()
-        fmu.slave.exitInitializationMode()
+        fmu, log = _open(controller_fmu, "c", params)
         fmu.free()
         return [m for m in log if "[WARNING]" in m and "outside the plant model" in m]
 
