@@ -48,10 +48,10 @@ def combos(case: str):
         out += [("k_F (preset 0)", {"controller.k_F": str(k), **told}) for k in (1.0, 3.0)]
     out += [("unmodelled dynamics: plant 3 modes per link", {"plant.modes_per_link": "3"}),
             ("unmodelled dynamics x k_e = 20", {"plant.modes_per_link": "3", "plant.k_e": "20"}),
-            ("unmodelled dynamics, 1 % damped", {"plant.modes_per_link": "3",
-                                                 "plant.zeta_unmodelled": "0.01"}),
-            ("unmodelled dynamics, 1 % damped x k_e = 20",
-             {"plant.modes_per_link": "3", "plant.zeta_unmodelled": "0.01", "plant.k_e": "20"}),
+            ("unmodelled dynamics, 2 % damped", {"plant.modes_per_link": "3",
+                                                 "plant.zeta_unmodelled": "0.02"}),
+            ("unmodelled dynamics, 2 % damped x k_e = 20",
+             {"plant.modes_per_link": "3", "plant.zeta_unmodelled": "0.02", "plant.k_e": "20"}),
             ("10 % mismatch m_p (plant 0.11)", {"plant.m_p": "0.11"}),
             ("10 % mismatch EI (plant 11)", {"plant.EI[1]": "11", "plant.EI[2]": "11"})]
     for k in (20, 500):

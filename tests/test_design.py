@@ -81,14 +81,14 @@ def test_goal_self_check_tells_stable_from_unstable(arm):
     from flexarm.design import goal_spectral_radius, instability_cause
     from flexarm.presets import case_params
 
-    for case, worst in ((1, 0.9968), (2, 0.9873)):     # measured 0.99668, 0.98727
+    for case, worst in ((1, 0.9930), (2, 0.9873)):     # measured 0.99297, 0.98727
         r = goal_spectral_radius(CompositeController(arm, case_params(case)))
         assert r.shape == (3,) and r.max() < worst
     paper = case_params(1, paper=True)
     assert goal_spectral_radius(CompositeController(arm, paper)).max() > 3.0
     assert "paper's printed K1, K2" in instability_cause(paper)
     off = _replace(case_params(1), fast_control=False)
-    assert goal_spectral_radius(CompositeController(arm, off)).max() > 1.005    # 1.0086
+    assert goal_spectral_radius(CompositeController(arm, off)).max() > 1.005    # 1.0138
     assert "fast control is off" in instability_cause(off)
     odd = _replace(case_params(2), k_D=4.0)
     assert goal_spectral_radius(CompositeController(arm, odd)).max() > 1.0
@@ -127,7 +127,7 @@ def test_task_validity_names_equilibria_outside_the_model():
 @pytest.mark.integration
 def test_quick_design_repairs_stiffer_links():
     """EI = 20 N m^2 on both links, scheme 1: the preset gains are unstable at the goal
-    (1.32); the quick design (seconds, warm-started from them) gives a stable loop at
+    (1.25); the quick design (seconds, warm-started from them) gives a stable loop at
     every design point (the task on k_e_nominal, the goal on every k_e of K_E_SET), and
     the controller built with fast_gains='quick' uses exactly those gains."""
     import time
@@ -154,7 +154,7 @@ def test_quick_design_repairs_stiffer_links():
 def test_linearization_predicts_spillover_into_unmodelled_modes():
     """The sampled loop with a 3-mode-per-link plant and the 2-mode controller (it
     measures the first two modes of each link): at the goal, case 1's presets are
-    unstable (the envelope's 3-mode runs of case 1 diverge at 8.1 s) and case 2's,
+    unstable (the envelope's undamped 3-mode runs of case 1 diverge at 8.6 and 5.4 s) and case 2's,
     designed with a gain margin, are stable (those runs settle)."""
     from dataclasses import replace as _replace
 

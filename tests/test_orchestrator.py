@@ -86,9 +86,8 @@ def test_cli_case2_reaches_the_force_sooner(tmp_path, fmu_dir):
     s1, s2 = (json.loads((tmp_path / c / "summary.json").read_text())
               for c in ("case1", "case2"))
     # Paper: case 2 reaches the set-point "after about 3 s, before the completion of the
-    # tip motion".  Within 0.1 % of f_d it does (2.09 s vs 3.78 s for case 1); within a
-    # 2 % band case 1 gets there first (0.87 s vs 1.44 s): its force stays close to f_d
-    # during the motion, as the paper also says, but converges later.
+    # tip motion".  Within 0.1 % of f_d it does (2.06 s vs 5.65 s for case 1; within
+    # 2 %: 1.25 s vs 2.92 s).
     assert s2["settling_time_force_0.1pct"] < s1["settling_time_force_0.1pct"]
     assert s2["settling_time_force_0.1pct"] < 5.0
     assert s2["max_tracking_error_y_during_motion"] < s1["max_tracking_error_y_during_motion"]

@@ -75,10 +75,10 @@ class ControllerParams:
 
     Slow gains of the paper (section 6): scheme 1 k_P = 100, k_D = 4, k_F = 100,
     k_I = 500; scheme 2 k_P = 100, k_D = 22, k_A = 0.7813, k_V = 13.75.  The defaults
-    are the presets of :data:`flexarm.presets.SLOW` (scheme 1 k_F = 0, k_I = 15;
-    scheme 2 k_A = 0.7, k_V = 5), retuned to hold for k_e from 20 to 500 N/m without
-    being told k_e (docs/controller.md).  Scheme 2's preset also has k_P = 200,
-    tau_v = 0.1 s and u_f_share = 1, where the defaults here are scheme 1's (100, 0,
+    are the presets of :data:`flexarm.presets.SLOW` (scheme 1 k_P = 150, k_F = 0,
+    k_I = 15; scheme 2 k_A = 0.7, k_V = 5), retuned to hold for k_e from 20 to 500 N/m
+    without being told k_e (docs/controller.md).  Scheme 2's preset also has k_P = 200,
+    tau_v = 0.1 s and u_f_share = 1, where the defaults here are scheme 1's (150, 0,
     0.25): use :func:`flexarm.presets.case_params` (or ``scheme_defaults``) for either
     case.  Units: k_P [N/m] (scheme
     1) or [1/s^2] (scheme 2), k_D [N m s/rad] or [1/s], k_F [-], k_I [1/s],
@@ -100,7 +100,7 @@ class ControllerParams:
 
     scheme: int = bounded(1, 1, 2)
     fast_control: bool = True
-    k_P: float = bounded(100.0, 0.0, lo_open=True)
+    k_P: float = bounded(150.0, 0.0, lo_open=True)
     k_D: float = bounded(4.0, 0.0)
     k_F: float = bounded(0.0, 0.0)
     k_I: float = bounded(15.0, 0.0, unit="1/s")
