@@ -56,3 +56,26 @@ def test_the_washout_removes_the_mismatch_bias(arm):
         err[tau_w] = np.abs(r.p[-1] - [0.65, -0.35]).max()
     print(f"tip error without washout {err[0.0]:.2e} m, with {err[0.1]:.2e} m")
     assert err[0.0] > 1e-4 and err[0.1] < 1e-3 * err[0.0]
+
+
+@pytest.mark.integration
+def test_the_loop_stops_where_the_plant_fmu_stops():
+    """Case 1 with EI = 5 N m^2 (told, quick design) on k_e = 500: the force ramp's
+    transient deflects link 1 beyond 0.3 of its length at 0.815 s (the envelope's FMU
+    run stops at 0.813 s); the in-process loop stops there too.  Without the guard it
+    runs on, on a model outside its validity; with the force ramped over 2 s instead
+    of 1 the peak stays at 0.27 L and it settles."""
+    from flexarm.trajectory import Trajectory
+
+    soft = FlexibleArm(replace(ArmParams(), link1=LinkParams(EI=5.0), link2=LinkParams(EI=5.0)))
+    plant = Plant(soft, ContactParams(k_e=500.0))
+    prm = case_params(1, fast_gains="quick")
+    ctrl = CompositeController(soft, prm)
+    r = simulate_closed_loop(plant, ctrl, 10.0)
+    assert r.error is not None and "link 1 is deflected" in r.error
+    assert 0.7 < r.t[-1] < 0.9
+    assert np.abs([plant.tip_deflections(x) for x in r.x]).max() <= 0.15   # up to the stop
+    assert simulate_closed_loop(plant, ctrl, 2.0, guard=False).error is None
+    slow = CompositeController(soft, replace(prm, trajectory=Trajectory(t_force=2.0)))
+    r2 = simulate_closed_loop(plant, slow, 10.0)
+    assert r2.error is None and r2.steady_state(plant.contact).settled

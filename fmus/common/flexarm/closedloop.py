@@ -123,9 +123,11 @@ def sample_advance(plant: Plant, h_int: float, nsub: int, delay: int = 0):
 def simulate_closed_loop(plant: Plant, ctrl: CompositeController, t_end: float,
                          h_int: float = 1e-3, x0=None, advance=None,
                          delay: int = 0, first_inputs=None,
-                         tau_pulse=None) -> ClosedLoopResult:
+                         tau_pulse=None, guard: bool = True) -> ClosedLoopResult:
     """Run the sampled closed loop for t_end [s]; stops early (``error`` set) if the
-    plant diverges.
+    plant diverges or, with ``guard`` (default), if at a sample its state leaves the
+    model's validity (:meth:`Plant.invalid_state`: a link tip deflected by more than 0.3
+    of its length), as the plant FMU stops a co-simulation there.
 
     Row k holds the plant at t_k and the controller outputs computed at t_k; the last
     row (t_end) holds those of the last sample, as a co-simulation master that stops at
@@ -178,8 +180,11 @@ def simulate_closed_loop(plant: Plant, ctrl: CompositeController, t_end: float,
             break
         try:
             x = advance(x, out.tau)
+            why = plant.invalid_state(x) if guard else None
         except FloatingPointError as exc:
-            error = f"t = {(k + 1) * T_s:.3f} s: {exc}"
+            why = str(exc)
+        if why:
+            error = f"t = {(k + 1) * T_s:.3f} s: {why}"
             N = k
             break
     t = np.arange(N + 1) * T_s
