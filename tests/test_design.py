@@ -151,6 +151,30 @@ def test_quick_design_repairs_stiffer_links():
     assert goal_spectral_radius(ctrl).max() < 1.0
 
 
+@pytest.mark.integration
+def test_quick_design_falls_back_to_zero_gains(monkeypatch):
+    """Scheme 1 at T_s = 10 ms: the continuation warm-started from the 5-ms presets ends
+    unstable (1.006 over the quick design points); run again from zero gains it is
+    stable (0.9915), and the controller's self-check agrees at the goal."""
+    from dataclasses import replace as _replace
+
+    from flexarm import ArmParams, FlexibleArm
+    from flexarm.control import CompositeController
+    from flexarm.design import QUICK_ZERO_FALLBACK, goal_spectral_radius, quick_design
+    from flexarm.presets import case_params
+
+    arm = FlexibleArm(ArmParams())
+    prm = case_params(1, T_s=0.01)
+    monkeypatch.setitem(QUICK_ZERO_FALLBACK, 1, False)
+    assert quick_design(arm, prm)[2].max() > 1.0                       # 1.00623
+    monkeypatch.setitem(QUICK_ZERO_FALLBACK, 1, True)
+    K1, K2, rho = quick_design(arm, prm)
+    assert rho.max() < 0.995                                            # 0.99147
+    ctrl = CompositeController(arm, _replace(prm, K1=tuple(map(tuple, K1)),
+                                             K2=tuple(map(tuple, K2))))
+    assert goal_spectral_radius(ctrl).max() < 1.0
+
+
 def test_linearization_predicts_spillover_into_unmodelled_modes():
     """The sampled loop with a 3-mode-per-link plant and the 2-mode controller (it
     measures the first two modes of each link): at the goal, case 1's presets are

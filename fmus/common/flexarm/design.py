@@ -37,7 +37,7 @@ from .plant import Plant
 __all__ = ["DesignPoint", "LoopMatrices", "loop_matrices", "spectral_radius", "design_structured_gains",
            "path_equilibria", "task_validity", "robust_matrices", "design_for", "K_E_SET",
            "GAIN_MARGIN",
-           "QUICK_PATH_START",
+           "QUICK_PATH_START", "QUICK_ZERO_FALLBACK",
            "goal_spectral_radius", "instability_cause", "nominal_plant",
            "quick_design"]
 
@@ -255,6 +255,12 @@ GAIN_MARGIN = {1: (), 2: (0.7, 1.4)}
 #: with EI = 5 on k_e = 500 diverges along the path without it; scheme 1 with it settles
 #: in 30 of 42 envelope runs, against 34 without (its radius at the task's points rises)
 QUICK_PATH_START = {1: False, 2: True}
+
+#: whether a quick design that ends unstable from the warm start runs again from zero
+#: gains, per scheme.  Measured (python -m flexarm.design --scheme N --quick --set
+#: T_s=0.01, docs/controller.md): scheme 1 goes from 1.006 to 0.9915 (9.4 s in all);
+#: scheme 2 from 1.057 to 1.014, still unstable, in 15.5 s instead of 7, so it does not
+QUICK_ZERO_FALLBACK = {1: True, 2: False}
 
 
 def robust_matrices(arm, prm: ControllerParams, k_e_set=K_E_SET, h_int: float = 1e-3,
@@ -492,7 +498,11 @@ def quick_design(arm, prm: ControllerParams, K0=None, progress=None,
     points on the :func:`nominal_plant` and the goal (and, per :data:`QUICK_PATH_START`,
     the path's start) in each environment of ``k_e_set`` (:func:`robust_matrices` with
     ``quick``), warm-started from ``K0``
-    (default: the preset gains of the scheme) with a short continuation.
+    (default: the preset gains of the scheme) with a short continuation; when that ends
+    unstable (worst radius >= 1) and :data:`QUICK_ZERO_FALLBACK` says so for the
+    scheme, the continuation is run again from zero gains (the first start of
+    :func:`design_structured_gains`) and the better result kept, which doubles the time
+    of such a design.
     Deterministic.  Returns (K1, K2, rho per design point); the start is kept when the
     optimization does not improve on it."""
     from .presets import DESIGNED_GAINS
@@ -504,18 +514,21 @@ def quick_design(arm, prm: ControllerParams, K0=None, progress=None,
     if K0[0].shape != (2, m):
         K0 = (np.zeros((2, m)), np.zeros((2, m)))         # another number of modes
     best = (spectral_radius(mats, *K0).max(), K0)
-    K = np.hstack(K0).ravel()
-    betas = (100.0, 300.0, 1000.0, 3000.0)
-    for i, beta in enumerate(betas, 1):          # 250 evaluations each: 3-10 s in all
-        K = minimize(_lse, K, args=(mats, beta, 1e-5, m), jac=True, method="L-BFGS-B",
-                     options={"maxiter": 1000, "maxfun": 250}).x
-        Kr = K.reshape(2, 2 * m)
-        r = spectral_radius(mats, Kr[:, :m], Kr[:, m:]).max()
-        if r < best[0]:
-            best = (r, (Kr[:, :m].copy(), Kr[:, m:].copy()))
-        if progress is not None:
-            progress(f"quick design, stage {i}/{len(betas)}: worst spectral radius "
-                     f"{best[0]:.5f}")
+    runs = [("warm start", np.hstack(K0).ravel(), (100.0, 300.0, 1000.0, 3000.0)),
+            ("from zero gains", np.zeros(4 * m), (30.0, 100.0, 300.0, 1000.0))]
+    for label, K, betas in runs:
+        if label != "warm start" and (best[0] < 1.0 or not QUICK_ZERO_FALLBACK[prm.scheme]):
+            break
+        for i, beta in enumerate(betas, 1):      # 250 evaluations each: 3-10 s in all
+            K = minimize(_lse, K, args=(mats, beta, 1e-5, m), jac=True, method="L-BFGS-B",
+                         options={"maxiter": 1000, "maxfun": 250}).x
+            Kr = K.reshape(2, 2 * m)
+            r = spectral_radius(mats, Kr[:, :m], Kr[:, m:]).max()
+            if r < best[0]:
+                best = (r, (Kr[:, :m].copy(), Kr[:, m:].copy()))
+            if progress is not None:
+                progress(f"quick design ({label}), stage {i}/{len(betas)}: worst spectral "
+                         f"radius {best[0]:.5f}")
     K1, K2 = best[1]
     return K1, K2, spectral_radius(mats, K1, K2)
 
