@@ -388,6 +388,9 @@ def with_damping_ratio(params: ArmParams, zeta: float, first_mode: int = 1) -> A
         raise ValueError(f"zeta = {zeta!r} must be >= 0")
     links = []
     for L, (M, J) in zip(params.links, params.modal_tip_loads):
+        if L.n_modes < first_mode:             # no mode to damp: no mode shapes needed
+            links.append(L)
+            continue
         mo = clamped_mass_modes(L.length, L.rho, L.EI, M, J, L.n_modes)
         D = tuple(2.0 * zeta * float(w) * L.rho * L.length if j + 1 >= first_mode else d
                   for j, (w, d) in enumerate(zip(mo.omega, L.damping)))
