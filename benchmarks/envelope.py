@@ -10,7 +10,8 @@ A run settles when over its last second |f - f_d| < 1 % of |f_d| and the tip is 
 1 mm of eqn 25 (flexarm.closedloop.steady_state, the criterion of the orchestrator's
 summary).  Combinations whose task has static equilibria (eqn 25, along the path)
 beyond the arm's reach, or with a link deflected beyond the plant model's validity
-(0.3 of its length), are left out and listed with the reason.  Writes envelope.csv and envelope.md (the table) into --out.
+(0.3 of its length), are left out and listed with the reason.  Writes envelope.csv and
+envelope.md (the table) into --out.
 """
 from __future__ import annotations
 
@@ -19,7 +20,6 @@ import csv
 import sys
 import time
 from pathlib import Path
-
 
 from flexarm.design import task_validity
 from flexarm.presets import SLOW

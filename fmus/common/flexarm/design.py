@@ -105,11 +105,14 @@ def task_validity(plant: Plant, trajectory) -> str | None:
 
     tr = trajectory
     free = plant.contact.k_e == 0.0 or not np.any(tr.f_goal)
-    pts = [] if free else path_equilibria(tr.p_start, tr.p_goal, tr.f_goal, plant.contact,
-                                          delays=(0,))[:5]
-    for i, s in enumerate((0.0, 0.25, 0.5, 0.75, 1.0)):
-        p_d = (1 - s) * np.asarray(tr.p_start, float) + s * np.asarray(tr.p_goal, float)
-        p, f = (p_d, np.zeros(2)) if free else (np.asarray(pts[i].p), np.asarray(pts[i].f))
+    fractions = (0.0, 0.25, 0.5, 0.75, 1.0)       # those of path_equilibria's pts[:5]
+    if free:
+        a, b = np.asarray(tr.p_start, float), np.asarray(tr.p_goal, float)
+        points = [((1 - s) * a + s * b, np.zeros(2)) for s in fractions]
+    else:
+        points = [(np.asarray(pt.p), np.asarray(pt.f)) for pt in path_equilibria(
+            tr.p_start, tr.p_goal, tr.f_goal, plant.contact, delays=(0,))[:5]]
+    for s, (p, f) in zip(fractions, points):
         where = (f"the task's static equilibrium at {s:.0%} of the path (tip at "
                  f"({p[0]:.4g}, {p[1]:.4g}) m pressing {np.linalg.norm(f):.4g} N)")
         try:
@@ -258,8 +261,8 @@ QUICK_PATH_START = {1: False, 2: True}
 
 #: whether a quick design that ends unstable from the warm start runs again from zero
 #: gains, per scheme.  Measured (python -m flexarm.design --scheme N --quick --set
-#: T_s=0.01, docs/controller.md): scheme 1 goes from 1.006 to 0.9915 (9.4 s in all);
-#: scheme 2 from 1.057 to 1.014, still unstable, in 15.5 s instead of 7, so it does not
+#: T_s=0.01, docs/controller.md): scheme 1 goes from 1.006 to 0.9915 (9.0 s in all);
+#: scheme 2 from 1.057 to 1.014, still unstable, in 15.5 s instead of 7.7, so it has none
 QUICK_ZERO_FALLBACK = {1: True, 2: False}
 
 
@@ -513,22 +516,23 @@ def quick_design(arm, prm: ControllerParams, K0=None, progress=None,
     K0 = (np.asarray(K0[0], float), np.asarray(K0[1], float))
     if K0[0].shape != (2, m):
         K0 = (np.zeros((2, m)), np.zeros((2, m)))         # another number of modes
-    best = (spectral_radius(mats, *K0).max(), K0)
-    runs = [("warm start", np.hstack(K0).ravel(), (100.0, 300.0, 1000.0, 3000.0)),
-            ("from zero gains", np.zeros(4 * m), (30.0, 100.0, 300.0, 1000.0))]
-    for label, K, betas in runs:
-        if label != "warm start" and (best[0] < 1.0 or not QUICK_ZERO_FALLBACK[prm.scheme]):
-            break
+    best = [spectral_radius(mats, *K0).max(), K0]
+
+    def continuation(label, K, betas):
         for i, beta in enumerate(betas, 1):      # 250 evaluations each: 3-10 s in all
             K = minimize(_lse, K, args=(mats, beta, 1e-5, m), jac=True, method="L-BFGS-B",
                          options={"maxiter": 1000, "maxfun": 250}).x
             Kr = K.reshape(2, 2 * m)
             r = spectral_radius(mats, Kr[:, :m], Kr[:, m:]).max()
             if r < best[0]:
-                best = (r, (Kr[:, :m].copy(), Kr[:, m:].copy()))
+                best[:] = r, (Kr[:, :m].copy(), Kr[:, m:].copy())
             if progress is not None:
                 progress(f"quick design ({label}), stage {i}/{len(betas)}: worst spectral "
                          f"radius {best[0]:.5f}")
+
+    continuation("warm start", np.hstack(K0).ravel(), (100.0, 300.0, 1000.0, 3000.0))
+    if best[0] >= 1.0 and QUICK_ZERO_FALLBACK[prm.scheme]:
+        continuation("from zero gains", np.zeros(4 * m), (30.0, 100.0, 300.0, 1000.0))
     K1, K2 = best[1]
     return K1, K2, spectral_radius(mats, K1, K2)
 
