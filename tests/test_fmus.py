@@ -376,7 +376,8 @@ def test_plant_damps_its_unmodelled_modes(plant_fmu):
     (flexarm.model.with_damping_ratio): the FMU follows the in-process plant built
     from the same values to 1e-9 over 0.2 s from the paper's printed state with tau = 0;
     the energy it reports falls 50 times more than RK4's own drift of the undamped
-    plant, and outside [0, 1] the value is refused."""
+    plant, and outside [0, 1] the value is refused.  With 2 modes per link it has
+    nothing to damp, and the FMU says so."""
     from orchestrator.reference import build_inprocess
 
     over = {"modes_per_link": 3, "zeta_unmodelled": 0.02, "static_start": False}
@@ -385,7 +386,8 @@ def test_plant_damps_its_unmodelled_modes(plant_fmu):
     bare, *_ = build_inprocess({**over, "zeta_unmodelled": 0.0}, {}, controller=False)
     x_bare = bare.advance(x0, np.zeros(2), 1e-3, 200)
     drift = bare.energy(x0) - bare.energy(x_bare)               # RK4's own: 2e-7 J
-    fmu, _ = _open(plant_fmu, "z", over)
+    fmu, log = _open(plant_fmu, "z", over)
+    assert not [m for m in log if "[WARNING]" in m]
     E = [_get(fmu, ["energy"])[0]]
     x = x0
     for i in range(200):
@@ -396,6 +398,10 @@ def test_plant_damps_its_unmodelled_modes(plant_fmu):
                                np.r_[x[:2], plant.outputs(x)[0]], atol=1e-9)
     assert E[0] - E[-1] > 20 * abs(drift)                       # 1.1e-5 J dissipated
     assert np.abs(plant.outputs(x)[0] - bare.outputs(x_bare)[0]).max() > 1e-7   # 1.2e-6 m
+    fmu.free()
+    fmu, log = _open(plant_fmu, "z2", {"zeta_unmodelled": 0.02})     # 2 modes: nothing
+    warn = [m for m in log if "[WARNING]" in m]                      # to damp, said once
+    assert len(warn) == 1 and "no effect" in warn[0] and "modes_per_link = 2" in warn[0]
     fmu.free()
     fmu = FmuInstance(plant_fmu, "bad", [])
     fmu.slave.setupExperiment(startTime=0.0)

@@ -8,7 +8,7 @@ import numpy as np
 
 from flexarm import FlexibleArm, Plant
 from flexarm_fmi import tables
-from flexarm_fmi.slave import DISCARD, FmiError, Slave
+from flexarm_fmi.slave import DISCARD, WARNING, FmiError, Slave
 
 #: Most RK4 substeps one doStep may take (bounds the work of a call).
 MAX_SUBSTEPS = 100_000
@@ -56,6 +56,10 @@ class FlexArmPlant(Slave):
                              f"{RK4_LIMIT / omega:.3g} s")
         self.plant = Plant(arm, tables.contact_params(values))
         self._h_int = h_int
+        if values["zeta_unmodelled"] and values["modes_per_link"] <= 2:
+            self.log(f"zeta_unmodelled = {values['zeta_unmodelled']!r} has no effect: it "
+                     "damps the modes beyond the second, and modes_per_link = "
+                     f"{values['modes_per_link']}", WARNING)
         self._substeps = {}                   # communication step -> RK4 substeps
         m = arm.params.link1.n_modes
         self._out_x = tables.output_indices(m)
