@@ -19,7 +19,8 @@ from .statics import static_equilibrium
 
 __all__ = ["ClosedLoopResult", "simulate_closed_loop", "initial_plant_state",
            "SampledLoop", "contact_equilibrium", "sample_advance", "equilibrium_eqn25",
-           "SteadyState", "steady_state", "SETTLE_WINDOW", "SETTLE_FORCE", "SETTLE_POSITION"]
+           "SteadyState", "steady_state", "SETTLE_WINDOW", "SETTLE_FORCE", "SETTLE_POSITION",
+           "measured_modes"]
 
 #: The settling criterion of the operating envelope: over the last SETTLE_WINDOW [s] of
 #: a run, every component of f - f_inf below SETTLE_FORCE times |f_inf| and every
@@ -120,6 +121,17 @@ def sample_advance(plant: Plant, h_int: float, nsub: int, delay: int = 0):
     return advance
 
 
+def measured_modes(plant_arm, ctrl_arm) -> np.ndarray:
+    """Indices into the plant's delta of the modes a controller measures: the first
+    modes of each link, as many as its own arm model has (it may have fewer than the
+    plant: unmodelled dynamics).  Raises ValueError if it models more."""
+    mp = (plant_arm.params.link1.n_modes, plant_arm.params.link2.n_modes)
+    mc = (ctrl_arm.params.link1.n_modes, ctrl_arm.params.link2.n_modes)
+    if mc[0] > mp[0] or mc[1] > mp[1]:
+        raise ValueError(f"the controller models {mc} modes per link, the plant has {mp}")
+    return np.r_[np.arange(mc[0]), mp[0] + np.arange(mc[1])]
+
+
 def simulate_closed_loop(plant: Plant, ctrl: CompositeController, t_end: float,
                          h_int: float = 1e-3, x0=None, advance=None,
                          delay: int = 0, first_inputs=None,
@@ -137,6 +149,11 @@ def simulate_closed_loop(plant: Plant, ctrl: CompositeController, t_end: float,
     T_s / h_int RK4 steps of h_int (what the plant FMU does with 1 ms steps), the new
     torque reaching the plant ``delay`` steps late (see :func:`sample_advance`; the
     first sample's torque acts at once).
+
+    The controller's arm model may have fewer modes per link than the plant's
+    (unmodelled dynamics): it measures the first ones of each link
+    (:func:`measured_modes`), as the controller FMU reads delta[1..4] from a 3-mode
+    plant FMU.
 
     Disturbances (what a master may do; :mod:`benchmarks.kick_recovery`):
     ``first_inputs`` = (theta, dtheta, delta, ddelta, f), shapes (2,), (2,), (m,), (m,),
@@ -160,6 +177,7 @@ def simulate_closed_loop(plant: Plant, ctrl: CompositeController, t_end: float,
     x = initial_plant_state(plant, ctrl.params.trajectory.p_start) if x0 is None \
         else np.array(x0, dtype=float)
     cs = ctrl.initial_state()
+    n, modes = plant.arm.n_q, measured_modes(plant.arm, ctrl.arm)
     rec = {k: np.full((N + 1, 2), np.nan) for k in ("f", "p", "tau", "u_s", "u_f", "p_d", "f_d")}
     xs = np.full((N + 1, plant.n_x), np.nan)
     error = None
@@ -169,7 +187,7 @@ def simulate_closed_loop(plant: Plant, ctrl: CompositeController, t_end: float,
             if k == 0 and first_inputs is not None:
                 out, cs = ctrl.step(cs, *first_inputs)
             else:
-                out, cs = ctrl.step_state(cs, x, f)
+                out, cs = ctrl.step(cs, x[:2], x[n:n + 2], x[2:n][modes], x[n + 2:][modes], f)
             if tau_pulse is not None and k < tau_pulse[1]:
                 out = out._replace(tau=np.asarray(tau_pulse[0], dtype=float))
         xs[k] = x
@@ -226,13 +244,7 @@ class SampledLoop:
     def __init__(self, plant: Plant, ctrl: CompositeController, h_int: float = 1e-3,
                  t_hold: float | None = None, delay: int = 0):
         self.plant, self.ctrl = plant, ctrl
-        # the controller measures the first modes of each link (its own model may have
-        # fewer than the plant: unmodelled dynamics)
-        mp = (plant.arm.params.link1.n_modes, plant.arm.params.link2.n_modes)
-        mc = (ctrl.arm.params.link1.n_modes, ctrl.arm.params.link2.n_modes)
-        if mc[0] > mp[0] or mc[1] > mp[1]:
-            raise ValueError(f"the controller models {mc} modes per link, the plant has {mp}")
-        self._modes = np.r_[np.arange(mc[0]), mp[0] + np.arange(mc[1])]
+        self._modes = measured_modes(plant.arm, ctrl.arm)
         self.nsub = _substeps(ctrl.params.T_s, h_int)
         self.h_int = h_int
         self.delay = int(delay)

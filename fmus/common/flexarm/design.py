@@ -36,7 +36,7 @@ from .plant import Plant
 
 __all__ = ["DesignPoint", "LoopMatrices", "loop_matrices", "spectral_radius", "design_structured_gains",
            "path_equilibria", "task_validity", "robust_matrices", "design_for", "K_E_SET",
-           "GAIN_MARGIN",
+           "GAIN_MARGIN", "slow_system_eigenvalues",
            "QUICK_PATH_START", "QUICK_ZERO_FALLBACK",
            "goal_spectral_radius", "instability_cause", "nominal_plant",
            "quick_design"]
@@ -175,6 +175,81 @@ def loop_matrices(plant: Plant, prm: ControllerParams, point: DesignPoint,
     C = np.column_stack([(fast_vars(Xr + eps * e) - fast_vars(Xr - eps * e)) / (2 * eps)
                          for e in np.eye(X.size)])
     return LoopMatrices(A[np.ix_(keep, keep)], point.gain * B[keep], C[:, keep], X)
+
+
+def slow_system_eigenvalues(arm, prm: ControllerParams, point: DesignPoint,
+                            k_e: float = 50.0, h_int: float = 1e-3) -> np.ndarray:
+    """Eigenvalues of the sampled slow system alone at an equilibrium: the controller's
+    slow law (eqns 20-21 or 27-31, with eqn 7) on the equivalent rigid arm of eqn 13,
+    theta'' = B_bar_tt^-1 (tau - c_bar - g_bar - J_bar^T f), f by eqn 23 at the rigid
+    tip k(theta, 0) on the plane of ``flexarm.params.ContactParams`` with stiffness
+    ``k_e`` (free space if ``point.contact`` is false).  The controller holds tau over
+    each sample T_s (it measures delta = 0); the arm is integrated by RK4 with steps
+    <= h_int [s].
+
+    Tikhonov's theorem, on which the composite design rests (section 3), asks this
+    system to be stable by itself: then u_f only has to damp the fast one.  Returns the
+    eigenvalues of the one-sample map (complex, state theta, dtheta and the scheme's
+    force states), less the exactly neutral ones (the tangential force integral or
+    p_c; in free space also the normal one).  Its largest modulus is a bound of the
+    slow gains on the radius of the whole loop in the limit of stiff links (eps -> 0).
+    """
+    from .control import ControllerState
+    from .statics import rigid_inverse_kinematics
+    contact = ContactParams(k_e=float(k_e) if point.contact else 0.0)
+    nv, po = np.asarray(contact.n, float), np.asarray(contact.p_o, float)
+    p_eq = np.asarray(point.p, float)
+    p_d = p_eq - nv * float(nv @ (p_eq - po)) if point.contact else p_eq
+    traj = replace(prm.trajectory, p_goal=tuple(p_d), f_goal=tuple(map(float, point.f)))
+    ctrl = CompositeController(arm, replace(prm, fast_control=False, trajectory=traj))
+    k_hold = int(round((max(traj.t_move, traj.t_force) + 1.0) / prm.T_s))
+    nsub, h = _plant_steps(prm.T_s, h_int)
+    m = arm.n_delta
+    dz = np.zeros(m)
+
+    def force(theta):
+        p = arm.overbar_terms(theta, np.zeros(2)).p
+        return contact.k_e * nv * float(nv @ (p - po))
+
+    def rhs(y, tau):                                    # eqn 13 with eqn 7's tau
+        t = arm.overbar_terms(y[:2], y[2:])
+        dd = np.linalg.solve(t.B[:2, :2], tau - t.c[:2] - t.g[:2] - t.J[:, :2].T @ force(y[:2]))
+        return np.concatenate([y[2:], dd])
+
+    s1 = prm.scheme == 1
+
+    def phi(Y):                   # Y = [theta, dtheta, xi] or [theta, dtheta, p_c, dp_c]
+        z2 = np.zeros(2)
+        cs = ControllerState(k_hold, Y[4:6] if s1 else z2, z2 if s1 else Y[4:6],
+                             z2 if s1 else Y[6:8], dz, dz)
+        out, cs = ctrl.step(cs, Y[:2], Y[2:4], dz, dz, force(Y[:2]))
+        y = Y[:4].copy()
+        for _ in range(nsub):
+            k1 = rhs(y, out.tau)
+            k2 = rhs(y + 0.5 * h * k1, out.tau)
+            k3 = rhs(y + 0.5 * h * k2, out.tau)
+            y = y + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + rhs(y + h * k3, out.tau))
+        return np.concatenate([y, cs.xi] if s1 else [y, cs.p_c, cs.dp_c])
+
+    def jac(Y, eps=1e-7):
+        return np.column_stack([(phi(Y + eps * e) - phi(Y - eps * e)) / (2 * eps)
+                                for e in np.eye(Y.size)])
+
+    off = p_eq - p_d
+    Y = np.concatenate([rigid_inverse_kinematics(arm, p_eq), np.zeros(2)]
+                       + ([prm.k_P * off / prm.k_I if prm.k_I > 0 else np.zeros(2)] if s1
+                          else [off, np.zeros(2)]))
+    for _ in range(30):                                 # Newton on phi(Y) = Y
+        r = phi(Y) - Y
+        A = jac(Y)
+        if np.abs(r).max() < 1e-11:
+            break
+        Y = Y + np.linalg.lstsq(A - np.eye(Y.size), -r, rcond=None)[0]
+    else:
+        raise RuntimeError(f"no fixed point of the slow system (residual {np.abs(r).max():.2e})")
+    # the neutral integrators (f has no tangential part; none acts in free space) give 1
+    lam = np.linalg.eigvals(A)
+    return lam[np.abs(lam - 1.0) > 1e-7]
 
 
 def spectral_radius(mats: Sequence[LoopMatrices], K1, K2) -> np.ndarray:
