@@ -63,7 +63,11 @@ def test_case2_tracking_reaches_force_sooner_and_tracks_better(runs):
           f"{y2 * 1e3:.2f} mm; y error at 5 s: case 1 {e1 * 1e3:.3f} mm, case 2 {e2 * 1e3:.3f} mm")
     assert f_err < 0.02
     assert p_err < 2e-3
-    assert y2 < y1 and e2 < e1
+    # the paper's claim (Figs 11-12) is about the motion: 1.0 mm against 5.3 mm.  At 5 s,
+    # the end of the motion, scheme 1's stiffer preset (k_P = 300) is nearer its goal
+    # (0.011 mm against 0.040 mm; with k_P = 150 it was the other way round)
+    assert y2 < y1 / 2
+    assert e1 < 1e-3 and e2 < 1e-3
 
 
 @pytest.mark.parametrize("case", [1, 2])
@@ -150,8 +154,10 @@ def _zero_first_sample(plant, prm, t_end=10.0):
 @pytest.mark.parametrize("tau_max", [(20.0, 20.0), (20.0, 10.0), (10.0, 10.0)])
 def test_recovers_from_a_zero_first_sample(plant, tau_max):
     """Case 1 from a master's zero first sample (about -270 N m asked, clipped for 5 ms:
-    joint 2 leaves at -3.4 rad/s) settles at eqn 25's equilibrium with the fast action
-    bounded to a quarter of the actuator limit (u_f_share, the default)."""
+    joint 2 leaves at -3.4 rad/s) settles at eqn 25's equilibrium.  (With scheme 1's
+    previous slow gains, whose slow system was unstable on stiff planes, it needed the
+    fast action bounded to a quarter of the actuator limit, u_f_share = 0.25: unbounded,
+    u_f overturned the saturated slow law.  The preset is now 1, tau only clipped.)"""
     tau0, p, f = _zero_first_sample(plant, case_params(1, tau_max=tau_max))
     np.testing.assert_array_equal(tau0, -np.array(tau_max))
     assert p is not None
@@ -159,8 +165,3 @@ def test_recovers_from_a_zero_first_sample(plant, tau_max):
     assert abs(f[0] - 5.0) < 0.05
 
 
-def test_unbounded_fast_action_loses_the_zero_first_sample(plant):
-    """The same start with u_f bounded by tau_max only (u_f_share = 1): the fast law
-    (|u_f| to hundreds of N m asked) overturns the saturated slow law; not settled."""
-    _, p, f = _zero_first_sample(plant, case_params(1, u_f_share=1.0))
-    assert p is None or np.abs(p - [0.65, -0.35]).max() > 0.01 or abs(f[0] - 5.0) > 0.05

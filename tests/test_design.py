@@ -127,7 +127,7 @@ def test_task_validity_names_equilibria_outside_the_model():
 @pytest.mark.integration
 def test_quick_design_repairs_stiffer_links():
     """EI = 20 N m^2 on both links, scheme 1: the preset gains are unstable at the goal
-    (1.25); the quick design (seconds, warm-started from them) gives a stable loop at
+    (1.16); the quick design (seconds, warm-started from them) gives a stable loop at
     every design point (the task on k_e_nominal, the goal on every k_e of K_E_SET), and
     the controller built with fast_gains='quick' uses exactly those gains."""
     import time
@@ -141,7 +141,7 @@ def test_quick_design_repairs_stiffer_links():
     arm = FlexibleArm(_replace(ArmParams(), link1=LinkParams(EI=20.0),
                                link2=LinkParams(EI=20.0)))
     prm = case_params(1)
-    assert goal_spectral_radius(CompositeController(arm, prm)).max() > 1.2
+    assert goal_spectral_radius(CompositeController(arm, prm)).max() > 1.1
     t0 = time.perf_counter()
     K1, K2, rho = quick_design(arm, prm)
     print(f"quick design: {time.perf_counter() - t0:.1f} s, worst rho {rho.max():.5f}")
@@ -153,9 +153,12 @@ def test_quick_design_repairs_stiffer_links():
 
 @pytest.mark.integration
 def test_quick_design_falls_back_to_zero_gains(monkeypatch):
-    """Scheme 1 at T_s = 10 ms: the continuation warm-started from the 5-ms presets ends
-    unstable (1.006 over the quick design points); run again from zero gains it is
-    stable (0.9915), and the controller's self-check agrees at the goal."""
+    """Scheme 1 from a warm start far from any stable gains (K0 = 20 x the presets):
+    the continuation ends unstable (5.87 over the quick design points); run again from
+    zero gains it is stable (0.99109), and the
+    controller's self-check agrees at the goal.  (With scheme 1's previous presets the
+    warm start itself ended unstable at T_s = 10 ms, 1.006, and the fallback gave
+    0.9915; the present presets give 0.9883 there from the warm start.)"""
     from dataclasses import replace as _replace
 
     from flexarm import ArmParams, FlexibleArm
@@ -164,22 +167,27 @@ def test_quick_design_falls_back_to_zero_gains(monkeypatch):
     from flexarm.presets import case_params
 
     arm = FlexibleArm(ArmParams())
-    prm = case_params(1, T_s=0.01)
+    prm = case_params(1)
+    K0 = tuple(20.0 * np.array(K) for K in DESIGNED_GAINS[1])
     monkeypatch.setitem(QUICK_ZERO_FALLBACK, 1, False)
-    assert quick_design(arm, prm)[2].max() > 1.0                       # 1.00623
+    assert quick_design(arm, prm, K0=K0)[2].max() > 1.0                 # 5.87
     monkeypatch.setitem(QUICK_ZERO_FALLBACK, 1, True)
-    K1, K2, rho = quick_design(arm, prm)
-    assert rho.max() < 0.995                                            # 0.99147
+    K1, K2, rho = quick_design(arm, prm, K0=K0)
+    print(f"quick design from 20 x the presets, with the fallback: {rho.max():.5f}")
+    assert rho.max() < 0.999
     ctrl = CompositeController(arm, _replace(prm, K1=tuple(map(tuple, K1)),
                                              K2=tuple(map(tuple, K2))))
     assert goal_spectral_radius(ctrl).max() < 1.0
 
 
 def test_linearization_predicts_spillover_into_unmodelled_modes():
-    """The sampled loop with a 3-mode-per-link plant and the 2-mode controller (it
-    measures the first two modes of each link): at the goal, case 1's presets are
-    unstable (the envelope's undamped 3-mode runs of case 1 diverge at 8.6 and 5.4 s) and case 2's,
-    designed with a gain margin, are stable (those runs settle)."""
+    """The sampled loop with a 3-mode-per-link plant (undamped, as the paper's links)
+    and the 2-mode controller (it measures the first two modes of each link), at the
+    goal on k_e = 50: with the torque at once or 1 ms late both presets hold it (the
+    envelope's undamped 3-mode runs settle; scheme 1's previous presets, whose slow
+    system was unstable on stiff planes, did not: 1.009, diverging at 8.6 s); with the
+    torque one whole sample late (a parallel master with the controller stepped at
+    T_s) link 1's third mode grows in both schemes (1.0047 and 1.0075)."""
     from dataclasses import replace as _replace
 
     from flexarm import ArmParams, FlexibleArm, LinkParams
@@ -190,13 +198,14 @@ def test_linearization_predicts_spillover_into_unmodelled_modes():
     arm3 = FlexibleArm(_replace(ArmParams(), link1=LinkParams(n_modes=3),
                                 link2=LinkParams(n_modes=3)))
     plant3 = Plant(arm3, ContactParams(k_e=50.0))
-    goal = path_equilibria()[4]
-    rho = {c: spectral_radius([loop_matrices(plant3, case_params(c), goal, ctrl_arm=arm2)],
-                              *DESIGNED_GAINS[c])[0] for c in (1, 2)}
-    print(f"3 modes per link in the plant: spectral radius at the goal {rho}")
-    assert rho[1] > 1.005 and rho[2] < 1.0
+    rho = {(c, d): spectral_radius([loop_matrices(plant3, case_params(c), path_equilibria(
+        delays=(d,))[4], ctrl_arm=arm2)], *DESIGNED_GAINS[c])[0]
+        for c in (1, 2) for d in (0, 1, 5)}
+    print(f"3 modes per link in the plant: spectral radius at the goal (case, delay) {rho}")
+    assert all(rho[c, d] < 1.0 for c in (1, 2) for d in (0, 1))
+    assert all(rho[c, 5] > 1.003 for c in (1, 2))
     with pytest.raises(ValueError, match="modes per link"):
-        loop_matrices(Plant(arm2), case_params(1), goal, ctrl_arm=arm3)
+        loop_matrices(Plant(arm2), case_params(1), path_equilibria()[4], ctrl_arm=arm3)
 
 
 @pytest.mark.parametrize("beta", [30.0, 3000.0])
@@ -217,3 +226,32 @@ def test_design_objective_gradient_matches_finite_differences(mats, beta):
     top = spectral_radius(M, *DESIGNED_GAINS[2]).max()
     n = sum(m.A0.shape[0] for m in M)
     assert top <= f - 1e-5 * K @ K <= top + np.log(n) / beta + 1e-12
+
+
+def test_slow_system_closed_forms():
+    """The sampled slow system alone (eqn 13 with the slow law; flexarm.design.
+    slow_system_eigenvalues) against its closed forms.  Scheme 2's inverse dynamics
+    make the tip obey s^2 + k_D s + k_P whatever the force, so along the plane normal
+    the slow loop factors as (s^2 + k_D s + k_P)(k_A s^2 + k_V s + k_e): both pairs,
+    sampled as exp(s T_s), are among its eigenvalues (to the hold's error, growing with
+    the frequency: 3e-4 for the compliance at k_e = 20, 2e-3 for the position pair).
+    Scheme 1's force integral, slow beside the position loop for a small k_I, is the
+    real pole s = -k_I k_e / (k_P + k_F k_e)."""
+    from flexarm import ArmParams, FlexibleArm
+    from flexarm.design import DesignPoint, slow_system_eigenvalues
+
+    arm = FlexibleArm(ArmParams())
+    prm = case_params(2)
+    for k_e, tol in ((20.0, 5e-4), (100.0, 1e-3)):
+        lam = slow_system_eigenvalues(arm, prm, DesignPoint((0.55 + 5.0 / k_e, -0.35),
+                                                            (5.0, 0.0)), k_e)
+        for poly, tol_i in (([prm.k_A, prm.k_V, k_e], tol), ([1.0, prm.k_D, prm.k_P], 3e-3)):
+            for s in np.roots(poly):
+                assert np.abs(lam - np.exp(s * prm.T_s)).min() < tol_i
+    for k_I, k_F, k_e in ((0.1, 0.0, 20.0), (0.1, 1.0, 100.0)):
+        prm = case_params(1, k_P=150.0, k_D=4.0, k_I=k_I, k_F=k_F)
+        lam = slow_system_eigenvalues(arm, prm, DesignPoint((0.55 + 5.0 / k_e, -0.35),
+                                                            (5.0, 0.0)), k_e)
+        s = -k_I * k_e / (prm.k_P + k_F * k_e)
+        s_loop = np.log(lam[np.argmin(np.abs(lam - np.exp(s * prm.T_s)))]).real / prm.T_s
+        assert s_loop == pytest.approx(s, rel=0.01)

@@ -59,23 +59,46 @@ def test_the_washout_removes_the_mismatch_bias(arm):
 
 
 @pytest.mark.integration
-def test_the_loop_stops_where_the_plant_fmu_stops():
-    """Case 1 with EI = 5 N m^2 (told, quick design) on k_e = 500: the force ramp's
-    transient deflects link 1 beyond 0.3 of its length at 0.815 s (the envelope's FMU
-    run stops at 0.813 s); the in-process loop stops there too.  Without the guard it
-    runs on, on a model outside its validity; with the force ramped over 2 s instead
-    of 1 the peak stays at 0.27 L and it settles."""
-    from flexarm.trajectory import Trajectory
+def test_the_loop_stops_where_the_plant_fmu_stops(arm):
+    """Case 1 after both torques held at +tau_max for 20 ms (one of the large
+    disturbances of benchmarks/kick_recovery.py, the torque one plant step late): link
+    1 passes 0.3 of its length at 0.37 s, and the in-process loop stops there, with the
+    plant FMU's guard (Plant.invalid_state).  Without the guard it runs on, on a model
+    outside its validity (0.163 m)."""
+    plant = Plant(arm, ContactParams(k_e=50.0))
+    prm = case_params(1)
+    kick = dict(delay=1, tau_pulse=(np.multiply((1, 1), prm.tau_max), 4))
+    r = simulate_closed_loop(plant, CompositeController(arm, prm), 10.0, **kick)
+    assert r.error is not None and "link 1 is deflected" in r.error
+    assert 0.3 < r.t[-1] < 0.45
+    assert np.abs([plant.tip_deflections(x) for x in r.x]).max() <= 0.15   # up to the stop
+    r = simulate_closed_loop(plant, CompositeController(arm, prm), 2.0, guard=False, **kick)
+    assert r.error is None
+    assert np.abs([plant.tip_deflections(x) for x in r.x]).max() > 0.15
 
+
+@pytest.mark.integration
+def test_soft_links_on_a_stiff_plane():
+    """Case 1 with EI = 5 N m^2 (told, quick design) on k_e = 500: the force ramp's
+    transient deflects link 1 up to 0.149 m, just inside the model (0.3 L = 0.15 m),
+    and the run settles.  (With scheme 1's previous presets it passed 0.3 L at 0.815 s
+    and the run stopped there.)"""
     soft = FlexibleArm(replace(ArmParams(), link1=LinkParams(EI=5.0), link2=LinkParams(EI=5.0)))
     plant = Plant(soft, ContactParams(k_e=500.0))
-    prm = case_params(1, fast_gains="quick")
-    ctrl = CompositeController(soft, prm)
-    r = simulate_closed_loop(plant, ctrl, 10.0)
-    assert r.error is not None and "link 1 is deflected" in r.error
-    assert 0.7 < r.t[-1] < 0.9
-    assert np.abs([plant.tip_deflections(x) for x in r.x]).max() <= 0.15   # up to the stop
-    assert simulate_closed_loop(plant, ctrl, 2.0, guard=False).error is None
-    slow = CompositeController(soft, replace(prm, trajectory=Trajectory(t_force=2.0)))
-    r2 = simulate_closed_loop(plant, slow, 10.0)
-    assert r2.error is None and r2.steady_state(plant.contact).settled
+    r = simulate_closed_loop(plant, CompositeController(soft, case_params(1, fast_gains="quick")),
+                             10.0)
+    assert r.error is None and r.steady_state(plant.contact).settled
+    assert np.abs([plant.tip_deflections(x) for x in r.x]).max() > 0.12
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("case", [1, 2])
+@pytest.mark.parametrize("k_e", [20.0, 50.0])
+def test_unmodelled_undamped_third_modes(arm, case, k_e):
+    """Spillover: the plant with 3 undamped modes per link, the controller designed on
+    2 (it measures the first two of each link; the tip and the force come from all
+    three).  With the torque at once both cases settle (the linearization at the goal:
+    0.9992 and 0.9996 on k_e = 50, tests/test_design.py)."""
+    arm3 = FlexibleArm(replace(ArmParams(), link1=LinkParams(n_modes=3),
+                               link2=LinkParams(n_modes=3)))
+    assert settles(arm3, arm, case, k_e)

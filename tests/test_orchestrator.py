@@ -2,6 +2,7 @@
 high-accuracy reference, the case studies' physics, outputs and CLI errors."""
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -198,7 +199,9 @@ def test_cli_designs_gains_when_the_arm_changes(tmp_path, fmu_dir):
     res = subprocess.run([sys.executable, "-m", "flexarm.design", "--scheme", "1", "--arm",
                           "m_p=0.3", "--quick", "--out", str(gains)], capture_output=True,
                          text=True, timeout=300)
-    assert res.returncode == 0 and "done: worst spectral radius 0.99" in res.stderr, res.stderr
+    assert res.returncode == 0, res.stderr
+    done = re.search(r"done: worst spectral radius ([0-9.]+)", res.stderr)
+    assert done and float(done.group(1)) < 1.0, res.stderr              # 0.98930
     res = _cli(["run", "case1", "--set", "arm.m_p=0.3", "--gains", str(gains), "--t-end", "3",
                 "--out", "g"], tmp_path, fmu_dir)
     assert res.returncode == 0, res.stderr

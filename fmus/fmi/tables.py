@@ -200,7 +200,7 @@ CONTROLLER_TABLE: Tuple[Var, ...] = (
             **_rng(ControllerParams, "tau_max")),
     Var("u_f_share", "parameter", _CP.u_f_share, "while a joint saturates the fast action "
         "yields first: |u_f[i]| <= u_f_share tau_max[i] before tau is clipped; 1: tau "
-        "clipped only; preset 0.25 (scheme 1), 1 (scheme 2)",
+        "clipped only (the preset of both schemes)",
         **_rng(ControllerParams, "u_f_share")),
     Var("k_e_nominal", "parameter", _CP.k_e_nominal, "contact stiffness the controller "
         "assumes for its stability check (rho_goal); the control law needs no model of the "

@@ -34,8 +34,7 @@ Likewise (``tau_v`` > 0) dz_f/dt_f is replaced by dz_f/dt_f - v, v its low-pass:
 neglects dz_s/dt, so during a slow motion or force build-up epsilon K ddelta follows
 epsilon dz_s/dt and K1 turns it into a slow u_f that the washout removes.
 While the actuators saturate, u_f is bounded by ``u_f_share`` tau_max per joint before
-tau is clipped (an extension): a correction near the slow manifold, it must not
-overturn the slow law after a large disturbance.
+tau is clipped (an extension; the presets leave it at 1, tau only clipped).
 By eqn 11, H_dd^-1 H_td^T = -B_dt B_tt^-1, so
 z_s = -B_dt B_tt^-1 (u_s - c_t) - c_d - g_d - J_d^T f.  The paper evaluates these terms
 at delta = 0 ("overbar"); with static deflections of 18 % of the link that leaves a
@@ -75,12 +74,12 @@ class ControllerParams:
 
     Slow gains of the paper (section 6): scheme 1 k_P = 100, k_D = 4, k_F = 100,
     k_I = 500; scheme 2 k_P = 100, k_D = 22, k_A = 0.7813, k_V = 13.75.  The defaults
-    are the presets of :data:`flexarm.presets.SLOW` (scheme 1 k_P = 150, k_F = 0,
-    k_I = 15; scheme 2 k_A = 0.7, k_V = 5), retuned to hold for k_e from 20 to 500 N/m
-    without being told k_e (docs/controller.md).  Scheme 2's preset also has k_P = 200,
-    tau_v = 0.1 s and u_f_share = 1, where the defaults here are scheme 1's (150, 0,
-    0.25): use :func:`flexarm.presets.case_params` (or ``scheme_defaults``) for either
-    case.  Units: k_P [N/m] (scheme
+    are the presets of :data:`flexarm.presets.SLOW` (scheme 1 k_P = 300, k_D = 6,
+    k_F = 1, k_I = 15, tau_v = 0.1 s; scheme 2 k_A = 0.7, k_V = 5), retuned to hold for
+    k_e from 20 to 500 N/m without being told k_e (docs/controller.md).  Scheme 2's
+    preset also has k_P = 200 and k_D = 22, where the defaults here are scheme 1's: use
+    :func:`flexarm.presets.case_params` (or ``scheme_defaults``) for either case.
+    Units: k_P [N/m] (scheme
     1) or [1/s^2] (scheme 2), k_D [N m s/rad] or [1/s], k_F [-], k_I [1/s],
     k_A [N s^2/m], k_V [N s/m].
 
@@ -100,9 +99,9 @@ class ControllerParams:
 
     scheme: int = bounded(1, 1, 2)
     fast_control: bool = True
-    k_P: float = bounded(150.0, 0.0, lo_open=True)
-    k_D: float = bounded(4.0, 0.0)
-    k_F: float = bounded(0.0, 0.0)
+    k_P: float = bounded(300.0, 0.0, lo_open=True)
+    k_D: float = bounded(6.0, 0.0)
+    k_F: float = bounded(1.0, 0.0)
     k_I: float = bounded(15.0, 0.0, unit="1/s")
     k_A: float = bounded(0.7, 0.0, lo_open=True, unit="N.s2/m")
     k_V: float = bounded(5.0, 0.0, lo_open=True, unit="N.s/m")
@@ -122,7 +121,7 @@ class ControllerParams:
     tau_w: float = bounded(TAU_W, 0.0, unit="s")
     #: washout time constant of dz_f/dt_f [s] (0: eqn 19 as printed): u_f = K1 (dz_f/dt_f
     #: - v) + K2 (z_f - w), dv/dt = (dz_f/dt_f - v) / tau_v, exact ZOH at T_s
-    tau_v: float = bounded(0.0, 0.0, unit="s")
+    tau_v: float = bounded(0.1, 0.0, unit="s")
     #: tip kinematics in the slow law: "exact" k(theta, delta) (default, as the paper
     #: says), "rigid" k(theta, 0) or "first_order" k(theta, 0) + J_delta delta (for
     #: analysis: benchmarks/paper_gains_variants.py)
@@ -132,11 +131,13 @@ class ControllerParams:
     #: and the washout states w, v are held (anti-windup by conditional integration)
     tau_max: Tuple[float, float] = bounded((20.0, 20.0), 0.0, lo_open=True, unit="N.m")
     #: while the actuators saturate, the fast action yields first: |u_f_i| is bounded
-    #: by u_f_share * tau_max_i before tau is clipped (an extension; 1: tau is only
-    #: clipped).  After a large disturbance (a master's zero first sample: 5 ms at the
-    #: torque limit) the unbounded fast law overturns the saturated slow law and the
-    #: loop does not recover (docs/controller.md, "Self-check, actuator limit").
-    u_f_share: float = bounded(0.25, 0.0, 1.0, lo_open=True)
+    #: by u_f_share * tau_max_i before tau is clipped (an extension; 1, both presets:
+    #: tau is only clipped).  With scheme 1's previous slow gains (k_P = 150, k_F = 0,
+    #: their slow system unstable on stiff planes) the unbounded fast law overturned
+    #: the saturated slow law after a large disturbance (a master's zero first sample:
+    #: 5 ms at the torque limit); with the present ones 1 recovers the most
+    #: (docs/controller.md, "Self-check, actuator limit").
+    u_f_share: float = bounded(1.0, 0.0, 1.0, lo_open=True)
     #: contact stiffness the controller assumes for its own stability check (the control
     #: law itself needs no model of the environment): flexarm.design.goal_spectral_radius
     k_e_nominal: float = bounded(50.0, 0.0, lo_open=True, unit="N/m")

@@ -20,27 +20,28 @@ PAPER_SLOW = {
 
 #: Slow gains (and the washout of dz_f, tau_v) used by default, retuned for
 #: environments the controller is not told about (k_e from 20 to 500 N/m, see
-#: docs/controller.md): scheme 1 without the proportional force term (k_F k_e adds to
-#: the normal stiffness of the slow law and breaks the time-scale separation on stiff
-#: planes) and with k_P = 150 N/m (with 100 the slowest pole, on k_e = 20 at the goal,
-#: decayed at 0.63 1/s and left the tip 1.8 mm off after 10 s; 150: 1.0 1/s, every k_e
-#: settles; 200 was faster still but recovered from 13 of 25 large disturbances,
-#: against 19 with 150 and 25 with 100, benchmarks/kick_recovery.py); scheme 2 with a
+#: docs/controller.md).  Scheme 1: chosen so that the slow system alone (eqn 13 with
+#: eqns 20-21 on the equivalent rigid arm, flexarm.design.slow_system_eigenvalues) is
+#: stable on every plane, as Tikhonov's theorem asks (the previous preset k_P = 150,
+#: k_D = 4, k_F = 0, k_I = 15 was not beyond k_e = 150 N/m: 1.015 at 500, and u_f had
+#: to stabilize it): k_P = 300 N/m, k_D = 6, k_F = 1, k_I = 15, worst 0.9933 over
+#: k_e = 20-500.  With a stable slow loop the washout of dz_f (tau_v) works in scheme 1
+#: too (with the old slow gains its designs reached only 1.0033).  Scheme 2: a
 #: light compliance (k_A ddp_c + k_V dp_c = f_d - f: decay rate k_V / (2 k_A) = 3.6 1/s
 #: for k_e >= 9 N/m, where the paper's and the previous presets' slowest pole on soft
 #: planes was about k_e / k_V), the washout of dz_f, and k_P = 200 1/s^2 (with 100 a 10 % payload mismatch left the tip 1.4 mm off: the
 #: missed weight acts along the vertical plane, where there is no integral action).
 SLOW = {
-    1: dict(k_P=150.0, k_D=4.0, k_F=0.0, k_I=15.0, tau_v=0.0),
+    1: dict(k_P=300.0, k_D=6.0, k_F=1.0, k_I=15.0, tau_v=0.1),
     2: dict(k_P=200.0, k_D=22.0, k_A=0.7, k_V=5.0, tau_v=0.1),
 }
 
 #: ControllerParams.u_f_share per scheme: while a joint saturates, u_f is bounded by
 #: this share of tau_max.  Measured with benchmarks/kick_recovery.py (docs/controller.md):
-#: case 1 recovers from 19 of 25 large disturbances with 0.25 and from 10 with 1 (k_P =
-#: 100: 25 and 10); case 2 (k_P = 100) from 7 of 20 with 0.25 and 11 with 1 (k_P = 200:
-#: 6 and 7).
-U_F_SHARE = {1: 0.25, 2: 1.0}
+#: case 1 (present presets) recovers from 20 of 25 large disturbances with 1, 19 with
+#: 0.5 and 14 with 0.25 (the previous slow gains: 10 with 1 and 19 with 0.25); case 2
+#: (k_P = 100) from 7 of 20 with 0.25 and 11 with 1 (k_P = 200: 6 and 7).
+U_F_SHARE = {1: 1.0, 2: 1.0}
 
 
 def scheme_defaults(scheme: int) -> dict:
@@ -56,10 +57,9 @@ TAU_W = 0.1
 #: for scheme 2 also with u_f scaled by 0.7 and 1.4 (flexarm.design.GAIN_MARGIN); worst
 #: spectral radius in brackets.  Each design started from the previous one.
 DESIGNED_GAINS = {
-    # python -m flexarm.design --scheme 1 --starts 8 --start FILE  (0.99737, 135 points;
-    # FILE the k_P = 100 presets (0.99738 from them); best: the first random start)
-    1: (((0.040724, 0.974617, -1.06828, -0.00416748), (-0.610789, 0.19148, -0.214785, -0.000780929)),
-        ((1.91189, 2.26184, 1.05186, -0.778265), (1.05827, 0.684722, 0.100172, -0.200148))),
+    # python -m flexarm.design --scheme 1  (0.99667, 135 points; best from zero gains)
+    1: (((-1.57725, 0.047354, -0.0695957, 0.0609565), (-0.881472, 0.108804, -0.104157, 0.0188621)),
+        ((0.581521, -0.0585406, 0.106106, -0.7662), (0.338164, 0.156751, 0.0665574, -0.518468))),
     # python -m flexarm.design --scheme 2 --starts 0 --start FILE  (0.99564, 405 points;
     # started from the quick design for these slow gains)
     2: (((0.562011, 0.168674, 0.525943, -0.026798), (0.149996, -0.00920184, 0.147245, -0.00326796)),
