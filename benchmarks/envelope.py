@@ -10,7 +10,9 @@ A run settles when over its last second |f - f_d| < 1 % of |f_d| and the tip is 
 1 mm of eqn 25 (flexarm.closedloop.steady_state, the criterion of the orchestrator's
 summary).  Combinations whose task has static equilibria (eqn 25, along the path)
 beyond the arm's reach, or with a link deflected beyond the plant model's validity
-(0.3 of its length), are left out and listed with the reason.  Writes envelope.csv and
+(0.3 of its length), are left out and listed with the reason.  Rows that tell the
+controller nothing are also linearized at the goal (goal_radius): a 10-s run can hide a
+slow growth.  Writes envelope.csv and
 envelope.md (the table) into --out.
 """
 from __future__ import annotations
@@ -42,16 +44,20 @@ def combos(case: str):
     slow = SLOW[scheme]
     out += [("k_P x 1/2, x 2", {"controller.k_P": str(slow["k_P"] * a), **told})
             for a in (0.5, 2.0)]
-    if scheme == 1:           # the preset has k_F = 0: the integral gain k_I is varied
+    if scheme == 1:
+        out += [("k_F x 1/2, x 2", {"controller.k_F": str(slow["k_F"] * a), **told})
+                for a in (0.5, 2.0)]
         out += [("k_I x 1/2, x 2", {"controller.k_I": str(slow["k_I"] * a), **told})
                 for a in (0.5, 2.0)]
-        out += [("k_F (preset 0)", {"controller.k_F": str(k), **told}) for k in (1.0, 3.0)]
     out += [("unmodelled dynamics: plant 3 modes per link", {"plant.modes_per_link": "3"}),
             ("unmodelled dynamics x k_e = 20", {"plant.modes_per_link": "3", "plant.k_e": "20"}),
+            ("unmodelled dynamics x k_e = 500", {"plant.modes_per_link": "3", "plant.k_e": "500"}),
             ("unmodelled dynamics, 2 % damped", {"plant.modes_per_link": "3",
                                                  "plant.zeta_unmodelled": "0.02"}),
             ("unmodelled dynamics, 2 % damped x k_e = 20",
              {"plant.modes_per_link": "3", "plant.zeta_unmodelled": "0.02", "plant.k_e": "20"}),
+            ("unmodelled dynamics, 2 % damped x k_e = 500",
+             {"plant.modes_per_link": "3", "plant.zeta_unmodelled": "0.02", "plant.k_e": "500"}),
             ("10 % mismatch m_p (plant 0.11)", {"plant.m_p": "0.11"}),
             ("10 % mismatch EI (plant 11)", {"plant.EI[1]": "11", "plant.EI[2]": "11"})]
     for k in (20, 500):
@@ -77,6 +83,32 @@ def outside_model(case: str, combo) -> str | None:
     return task_validity(plant, tables.controller_params(cv).trajectory)
 
 
+def goal_radius(case: str, combo) -> float | None:
+    """Spectral radius of the sampled loop linearized at the goal (eqn 25 on the plant's
+    plane), with the torque at once as under the envelope's master, for a row that
+    tells the controller nothing (the plant's k_e, unmodelled modes, a mismatch): the
+    plant as it is, the controller with its preset gains on its own model.  A 10-s run
+    can hide a slow growth that this shows.  None for rows whose gains the controller
+    FMU designs at initialization."""
+    if "controller.fast_gains" in combo:
+        return None
+    from flexarm.closedloop import equilibrium_eqn25
+    from flexarm.design import DesignPoint, loop_matrices, spectral_radius
+    from orchestrator.reference import build_inprocess
+    from orchestrator.scenarios import parse_overrides, scenario
+
+    plant_set, ctrl_set = scenario(case, True)
+    over_p, over_c = parse_overrides(f"{k}={v}" for k, v in combo.items())
+    plant_set.update(over_p)
+    ctrl_set.update(over_c)
+    plant, ctrl, *_ = build_inprocess(plant_set, ctrl_set)
+    tr = ctrl.params.trajectory
+    p_inf, f_inf = equilibrium_eqn25(plant.contact, tr.p_goal, tr.f_goal)
+    M = loop_matrices(plant, ctrl.params, DesignPoint(tuple(p_inf), tuple(f_inf)),
+                      ctrl_arm=ctrl.arm)
+    return float(spectral_radius([M], ctrl.K1, ctrl.K2)[0])
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workers", type=int, default=2)
@@ -98,6 +130,7 @@ def main(argv=None) -> int:
             else:
                 skipped.append((case, combo, why))
     t0 = time.perf_counter()
+    radii = [goal_radius(case, combo) for case, _, combo in jobs]
     with LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
                       dashboard_address=":0") as cluster, Client(cluster) as client:
         blobs = client.scatter([FmuBlob.from_path(plant_fmu), FmuBlob.from_path(ctrl_fmu)],
@@ -111,31 +144,40 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     table = []
-    for (case, dim, combo), r in zip(jobs, rows):
+    for (case, dim, combo), r, rho in zip(jobs, rows, radii):
         ef, ep, settled = r["steady_force_error"], r["steady_position_error"], r["settled"]
         table.append(dict(case=case, dimension=dim,
                           change=" ".join(f"{k}={v}" for k, v in combo.items()
                                           if k != "controller.fast_gains"),
                           designed="yes" if "controller.fast_gains" in combo else "no",
                           settled=settled, force_error_N=ef, position_error_m=ep,
-                          error=r["error"][:120]))
+                          goal_radius=rho, error=r["error"][:120]))
     with open(out / "envelope.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(table[0]))
         w.writeheader()
         w.writerows(table)
     lines = ["| case | dimension | change | gains designed | settles | force error [N] | "
-             "tip error [m] | failure |", "|---|---|---|---|---|---|---|---|"]
+             "tip error [m] | radius at the goal (linearized) | failure |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for t in table:
         fe = "" if t["force_error_N"] is None else f"{t['force_error_N']:.1e}"
         pe = "" if t["position_error_m"] is None else f"{t['position_error_m']:.1e}"
+        rho = t["goal_radius"]
+        rs = "" if rho is None else (f"**{rho:.4f}**" if rho >= 1.0 else f"{rho:.4f}")
         lines.append(f"| {t['case']} | {t['dimension']} | {t['change']} | {t['designed']} | "
-                     f"{'yes' if t['settled'] else '**no**'} | {fe} | {pe} | "
+                     f"{'yes' if t['settled'] else '**no**'} | {fe} | {pe} | {rs} | "
                      f"{t['error'].split(';')[0][:60]} |")
     summary = []
     for case in ("case1", "case2"):
         sub = [t for t in table if t["case"] == case]
         ok = sum(t["settled"] for t in sub)
-        summary.append(f"{case}: {ok} of {len(sub)} settle ({100 * ok / len(sub):.0f} %)")
+        lin = [t for t in sub if t["goal_radius"] is not None]
+        grows = [t["change"] for t in lin if t["settled"] and t["goal_radius"] >= 1.0]
+        summary.append(f"{case}: {ok} of {len(sub)} settle ({100 * ok / len(sub):.0f} %); "
+                       f"of the {len(lin)} rows not told to the controller, "
+                       f"{sum(t['goal_radius'] < 1.0 for t in lin)} are stable at the goal "
+                       "(linearized)" + (f"; settled in the run but growing slowly: "
+                                         f"{len(grows)} ({', '.join(grows)})" if grows else ""))
     text = ("Measured with `python benchmarks/envelope.py` (10-s runs through the FMUs, "
             f"{time.perf_counter() - t0:.0f} s on 2 workers). " + "; ".join(summary) + ".\n\n"
             + "Left out, the task's own equilibria outside the plant model (no controller "
