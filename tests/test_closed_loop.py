@@ -39,9 +39,9 @@ def test_case1_regulation(runs):
     uf6 = ufn[_at(r, 6.0):].max() / ufn.max()
     print(f"case 1 from 7 s: force error {f_err:.2e} (relative), tip error {p_err:.2e} m; "
           f"max |u_f| after 6 s = {uf6:.2e} of its peak {ufn.max():.3f} N m")
-    assert f_err < 0.01                                   # measured 1.1e-4
-    assert p_err < 2e-3                                   # 1.1e-5 m
-    assert uf6 < 0.02                                     # 0.19 % (from rest, no transient)
+    assert f_err < 0.01                                   # measured 1.8e-5
+    assert p_err < 2e-3                                   # 1.8e-6 m
+    assert uf6 < 0.02                                     # 0.64 % (from rest, no transient)
     assert np.abs(r.f[:, 1]).max() == 0.0                 # f stays normal to the plane
     # deflections settle: rates die out, deflections reach their static values
     n = 6
@@ -113,10 +113,11 @@ def test_from_papers_printed_state(plant, case):
 def test_fast_torque_dies_out_from_papers_state(plant, case):
     """Paper, Figs 10 and 18: u_f dies out much faster than u.  From the paper's printed
     state (an initial transient, as in the paper) |u_f| stays below 1 % of its peak
-    from 6 s on in both cases (measured 0.04 % and 0.04 %), and below 10 % from 1 s on
+    from 6 s on in both cases (measured 0.06 % and 0.04 %), and below 10 % from 1 s on
     in case 2 (5.6 %, with the washout of dz_f, tau_v).  Case 1 does not reach the 1-s
-    mark (26.6 %): its force builds up from 0.6 to 1.5 s through the slow integral
-    (k_I = 15), and u_f follows that transient (docs/controller.md)."""
+    mark (24.6 %; 26.6 % with the k_P = 150 presets): its force builds up and
+    overshoots until about 2 s (the slow loop robust to k_e = 20-500 is slower than the
+    paper's), and u_f follows that transient (docs/controller.md)."""
     ctrl = CompositeController(plant.arm, case_params(case))
     x0 = np.r_[PAPER_THETA0, PAPER_DELTA0, np.zeros(plant.arm.n_q)]
     r = simulate_closed_loop(plant, ctrl, 10.0, x0=x0)

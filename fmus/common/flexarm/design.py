@@ -336,7 +336,8 @@ QUICK_PATH_START = {1: False, 2: True}
 
 #: whether a quick design that ends unstable from the warm start runs again from zero
 #: gains, per scheme.  Measured (python -m flexarm.design --scheme N --quick --set
-#: T_s=0.01, docs/controller.md): scheme 1 goes from 1.006 to 0.9915 (9.0 s in all);
+#: T_s=0.01, docs/controller.md): scheme 1 with its k_P = 150 presets went from 1.006
+#: to 0.9915 (9.0 s in all; the present presets hold there from the warm start, 0.988);
 #: scheme 2 from 1.057 to 1.014, still unstable, in 15.5 s instead of 7.7, so it has none
 QUICK_ZERO_FALLBACK = {1: True, 2: False}
 
