@@ -255,3 +255,24 @@ def test_slow_system_closed_forms():
         s = -k_I * k_e / (prm.k_P + k_F * k_e)
         s_loop = np.log(lam[np.argmin(np.abs(lam - np.exp(s * prm.T_s)))]).real / prm.T_s
         assert s_loop == pytest.approx(s, rel=0.01)
+
+
+def test_unmodelled_matrices_are_the_spillover_points():
+    """flexarm.design.unmodelled_matrices (the design command's --unmodelled): a plant
+    with one undamped mode more per link, the task's nine points with the torque at
+    once and 1 ms late, the same loop as loop_matrices with ctrl_arm on that plant."""
+    from dataclasses import replace as _replace
+
+    from flexarm import ArmParams, FlexibleArm, LinkParams
+    from flexarm.design import nominal_plant, unmodelled_matrices
+
+    arm2 = FlexibleArm(ArmParams())
+    prm = case_params(1)
+    mats, tags = unmodelled_matrices(arm2, prm, (50.0,))
+    assert len(mats) == 18 and [t[1].delay for t in tags] == [0] * 9 + [1] * 9
+    assert all(t[2] == "unmodelled mode" for t in tags)
+    arm3 = FlexibleArm(_replace(ArmParams(), link1=LinkParams(n_modes=3),
+                                link2=LinkParams(n_modes=3)))
+    direct = loop_matrices(nominal_plant(arm3, prm), prm, tags[4][1], ctrl_arm=arm2)
+    np.testing.assert_allclose(spectral_radius([mats[4]], *DESIGNED_GAINS[1]),
+                               spectral_radius([direct], *DESIGNED_GAINS[1]), rtol=1e-12)

@@ -36,7 +36,7 @@ from .plant import Plant
 
 __all__ = ["DesignPoint", "LoopMatrices", "loop_matrices", "spectral_radius", "design_structured_gains",
            "path_equilibria", "task_validity", "robust_matrices", "design_for", "K_E_SET",
-           "GAIN_MARGIN", "slow_system_eigenvalues",
+           "GAIN_MARGIN", "slow_system_eigenvalues", "unmodelled_matrices",
            "QUICK_PATH_START", "QUICK_ZERO_FALLBACK",
            "goal_spectral_radius", "instability_cause", "nominal_plant",
            "quick_design"]
@@ -390,17 +390,52 @@ def robust_matrices(arm, prm: ControllerParams, k_e_set=K_E_SET, h_int: float = 
     return mats, tags
 
 
+def unmodelled_matrices(arm, prm: ControllerParams, k_e_set, delays=(0, 1),
+                        h_int: float = 1e-3):
+    """Loop matrices with unmodelled dynamics: the plant has one more mode per link
+    than ``arm`` (undamped, as the paper's links), the controller models ``arm`` and
+    measures the first modes of each link; the task's :func:`path_equilibria` on each
+    plane of stiffness k_e in ``k_e_set`` with each plant-step delay in ``delays``
+    (default: the torque at once and one plant step late; one whole sample late the
+    undamped modes were not held by any design tried, docs/controller.md).  Returns
+    (mats, [(k_e, DesignPoint, "unmodelled mode")])."""
+    from .model import FlexibleArm
+    _, h = _plant_steps(prm.T_s, h_int)
+    ap = arm.params
+    bigger = FlexibleArm(replace(ap, link1=replace(ap.link1, n_modes=ap.link1.n_modes + 1,
+                                                   damping=ap.link1.damping + (0.0,)),
+                                 link2=replace(ap.link2, n_modes=ap.link2.n_modes + 1,
+                                               damping=ap.link2.damping + (0.0,))))
+    tr = prm.trajectory
+    mats, tags = [], []
+    for ke in k_e_set:
+        plant = nominal_plant(bigger, replace(prm, k_e_nominal=float(ke)))
+        for pt in path_equilibria(tr.p_start, tr.p_goal, tr.f_goal, plant.contact,
+                                  delays=tuple(delays)):
+            mats.append(loop_matrices(plant, prm, pt, h, ctrl_arm=arm))
+            tags.append((float(ke), pt, "unmodelled mode"))
+    return mats, tags
+
+
 def design_for(prm: ControllerParams, arm=None, k_e_set=K_E_SET, gains=None,
-               n_starts: int = 8, seed: int = 0, mu: float = 1e-5, K0=None, progress=None):
+               n_starts: int = 8, seed: int = 0, mu: float = 1e-5, K0=None, progress=None,
+               unmodelled=()):
     """Design structured fast gains for slow gains ``prm`` over :func:`robust_matrices`
     (the task's path in every environment of ``k_e_set``, with the gain margin
-    ``gains``).  Returns (K1, K2, rho per
+    ``gains``), and over :func:`unmodelled_matrices` on the planes ``unmodelled``
+    (k_e [N/m]; default none).  Returns (K1, K2, rho per
     design point, [(k_e, design point)]).  ``progress(message)`` receives one line per
     stage (linearization, each start)."""
     from .model import FlexibleArm
     from .params import ArmParams
     arm = FlexibleArm(ArmParams()) if arm is None else arm
     mats, tags = robust_matrices(arm, prm, k_e_set, gains=gains, progress=progress)
+    if unmodelled:
+        more, more_tags = unmodelled_matrices(arm, prm, unmodelled)
+        mats, tags = mats + more, tags + more_tags
+        if progress is not None:
+            progress(f"linearized the sampled loop at {len(more)} design points with one "
+                     "undamped mode more per link in the plant")
     report = None if progress is None else (
         lambda i, n, r: progress(f"start {i}/{n}: best worst-case spectral radius {r:.5f}"))
     K1, K2, rho = design_structured_gains(mats, n_starts=n_starts, seed=seed, mu=mu, K0=K0,
@@ -446,6 +481,11 @@ def main(argv=None) -> int:
     ap.add_argument("--starts", type=int, default=0,
                     help="random starts besides zero gains and the start gains (each some "
                     "minutes over the 135-405 design points)")
+    ap.add_argument("--unmodelled", type=lambda v: tuple(float(x) for x in v.split(",") if x),
+                    default=(), metavar="K1,K2,...",
+                    help="also hold the plant with one undamped mode more per link than the "
+                    "controller models, on planes of these stiffnesses [N/m] (the torque at "
+                    "once and 1 ms late; default none)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--mu", type=float, default=1e-5)
     args = ap.parse_args(argv)
@@ -483,11 +523,14 @@ def main(argv=None) -> int:
             K0 = (g["K1"], g["K2"])
         K1, K2, rho, tags = design_for(prm, arm, k_e_set=args.k_e, gains=args.gain_margin,
                                        n_starts=args.starts,
-                                       seed=args.seed, mu=args.mu, K0=K0, progress=progress)
-        for (ke, pt), r in zip(tags, rho):
+                                       seed=args.seed, mu=args.mu, K0=K0, progress=progress,
+                                       unmodelled=args.unmodelled)
+        for tag, r in zip(tags, rho):
+            ke, pt = tag[:2]
             print(f"# k_e = {ke:5g} p = ({pt.p[0]:.4f}, {pt.p[1]:.4f}) f = ({pt.f[0]:.2f}, "
                   f"{pt.f[1]:.2f}) {'contact' if pt.contact else 'free   '} delay {pt.delay} "
-                  f"u_f x {pt.gain:g}  spectral radius {r:.5f}")
+                  f"u_f x {pt.gain:g}  spectral radius {r:.5f}" + "".join(
+                      f"  ({x})" for x in tag[2:]))
     progress(f"done: worst spectral radius {rho.max():.5f} over {rho.size} design points")
     fmt = lambda K: "(" + ", ".join("(" + ", ".join(f"{v:.6g}" for v in row) + ")"
                                     for row in K) + ")"
