@@ -44,10 +44,9 @@ def combos(case: str):
     slow = SLOW[scheme]
     out += [("k_P x 1/2, x 2", {"controller.k_P": str(slow["k_P"] * a), **told})
             for a in (0.5, 2.0)]
-    if scheme == 1:
-        out += [("k_F x 1/2, x 2", {"controller.k_F": str(slow["k_F"] * a), **told})
-                for a in (0.5, 2.0)]
-        out += [("k_I x 1/2, x 2", {"controller.k_I": str(slow["k_I"] * a), **told})
+    # the force gains: eqn 21's k_F, k_I (scheme 1), eqn 31's compliance k_A, k_V (scheme 2)
+    for name in (("k_F", "k_I") if scheme == 1 else ("k_A", "k_V")):
+        out += [(f"{name} x 1/2, x 2", {f"controller.{name}": str(slow[name] * a), **told})
                 for a in (0.5, 2.0)]
     out += [("unmodelled dynamics: plant 3 modes per link", {"plant.modes_per_link": "3"}),
             ("unmodelled dynamics x k_e = 20", {"plant.modes_per_link": "3", "plant.k_e": "20"}),
