@@ -332,6 +332,26 @@ def test_controller_knows_when_it_is_unstable(controller_fmu):
     assert rho < 0.998 and not warn
 
 
+def test_controller_checks_the_slow_system_alone(controller_fmu):
+    """rho_slow: the slow law alone on the equivalent rigid arm (eqn 13) at the goal,
+    worst over k_e_nominal, 20 and 500 N/m.  The presets keep it stable (scheme 1
+    0.9933, scheme 2 0.9843); scheme 1 with k_I = 30 (designed for, so that the loop
+    itself holds at the goal on the nominal plane) fails on the stiffest plane
+    (1.0057 at k_e = 500), and one warning says so."""
+    def run(params):
+        fmu, log = _open(controller_fmu, "c", params)
+        rho_s, rho = fmu.slave.getReal([fmu.vr["rho_slow"], fmu.vr["rho_goal"]])
+        fmu.free()
+        return rho_s, rho, [m for m in log if "[WARNING]" in m and "slow law alone" in m]
+
+    for params, expected in (({}, 0.9933), ({"scheme": 2}, 0.9843)):
+        rho_s, _, warn = run(params)
+        assert rho_s == pytest.approx(expected, abs=1e-4) and not warn
+    rho_s, rho, warn = run({"k_I": 30.0, "fast_gains": 4})
+    assert rho_s == pytest.approx(1.0057, abs=1e-4) and rho < 1.0
+    assert len(warn) == 1 and "k_e = 500 N/m (1.0057)" in warn[0]
+
+
 def test_controller_warns_of_a_task_outside_the_model(controller_fmu):
     """EI = 5 N m^2 told to the controller: on its assumed plane the task's static
     equilibrium already deflects link 1 by 0.167 m, beyond the plant's validity bound;

@@ -8,7 +8,8 @@ import numpy as np
 
 from flexarm import FlexibleArm
 from flexarm.control import CompositeController as ControlLaw, ControllerState
-from flexarm.design import goal_spectral_radius, instability_cause, nominal_plant, task_validity
+from flexarm.design import (goal_spectral_radius, instability_cause, nominal_plant,
+                            slow_goal_radius, task_validity)
 from flexarm.presets import scheme_defaults
 from flexarm_fmi import tables
 from flexarm_fmi.slave import DISCARD, WARNING, FmiError, Slave
@@ -68,6 +69,15 @@ class CompositeController(Slave):
                      f"{plane.contact.k_e:g} N/m)" if plane.contact.k_e else "in free space")
             self.log(f"{where}, {why}; the plant stops with fmi2Discard when it gets there",
                      WARNING)
+        rho_s, kes = slow_goal_radius(self.law)
+        self["rho_slow"] = float(rho_s.max())
+        if rho_s.max() > 1.0:        # Tikhonov's premise: the slow law alone must be stable
+            bad = ", ".join(f"k_e = {k:g} N/m ({r:.4f})" for k, r in zip(kes, rho_s) if r > 1)
+            self.log(f"the slow law alone (eqn 13 with the slow gains on the equivalent rigid "
+                     f"arm) is unstable at the goal on the planes {bad}: the composite "
+                     f"design's premise fails there, and u_f has to stabilize the slow loop "
+                     f"(it will not die out); the presets' slow gains hold k_e = 20-500 "
+                     f"(docs/controller.md, \"The slow system alone\")", WARNING)
         rho = goal_spectral_radius(self.law)
         self["rho_goal"] = float(rho.max())
         if rho.max() > 1.0:

@@ -216,9 +216,13 @@ CONTROLLER_TABLE: Tuple[Var, ...] = (
         "mismatch; 0: eqn 19 as printed", **_rng(ControllerParams, "tau_w")),
     Var("tau_v", "parameter", _CP.tau_v, "washout time constant of dz_f/dt_f: u_f = K1 "
         "(dz_f - v) + K2 (z_f - w), v the low-pass of dz_f, so a slow motion gives no slow "
-        "u_f; 0: eqn 19 as printed; preset 0 (scheme 1), 0.1 (scheme 2)",
+        "u_f; 0: eqn 19 as printed; preset 0.1 (both schemes)",
         **_rng(ControllerParams, "tau_v")),
     *ARM_VARS,
+    Var("rho_slow", "calculatedParameter", 0.0, "spectral radius of the slow system alone "
+        "(eqn 13 with the slow law on the equivalent rigid arm) at the goal, worst over "
+        "k_e_nominal, 20 and 500 N/m; above 1 the composite design's premise fails "
+        "(a warning names the plane): u_f must then stabilize the slow loop", unit="1"),
 )
 
 

@@ -36,7 +36,7 @@ from .plant import Plant
 
 __all__ = ["DesignPoint", "LoopMatrices", "loop_matrices", "spectral_radius", "design_structured_gains",
            "path_equilibria", "task_validity", "robust_matrices", "design_for", "K_E_SET",
-           "GAIN_MARGIN", "slow_system_eigenvalues", "unmodelled_matrices",
+           "GAIN_MARGIN", "slow_system_eigenvalues", "slow_goal_radius", "unmodelled_matrices",
            "QUICK_PATH_START", "QUICK_ZERO_FALLBACK",
            "goal_spectral_radius", "instability_cause", "nominal_plant",
            "quick_design"]
@@ -178,12 +178,14 @@ def loop_matrices(plant: Plant, prm: ControllerParams, point: DesignPoint,
 
 
 def slow_system_eigenvalues(arm, prm: ControllerParams, point: DesignPoint,
-                            k_e: float = 50.0, h_int: float = 1e-3) -> np.ndarray:
+                            k_e: float = 50.0, h_int: float = 1e-3,
+                            contact: ContactParams | None = None) -> np.ndarray:
     """Eigenvalues of the sampled slow system alone at an equilibrium: the controller's
     slow law (eqns 20-21 or 27-31, with eqn 7) on the equivalent rigid arm of eqn 13,
     theta'' = B_bar_tt^-1 (tau - c_bar - g_bar - J_bar^T f), f by eqn 23 at the rigid
-    tip k(theta, 0) on the plane of ``flexarm.params.ContactParams`` with stiffness
-    ``k_e`` (free space if ``point.contact`` is false).  The controller holds tau over
+    tip k(theta, 0) on the plane ``contact`` (default: that of
+    ``flexarm.params.ContactParams`` with stiffness ``k_e``; free space if
+    ``point.contact`` is false).  The controller holds tau over
     each sample T_s (it measures delta = 0); the arm is integrated by RK4 with steps
     <= h_int [s].
 
@@ -196,7 +198,9 @@ def slow_system_eigenvalues(arm, prm: ControllerParams, point: DesignPoint,
     """
     from .control import ControllerState
     from .statics import rigid_inverse_kinematics
-    contact = ContactParams(k_e=float(k_e) if point.contact else 0.0)
+    contact = ContactParams(k_e=float(k_e)) if contact is None else contact
+    if not point.contact:
+        contact = replace(contact, k_e=0.0)
     nv, po = np.asarray(contact.n, float), np.asarray(contact.p_o, float)
     p_eq = np.asarray(point.p, float)
     p_d = p_eq - nv * float(nv @ (p_eq - po)) if point.contact else p_eq
@@ -567,6 +571,30 @@ def goal_spectral_radius(ctrl: CompositeController, h_int: float = 1e-3) -> np.n
     K1, K2 = (ctrl.K1, ctrl.K2) if prm.fast_control else (np.zeros((2, m)), np.zeros((2, m)))
     return np.array([spectral_radius([loop_matrices(plant, prm, pt._replace(delay=d), h)],
                                      K1, K2)[0] for d in (0, 1, nsub)])
+
+
+def slow_goal_radius(ctrl: CompositeController, k_e_set=(min(K_E_SET), max(K_E_SET)),
+                     h_int: float = 1e-3):
+    """The slow system alone (:func:`slow_system_eigenvalues`) at the goal of ``ctrl``'s
+    task, on the plane it assumes (:func:`nominal_plant`) with k_e_nominal and each
+    stiffness of ``k_e_set`` [N/m] (default the extremes of K_E_SET, 20 and 500: the
+    force integral is slowest on the softest plane and least damped on the stiffest;
+    in free space when f_goal = 0).  Returns (rho, k_e):
+    the spectral radius on each plane (n,) and the stiffnesses (n,) [N/m]."""
+    prm = ctrl.params
+    f = np.asarray(prm.trajectory.f_goal, float)
+    p_goal = np.asarray(prm.trajectory.p_goal, float)
+    kes = list(dict.fromkeys([float(prm.k_e_nominal)] + [float(k) for k in k_e_set]))
+    if not np.any(f):
+        kes = kes[:1]
+    rho = []
+    for ke in kes:
+        plane = nominal_plant(ctrl.arm, replace(prm, k_e_nominal=ke)).contact
+        pt = DesignPoint(tuple(p_goal + f / ke), tuple(f)) if plane.k_e \
+            else DesignPoint(tuple(p_goal), (0.0, 0.0), False)
+        rho.append(float(np.abs(slow_system_eigenvalues(ctrl.arm, prm, pt, ke, h_int,
+                                                        contact=plane)).max()))
+    return np.array(rho), np.array(kes)
 
 
 def instability_cause(prm: ControllerParams) -> str:
