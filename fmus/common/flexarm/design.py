@@ -193,8 +193,9 @@ def slow_system_eigenvalues(arm, prm: ControllerParams, point: DesignPoint,
     system to be stable by itself: then u_f only has to damp the fast one.  Returns the
     eigenvalues of the one-sample map (complex, state theta, dtheta and the scheme's
     force states), less the exactly neutral ones (the tangential force integral or
-    p_c; in free space also the normal one).  Its largest modulus is a bound of the
-    slow gains on the radius of the whole loop in the limit of stiff links (eps -> 0).
+    p_c; in free space also the normal one).  Its largest modulus is what the slow gains
+    allow the whole loop in the limit of stiff links (eps -> 0); on the flexible arm
+    the fast action moves it by order eps.
     """
     from .control import ControllerState
     from .statics import rigid_inverse_kinematics
@@ -400,8 +401,9 @@ def unmodelled_matrices(arm, prm: ControllerParams, k_e_set, delays=(0, 1),
     than ``arm`` (undamped, as the paper's links), the controller models ``arm`` and
     measures the first modes of each link; the task's :func:`path_equilibria` on each
     plane of stiffness k_e in ``k_e_set`` with each plant-step delay in ``delays``
-    (default: the torque at once and one plant step late; one whole sample late the
-    undamped modes were not held by any design tried, docs/controller.md).  Returns
+    (default: the torque at once and one plant step late; one whole sample late both
+    schemes' presets lose undamped third modes, 1.0065-1.0212, docs/controller.md).
+    Returns
     (mats, [(k_e, DesignPoint, "unmodelled mode")])."""
     from .model import FlexibleArm
     _, h = _plant_steps(prm.T_s, h_int)
