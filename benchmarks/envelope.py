@@ -72,13 +72,9 @@ def outside_model(case: str, combo) -> str | None:
     equilibria on the plant's plane along the path (flexarm.design.task_validity) are
     beyond the arm's reach or deflect a link beyond the plant's validity bound."""
     from orchestrator.reference import build_inprocess
-    from orchestrator.scenarios import parse_overrides, scenario
+    from orchestrator.scenarios import scenario_with
 
-    plant_set, ctrl_set = scenario(case, True)
-    over_p, over_c = parse_overrides(f"{k}={v}" for k, v in combo.items())
-    plant_set.update(over_p)
-    ctrl_set.update(over_c)
-    plant, _, _, _, cv = build_inprocess(plant_set, ctrl_set, controller=False)
+    plant, _, _, _, cv = build_inprocess(*scenario_with(case, combo), controller=False)
     return task_validity(plant, tables.controller_params(cv).trajectory)
 
 
@@ -91,19 +87,12 @@ def goal_radius(case: str, combo) -> float | None:
     FMU designs at initialization."""
     if "controller.fast_gains" in combo:
         return None
-    from flexarm.closedloop import equilibrium_eqn25
-    from flexarm.design import DesignPoint, loop_matrices, spectral_radius
+    from flexarm.design import goal_point, loop_matrices, spectral_radius
     from orchestrator.reference import build_inprocess
-    from orchestrator.scenarios import parse_overrides, scenario
+    from orchestrator.scenarios import scenario_with
 
-    plant_set, ctrl_set = scenario(case, True)
-    over_p, over_c = parse_overrides(f"{k}={v}" for k, v in combo.items())
-    plant_set.update(over_p)
-    ctrl_set.update(over_c)
-    plant, ctrl, *_ = build_inprocess(plant_set, ctrl_set)
-    tr = ctrl.params.trajectory
-    p_inf, f_inf = equilibrium_eqn25(plant.contact, tr.p_goal, tr.f_goal)
-    M = loop_matrices(plant, ctrl.params, DesignPoint(tuple(p_inf), tuple(f_inf)),
+    plant, ctrl, *_ = build_inprocess(*scenario_with(case, combo))
+    M = loop_matrices(plant, ctrl.params, goal_point(plant.contact, ctrl.params.trajectory),
                       ctrl_arm=ctrl.arm)
     return float(spectral_radius([M], ctrl.K1, ctrl.K2)[0])
 

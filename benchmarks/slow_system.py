@@ -23,8 +23,8 @@ import itertools
 
 import numpy as np
 
-from flexarm import ArmParams, FlexibleArm
-from flexarm.design import K_E_SET, DesignPoint, slow_system_eigenvalues
+from flexarm import ArmParams, ContactParams, FlexibleArm
+from flexarm.design import K_E_SET, DesignPoint, goal_point, slow_system_eigenvalues
 from flexarm.presets import PAPER_SLOW, case_params
 
 #: (label, scheme, slow gains): the paper's, the presets before and the present presets
@@ -40,7 +40,7 @@ GAINS = (
 
 def worst(arm, prm, k_e=None) -> float:
     pt = (DesignPoint((0.55, -0.55), (0.0, 0.0), False) if k_e is None
-          else DesignPoint((0.55 + 5.0 / k_e, -0.35), (5.0, 0.0)))
+          else goal_point(ContactParams(k_e=k_e), prm.trajectory))
     return float(abs(slow_system_eigenvalues(arm, prm, pt, 50.0 if k_e is None else k_e)).max())
 
 

@@ -11,7 +11,8 @@ from typing import Dict, Iterable, Tuple
 from flexarm_fmi.tables import CONTROLLER_TABLE, PLANT_TABLE
 from flexarm.presets import scheme_defaults
 
-__all__ = ["CASES", "scenario", "parse_overrides", "table_values", "model_mismatch"]
+__all__ = ["CASES", "scenario", "scenario_with", "parse_overrides", "table_values",
+           "model_mismatch"]
 
 CASES = {
     "case1": "force/position regulation, scheme 1 (eqns 20-21), Figs 3-10",
@@ -28,6 +29,17 @@ def scenario(case: str, fast_control: bool = True) -> Tuple[Dict[str, object], D
     if not fast_control:
         ctrl["fast_control"] = False
     return {}, ctrl
+
+
+def scenario_with(case: str, combo: Dict[str, object], fast_control: bool = True
+                  ) -> Tuple[Dict[str, object], Dict[str, object]]:
+    """:func:`scenario` with the overrides ``combo`` ({"plant.k_e": "100", ...}, the CLI
+    form as a mapping: a sweep's or the envelope's row) applied."""
+    plant_set, ctrl_set = scenario(case, fast_control)
+    over_p, over_c = parse_overrides(f"{k}={v}" for k, v in combo.items())
+    plant_set.update(over_p)
+    ctrl_set.update(over_c)
+    return plant_set, ctrl_set
 
 
 def _suggest(name: str, known) -> str:

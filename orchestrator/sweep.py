@@ -86,15 +86,12 @@ def run_one(case: str, combo: Dict[str, str], plant_fmu: str, controller_fmu: st
     and reset between runs."""
     from .reference import build_inprocess
     from .results import summarize
-    from .scenarios import parse_overrides, scenario
+    from .scenarios import scenario_with
 
     row: Dict[str, object] = dict(combo)
     t0 = time.perf_counter()
     try:
-        plant_set, ctrl_set = scenario(case, fast_control)
-        over_p, over_c = parse_overrides(f"{k}={v}" for k, v in combo.items())
-        plant_set.update(over_p)
-        ctrl_set.update(over_c)
+        plant_set, ctrl_set = scenario_with(case, combo, fast_control)
         *_, pv, cv = build_inprocess(plant_set, ctrl_set, controller=False)  # validates
         sim = _worker_sim(_path(plant_fmu), _path(controller_fmu), plant_set, ctrl_set,
                           cache)

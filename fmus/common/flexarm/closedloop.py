@@ -132,6 +132,12 @@ def measured_modes(plant_arm, ctrl_arm) -> np.ndarray:
     return np.r_[np.arange(mc[0]), mp[0] + np.arange(mc[1])]
 
 
+def _measure(x, n: int, modes):
+    """(theta, dtheta, delta, ddelta) a controller reads from a plant state x (2n,):
+    the modes of :func:`measured_modes`."""
+    return x[:2], x[n:n + 2], x[2:n][modes], x[n + 2:][modes]
+
+
 def simulate_closed_loop(plant: Plant, ctrl: CompositeController, t_end: float,
                          h_int: float = 1e-3, x0=None, advance=None,
                          delay: int = 0, first_inputs=None,
@@ -187,7 +193,7 @@ def simulate_closed_loop(plant: Plant, ctrl: CompositeController, t_end: float,
             if k == 0 and first_inputs is not None:
                 out, cs = ctrl.step(cs, *first_inputs)
             else:
-                out, cs = ctrl.step(cs, x[:2], x[n:n + 2], x[2:n][modes], x[n + 2:][modes], f)
+                out, cs = ctrl.step(cs, *_measure(x, n, modes), f)
             if tau_pulse is not None and k < tau_pulse[1]:
                 out = out._replace(tau=np.asarray(tau_pulse[0], dtype=float))
         xs[k] = x
@@ -255,8 +261,7 @@ class SampledLoop:
 
     def measure(self, x):
         """(theta, dtheta, delta, ddelta) the controller reads from a plant state x."""
-        n = self.plant.arm.n_q
-        return x[:2], x[n:n + 2], x[2:n][self._modes], x[n + 2:][self._modes]
+        return _measure(x, self.plant.arm.n_q, self._modes)
 
     def _control(self, cs, x):
         return self.ctrl.step(cs, *self.measure(x), self.plant.outputs(x)[2])

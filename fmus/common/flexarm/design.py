@@ -37,6 +37,7 @@ from .plant import Plant
 __all__ = ["DesignPoint", "LoopMatrices", "loop_matrices", "spectral_radius", "design_structured_gains",
            "path_equilibria", "task_validity", "robust_matrices", "design_for", "K_E_SET",
            "GAIN_MARGIN", "slow_system_eigenvalues", "slow_goal_radius", "unmodelled_matrices",
+           "goal_point",
            "QUICK_PATH_START", "QUICK_ZERO_FALLBACK",
            "goal_spectral_radius", "instability_cause", "nominal_plant",
            "quick_design"]
@@ -129,6 +130,28 @@ def task_validity(plant: Plant, trajectory) -> str | None:
     return None
 
 
+def _ending_at(prm: ControllerParams, contact: ContactParams, point: DesignPoint):
+    """prm's trajectory set to end at the equilibrium ``point``: in contact, p_d is the
+    point of the undeformed plane ``contact`` below p (eqn 25) and f_d = f (eqn 26); in
+    free space p_d = p and f_d = 0."""
+    p = np.asarray(point.p, float)
+    if point.contact:
+        nv = np.asarray(contact.n, float)
+        p = p - nv * float(nv @ (p - np.asarray(contact.p_o, float)))
+    return replace(prm.trajectory, p_goal=tuple(p), f_goal=tuple(map(float, point.f)))
+
+
+def goal_point(contact: ContactParams, trajectory) -> DesignPoint:
+    """The design point of a task's goal on the plane ``contact``: eqn 25's equilibrium
+    for the trajectory's p_goal, f_goal (:func:`flexarm.closedloop.equilibrium_eqn25`),
+    or p_goal in free space when the plane exerts no force (k_e = 0)."""
+    from .closedloop import equilibrium_eqn25
+    eq = equilibrium_eqn25(contact, trajectory.p_goal, trajectory.f_goal)
+    if eq is None:
+        return DesignPoint(tuple(map(float, trajectory.p_goal)), (0.0, 0.0), False)
+    return DesignPoint(tuple(map(float, eq[0])), tuple(map(float, eq[1])))
+
+
 def loop_matrices(plant: Plant, prm: ControllerParams, point: DesignPoint,
                   h_int: float = 1e-3, ctrl_arm=None) -> LoopMatrices:
     """A0, B_u, C of the sampled loop at a design point; the controller's arm model is
@@ -144,13 +167,9 @@ def loop_matrices(plant: Plant, prm: ControllerParams, point: DesignPoint,
     ctrl_arm = plant.arm if ctrl_arm is None else ctrl_arm
     m = ctrl_arm.n_delta
     zero = tuple((0.0,) * m for _ in range(2))
-    nv = np.asarray(plant.contact.n, float)
-    p_eq = np.asarray(p_eq, float)
-    p_d = p_eq - nv * float(nv @ (p_eq - np.asarray(plant.contact.p_o))) if point.contact \
-        else p_eq
-    traj = replace(prm.trajectory, p_goal=tuple(p_d), f_goal=tuple(map(float, f_eq)))
     ctrl = CompositeController(ctrl_arm, replace(prm, fast_control=True, K1=zero, K2=zero,
-                                                 trajectory=traj))
+                                                 trajectory=_ending_at(prm, plant.contact,
+                                                                      point)))
     L = SampledLoop(plant, ctrl, h_int=h_int, delay=point.delay)
     X = L.case_fixed_point(p_eq, f_eq)        # with a delay, the torque is appended
     T, keep = L.reduction()
@@ -197,24 +216,21 @@ def slow_system_eigenvalues(arm, prm: ControllerParams, point: DesignPoint,
     allow the whole loop in the limit of stiff links (eps -> 0); on the flexible arm
     the fast action moves it by order eps.
     """
+    from .contact import contact_force
     from .control import ControllerState
     from .statics import rigid_inverse_kinematics
     contact = ContactParams(k_e=float(k_e)) if contact is None else contact
     if not point.contact:
         contact = replace(contact, k_e=0.0)
-    nv, po = np.asarray(contact.n, float), np.asarray(contact.p_o, float)
-    p_eq = np.asarray(point.p, float)
-    p_d = p_eq - nv * float(nv @ (p_eq - po)) if point.contact else p_eq
-    traj = replace(prm.trajectory, p_goal=tuple(p_d), f_goal=tuple(map(float, point.f)))
+    traj = _ending_at(prm, contact, point)
     ctrl = CompositeController(arm, replace(prm, fast_control=False, trajectory=traj))
     k_hold = int(round((max(traj.t_move, traj.t_force) + 1.0) / prm.T_s))
     nsub, h = _plant_steps(prm.T_s, h_int)
     m = arm.n_delta
     dz = np.zeros(m)
 
-    def force(theta):
-        p = arm.overbar_terms(theta, np.zeros(2)).p
-        return contact.k_e * nv * float(nv @ (p - po))
+    def force(theta):                                   # eqn 23 at the rigid tip
+        return contact_force(arm.overbar_terms(theta, np.zeros(2)).p, contact)
 
     def rhs(y, tau):                                    # eqn 13 with eqn 7's tau
         t = arm.overbar_terms(y[:2], y[2:])
@@ -240,7 +256,8 @@ def slow_system_eigenvalues(arm, prm: ControllerParams, point: DesignPoint,
         return np.column_stack([(phi(Y + eps * e) - phi(Y - eps * e)) / (2 * eps)
                                 for e in np.eye(Y.size)])
 
-    off = p_eq - p_d
+    p_eq = np.asarray(point.p, float)
+    off = p_eq - np.asarray(traj.p_goal, float)
     Y = np.concatenate([rigid_inverse_kinematics(arm, p_eq), np.zeros(2)]
                        + ([prm.k_P * off / prm.k_I if prm.k_I > 0 else np.zeros(2)] if s1
                           else [off, np.zeros(2)]))
@@ -565,10 +582,7 @@ def goal_spectral_radius(ctrl: CompositeController, h_int: float = 1e-3) -> np.n
     prm = ctrl.params
     nsub, h = _plant_steps(prm.T_s, h_int)
     plant = nominal_plant(ctrl.arm, prm)
-    f = np.asarray(prm.trajectory.f_goal, float)
-    p_goal = np.asarray(prm.trajectory.p_goal, float)
-    pt = DesignPoint(tuple(p_goal + f / plant.contact.k_e), tuple(f)) if plant.contact.k_e \
-        else DesignPoint(tuple(p_goal), (0.0, 0.0), False)
+    pt = goal_point(plant.contact, prm.trajectory)
     m = ctrl.arm.n_delta
     K1, K2 = (ctrl.K1, ctrl.K2) if prm.fast_control else (np.zeros((2, m)), np.zeros((2, m)))
     return np.array([spectral_radius([loop_matrices(plant, prm, pt._replace(delay=d), h)],
@@ -584,16 +598,13 @@ def slow_goal_radius(ctrl: CompositeController, k_e_set=(min(K_E_SET), max(K_E_S
     in free space when f_goal = 0).  Returns (rho, k_e):
     the spectral radius on each plane (n,) and the stiffnesses (n,) [N/m]."""
     prm = ctrl.params
-    f = np.asarray(prm.trajectory.f_goal, float)
-    p_goal = np.asarray(prm.trajectory.p_goal, float)
     kes = list(dict.fromkeys([float(prm.k_e_nominal)] + [float(k) for k in k_e_set]))
-    if not np.any(f):
+    if not np.any(prm.trajectory.f_goal):
         kes = kes[:1]
     rho = []
     for ke in kes:
         plane = nominal_plant(ctrl.arm, replace(prm, k_e_nominal=ke)).contact
-        pt = DesignPoint(tuple(p_goal + f / ke), tuple(f)) if plane.k_e \
-            else DesignPoint(tuple(p_goal), (0.0, 0.0), False)
+        pt = goal_point(plane, prm.trajectory)
         rho.append(float(np.abs(slow_system_eigenvalues(ctrl.arm, prm, pt, ke, h_int,
                                                         contact=plane)).max()))
     return np.array(rho), np.array(kes)
