@@ -21,10 +21,10 @@ from dataclasses import replace
 import numpy as np
 
 import kick_recovery as kr
-from flexarm import PAPER_DELTA0, PAPER_THETA0, ArmParams, ContactParams, FlexibleArm, LinkParams
+from flexarm import PAPER_DELTA0, PAPER_THETA0, ArmParams, ContactParams, FlexibleArm
 from flexarm.closedloop import simulate_closed_loop
 from flexarm.control import CompositeController
-from flexarm.design import loop_matrices, path_equilibria, spectral_radius
+from flexarm.design import spectral_radius, unmodelled_matrices
 from flexarm.plant import Plant
 from flexarm.presets import case_params
 
@@ -62,11 +62,8 @@ def main(argv=None) -> int:
              for tm in kr.TAU_MAX for s in starts)
     print(f"large disturbances recovered (u_f_share {args.u_f_share:g}): {ok} of "
           f"{len(kr.TAU_MAX) * len(starts)}")
-    arm3 = FlexibleArm(replace(ArmParams(), link1=LinkParams(n_modes=3),
-                               link2=LinkParams(n_modes=3)))
-    plant3 = Plant(arm3, ContactParams(k_e=50.0))
-    rho = max(spectral_radius([loop_matrices(plant3, prm, pt, ctrl_arm=arm)], g["K1"],
-                              g["K2"])[0] for pt in path_equilibria(delays=(0,)))
+    mats, _ = unmodelled_matrices(arm, prm, (50.0,), delays=(0,))
+    rho = spectral_radius(mats, g["K1"], g["K2"]).max()
     print(f"undamped third modes, k_e = 50, torque at once: worst radius {rho:.4f}")
     return 0
 
