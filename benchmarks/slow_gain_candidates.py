@@ -5,7 +5,9 @@
     python benchmarks/slow_gain_candidates.py cand.json [--u-f-share 1]
 
 Reads the gains file the design command writes (its slow gains and K1, K2) and prints
-what docs/controller.md's table of candidates quotes, in process
+what docs/controller.md's tables of candidates quote: the worst spectral radius over
+the presets' 135 design points (flexarm.design.robust_matrices) and over those on
+k_e_nominal; in process
 (flexarm.closedloop.simulate_closed_loop): |u_f| after 1 s and after 6 s of its peak
 from the paper's printed state; the steady state after 10 s on k_e = 20 and 50 N/m; the
 large disturbances of benchmarks/kick_recovery.py recovered (with --u-f-share); and
@@ -24,7 +26,8 @@ import kick_recovery as kr
 from flexarm import PAPER_DELTA0, PAPER_THETA0, ArmParams, ContactParams, FlexibleArm
 from flexarm.closedloop import simulate_closed_loop
 from flexarm.control import CompositeController
-from flexarm.design import spectral_radius, unmodelled_matrices
+from flexarm.design import (nominal_lead, robust_matrices, spectral_radius,
+                            unmodelled_matrices)
 from flexarm.plant import Plant
 from flexarm.presets import case_params
 
@@ -43,6 +46,11 @@ def main(argv=None) -> int:
     arm = FlexibleArm(ArmParams())
     prm = case_params(1, **slow, **K, u_f_share=args.u_f_share)
     print("slow gains: " + ", ".join(f"{k} {v:g}" for k, v in slow.items()))
+    mats, tags = robust_matrices(arm, prm)
+    rho = spectral_radius(mats, g["K1"], g["K2"])
+    nominal = nominal_lead(prm, tags, 1.0) > 0
+    print(f"worst spectral radius over {rho.size} design points {rho.max():.5f}, over the "
+          f"{nominal.sum()} on k_e_nominal = {prm.k_e_nominal:g} N/m {rho[nominal].max():.5f}")
 
     x0 = np.r_[PAPER_THETA0, PAPER_DELTA0, np.zeros(arm.n_q)]
     r = simulate_closed_loop(Plant(arm), CompositeController(arm, prm), 10.0, x0=x0)

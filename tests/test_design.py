@@ -216,16 +216,33 @@ def test_design_objective_gradient_matches_finite_differences(mats, beta):
     from flexarm.design import _lse
 
     M = mats[2][:4]
+    lead = np.array([0.0, 0.004, 0.0, 0.002])
     K = np.hstack(DESIGNED_GAINS[2]).ravel()
-    f, g = _lse(K, M, beta, 1e-5, 4)
+    f, g = _lse(K, M, beta, 1e-5, 4, lead)
     eps = 1e-7
-    fd = np.array([(_lse(K + eps * e, M, beta, 1e-5, 4)[0]
-                    - _lse(K - eps * e, M, beta, 1e-5, 4)[0]) / (2 * eps)
+    fd = np.array([(_lse(K + eps * e, M, beta, 1e-5, 4, lead)[0]
+                    - _lse(K - eps * e, M, beta, 1e-5, 4, lead)[0]) / (2 * eps)
                    for e in np.eye(K.size)])
     np.testing.assert_allclose(g, fd, rtol=1e-4, atol=1e-6 * np.abs(fd).max())
-    top = spectral_radius(M, *DESIGNED_GAINS[2]).max()
+    top = (spectral_radius(M, *DESIGNED_GAINS[2]) + lead).max()
     n = sum(m.A0.shape[0] for m in M)
     assert top <= f - 1e-5 * K @ K <= top + np.log(n) / beta + 1e-12
+
+
+def test_design_lead_holds_points_below_the_others():
+    """``lead``: max_j (rho_j + lead_j) is minimized.  Two scalar loops whose radii
+    |0.9 + k| and |0.9 - k| pull the gain k (K1[0, 0]) apart: without a lead the
+    minimax is k = 0 (both 0.9); with lead d on the first, k = -d / 2, radii 0.9 - d / 2
+    and 0.9 + d / 2 (closed form), so the first point is held d below the second."""
+    from flexarm.design import LoopMatrices
+
+    B = np.array([[1.0, 0.0]])
+    mats = [LoopMatrices(np.array([[0.9]]), B, np.array([[c], [0.0]]), np.zeros(1))
+            for c in (1.0, -1.0)]
+    for d in (0.0, 0.02):
+        K1, K2, rho = design_structured_gains(mats, n_starts=0, mu=1e-9, lead=[d, 0.0])
+        np.testing.assert_allclose(K1[0, 0], -d / 2, atol=1e-4)
+        np.testing.assert_allclose(rho, [0.9 - d / 2, 0.9 + d / 2], atol=1e-4)
 
 
 def test_slow_system_closed_forms():
@@ -276,3 +293,16 @@ def test_unmodelled_matrices_are_the_spillover_points():
     direct = loop_matrices(nominal_plant(arm3, prm), prm, tags[4][1], ctrl_arm=arm2)
     np.testing.assert_allclose(spectral_radius([mats[4]], *DESIGNED_GAINS[1]),
                                spectral_radius([direct], *DESIGNED_GAINS[1]), rtol=1e-12)
+
+
+def test_nominal_lead_picks_the_nominal_plane():
+    """nominal_lead gives the lead to the points on k_e_nominal with u_f unscaled and
+    the plant modelled, and 0 to the other planes, the gain margin and the unmodelled
+    points."""
+    from flexarm.design import DesignPoint, nominal_lead
+
+    prm = case_params(2)
+    pt = DesignPoint((0.65, -0.35), (5.0, 0.0))
+    tags = [(prm.k_e_nominal, pt), (20.0, pt), (prm.k_e_nominal, pt._replace(gain=1.4)),
+            (prm.k_e_nominal, pt, "unmodelled mode"), (prm.k_e_nominal, pt._replace(delay=5))]
+    np.testing.assert_array_equal(nominal_lead(prm, tags, 0.01), [0.01, 0, 0, 0, 0.01])

@@ -35,6 +35,7 @@ from .params import ContactParams
 from .plant import Plant
 
 __all__ = ["DesignPoint", "LoopMatrices", "loop_matrices", "spectral_radius", "design_structured_gains",
+           "nominal_lead",
            "path_equilibria", "task_validity", "robust_matrices", "design_for", "K_E_SET",
            "GAIN_MARGIN", "slow_system_eigenvalues", "slow_goal_radius", "unmodelled_matrices",
            "goal_point",
@@ -280,9 +281,10 @@ def spectral_radius(mats: Sequence[LoopMatrices], K1, K2) -> np.ndarray:
     return np.array([np.abs(np.linalg.eigvals(M.A0 + M.B_u @ K @ M.C)).max() for M in mats])
 
 
-def _lse(Kv, mats, beta, mu, m):
-    """Smooth maximum (log-sum-exp, sharpness beta) of |lambda| over every eigenvalue of
-    every loop matrix, plus mu |K|^2, and its gradient in K (flattened 2 x 2m)."""
+def _lse(Kv, mats, beta, mu, m, lead):
+    """Smooth maximum (log-sum-exp, sharpness beta) of |lambda| + lead[j] over every
+    eigenvalue of every loop matrix j, plus mu |K|^2, and its gradient in K (flattened
+    2 x 2m)."""
     K = Kv.reshape(2, 2 * m)
     eig = []
     for M in mats:
@@ -290,10 +292,10 @@ def _lse(Kv, mats, beta, mu, m):
         W = np.linalg.inv(V)
         eig.append((w, W @ M.B_u, M.C @ V))        # d lambda_i / dK = WB[i] (x) CV[:, i]
     mods = [np.maximum(np.abs(w), 1e-300) for w, _, _ in eig]
-    top = max(a.max() for a in mods)
+    top = max(a.max() + c for a, c in zip(mods, lead))
     total, g = 0.0, np.zeros((2, 2 * m))
-    for (w, WB, CV), a in zip(eig, mods):
-        e = np.exp(beta * (a - top))
+    for (w, WB, CV), a, c in zip(eig, mods, lead):
+        e = np.exp(beta * (a + c - top))
         total += e.sum()
         coef = e * np.conj(w) / a                    # weight of d|lambda_i| = Re(...)
         g += np.real((WB.T * coef) @ CV.T)
@@ -301,7 +303,8 @@ def _lse(Kv, mats, beta, mu, m):
 
 
 def design_structured_gains(mats: Sequence[LoopMatrices], n_starts: int = 8,
-                            seed: int = 0, mu: float = 1e-5, K0=None, progress=None):
+                            seed: int = 0, mu: float = 1e-5, K0=None, progress=None,
+                            lead=None):
     """Minimize max spectral radius over ``mats`` with u_f = K1 dz_f/dt_f + K2 z_f.
 
     Parameters
@@ -312,12 +315,16 @@ def design_structured_gains(mats: Sequence[LoopMatrices], n_starts: int = 8,
     mu : penalty on |K|^2, keeps gains moderate
     K0 : optional (K1, K2) to start from
     progress : optional ``progress(done, total, best_rho)``, called after each start
+    lead : optional (len(mats),) offsets added to each point's radius in the objective
+        (default 0): max_j (rho_j + lead_j) is minimized, so a point with lead 0.005 is
+        held 0.005 below the worst point with lead 0 (:func:`nominal_lead`)
 
     Returns
     -------
     (K1, K2, rho) : gains (2, m) and the spectral radius at each equilibrium.
     """
     m = mats[0].C.shape[0] // 2
+    lead = np.zeros(len(mats)) if lead is None else np.asarray(lead, float)
     rng = np.random.default_rng(seed)
     starts = [np.zeros(4 * m)]
     if K0 is not None:
@@ -326,10 +333,10 @@ def design_structured_gains(mats: Sequence[LoopMatrices], n_starts: int = 8,
     best = (np.inf, None)
     for i, K in enumerate(starts, 1):
         for beta in (30.0, 100.0, 300.0, 1000.0, 3000.0):
-            K = minimize(_lse, K, args=(mats, beta, mu, m), jac=True, method="L-BFGS-B",
-                         options={"maxiter": 3000}).x
+            K = minimize(_lse, K, args=(mats, beta, mu, m, lead), jac=True,
+                         method="L-BFGS-B", options={"maxiter": 3000}).x
         Kr = K.reshape(2, 2 * m)
-        r = spectral_radius(mats, Kr[:, :m], Kr[:, m:]).max()
+        r = (spectral_radius(mats, Kr[:, :m], Kr[:, m:]) + lead).max()
         if r < best[0]:
             best = (r, Kr)
         if progress is not None:
@@ -440,9 +447,19 @@ def unmodelled_matrices(arm, prm: ControllerParams, k_e_set, delays=(0, 1),
     return mats, tags
 
 
+def nominal_lead(prm: ControllerParams, tags, lead: float) -> np.ndarray:
+    """Offsets for :func:`design_structured_gains`' ``lead``: ``lead`` for the design
+    points on the plane the controller assumes (k_e_nominal, u_f unscaled, the plant
+    modelled), 0 for the others.  The design then holds the task's own environment
+    ``lead`` below the worst of the others: the nominal plane gets the damping the
+    paper's u_f claim needs, the other planes keep stability."""
+    return np.array([lead if (t[0] == prm.k_e_nominal and t[1].gain == 1.0 and len(t) == 2)
+                     else 0.0 for t in tags])
+
+
 def design_for(prm: ControllerParams, arm=None, k_e_set=K_E_SET, gains=None,
                n_starts: int = 8, seed: int = 0, mu: float = 1e-5, K0=None, progress=None,
-               unmodelled=()):
+               unmodelled=(), lead: float = 0.0):
     """Design structured fast gains for slow gains ``prm`` over :func:`robust_matrices`
     (the task's path in every environment of ``k_e_set``, with the gain margin
     ``gains``), and over :func:`unmodelled_matrices` on the planes ``unmodelled``
@@ -460,9 +477,11 @@ def design_for(prm: ControllerParams, arm=None, k_e_set=K_E_SET, gains=None,
             progress(f"linearized the sampled loop at {len(more)} design points with one "
                      "undamped mode more per link in the plant")
     report = None if progress is None else (
-        lambda i, n, r: progress(f"start {i}/{n}: best worst-case spectral radius {r:.5f}"))
+        lambda i, n, r: progress(f"start {i}/{n}: best worst-case spectral radius {r:.5f}"
+                                 + (f" (with the nominal lead {lead:g})" if lead else "")))
     K1, K2, rho = design_structured_gains(mats, n_starts=n_starts, seed=seed, mu=mu, K0=K0,
-                                          progress=report)
+                                          progress=report,
+                                          lead=nominal_lead(prm, tags, lead))
     return K1, K2, rho, tags
 
 
@@ -509,6 +528,9 @@ def main(argv=None) -> int:
                     help="also hold the plant with one undamped mode more per link than the "
                     "controller models, on planes of these stiffnesses [N/m] (the torque at "
                     "once and 1 ms late; default none)")
+    ap.add_argument("--nominal-lead", type=float, default=0.0, metavar="D",
+                    help="hold the design points on k_e_nominal this much below the worst "
+                    "of the others (spectral radius; default 0: one worst case for all)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--mu", type=float, default=1e-5)
     args = ap.parse_args(argv)
@@ -536,7 +558,7 @@ def main(argv=None) -> int:
 
     arm = FlexibleArm(arm_prm)
     if args.quick:
-        K1, K2, rho = quick_design(arm, prm, progress=progress)
+        K1, K2, rho = quick_design(arm, prm, progress=progress, lead=args.nominal_lead)
     else:
         from .presets import DESIGNED_GAINS
         K0 = DESIGNED_GAINS[args.scheme]
@@ -547,7 +569,7 @@ def main(argv=None) -> int:
         K1, K2, rho, tags = design_for(prm, arm, k_e_set=args.k_e, gains=args.gain_margin,
                                        n_starts=args.starts,
                                        seed=args.seed, mu=args.mu, K0=K0, progress=progress,
-                                       unmodelled=args.unmodelled)
+                                       unmodelled=args.unmodelled, lead=args.nominal_lead)
         for tag, r in zip(tags, rho):
             ke, pt = tag[:2]
             print(f"# k_e = {ke:5g} p = ({pt.p[0]:.4f}, {pt.p[1]:.4f}) f = ({pt.f[0]:.2f}, "
@@ -655,7 +677,7 @@ def nominal_plant(arm, prm: ControllerParams) -> Plant:
 
 
 def quick_design(arm, prm: ControllerParams, K0=None, progress=None,
-                 k_e_set=K_E_SET):
+                 k_e_set=K_E_SET, lead: float = 0.0):
     """Fast gains for the controller parameters ``prm`` on ``arm`` in a few seconds:
     the structured design of :func:`design_structured_gains` over the task's design
     points on the :func:`nominal_plant` and the goal (and, per :data:`QUICK_PATH_START`,
@@ -666,32 +688,36 @@ def quick_design(arm, prm: ControllerParams, K0=None, progress=None,
     scheme, the continuation is run again from zero gains (the first start of
     :func:`design_structured_gains`) and the better result kept, which doubles the time
     of such a design.
+    ``lead``: the design points on k_e_nominal are held that much below the others
+    (:func:`nominal_lead`).
     Deterministic.  Returns (K1, K2, rho per design point); the start is kept when the
     optimization does not improve on it."""
     from .presets import DESIGNED_GAINS
 
-    mats, _ = robust_matrices(arm, prm, k_e_set, quick=True)
+    mats, tags = robust_matrices(arm, prm, k_e_set, quick=True)
+    offsets = nominal_lead(prm, tags, lead)
     m = arm.n_delta
     K0 = DESIGNED_GAINS[prm.scheme] if K0 is None else K0
     K0 = (np.asarray(K0[0], float), np.asarray(K0[1], float))
     if K0[0].shape != (2, m):
         K0 = (np.zeros((2, m)), np.zeros((2, m)))         # another number of modes
-    best = [spectral_radius(mats, *K0).max(), K0]
+    best = [(spectral_radius(mats, *K0) + offsets).max(), K0]
 
     def continuation(label, K, betas):
         for i, beta in enumerate(betas, 1):      # 250 evaluations each: 3-10 s in all
-            K = minimize(_lse, K, args=(mats, beta, 1e-5, m), jac=True, method="L-BFGS-B",
-                         options={"maxiter": 1000, "maxfun": 250}).x
+            K = minimize(_lse, K, args=(mats, beta, 1e-5, m, offsets), jac=True,
+                         method="L-BFGS-B", options={"maxiter": 1000, "maxfun": 250}).x
             Kr = K.reshape(2, 2 * m)
-            r = spectral_radius(mats, Kr[:, :m], Kr[:, m:]).max()
+            r = (spectral_radius(mats, Kr[:, :m], Kr[:, m:]) + offsets).max()
             if r < best[0]:
                 best[:] = r, (Kr[:, :m].copy(), Kr[:, m:].copy())
             if progress is not None:
                 progress(f"quick design ({label}), stage {i}/{len(betas)}: worst spectral "
-                         f"radius {best[0]:.5f}")
+                         f"radius {best[0]:.5f}" + (f" (with the nominal lead {lead:g})"
+                                                    if lead else ""))
 
     continuation("warm start", np.hstack(K0).ravel(), (100.0, 300.0, 1000.0, 3000.0))
-    if best[0] >= 1.0 and QUICK_ZERO_FALLBACK[prm.scheme]:
+    if spectral_radius(mats, *best[1]).max() >= 1.0 and QUICK_ZERO_FALLBACK[prm.scheme]:
         continuation("from zero gains", np.zeros(4 * m), (30.0, 100.0, 300.0, 1000.0))
     K1, K2 = best[1]
     return K1, K2, spectral_radius(mats, K1, K2)
