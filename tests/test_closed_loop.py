@@ -115,9 +115,11 @@ def test_fast_torque_dies_out_from_papers_state(plant, case):
     state (an initial transient, as in the paper) |u_f| stays below 1 % of its peak
     from 6 s on in both cases (measured 0.06 % and 0.04 %), and below 10 % from 1 s on
     in case 2 (5.6 %, with the washout of dz_f, tau_v).  Case 1 does not reach the 1-s
-    mark (24.6 %; 26.6 % with the k_P = 150 presets): its force builds up and
-    overshoots until about 2 s (the slow loop robust to k_e = 20-500 is slower than the
-    paper's), and u_f follows that transient (docs/controller.md)."""
+    mark (24.6 %; 26.6 % with the k_P = 150 presets): after 1 s its u_f is mostly the
+    mirror image of the slow law's reaction to the links' vibration (eqn 20 measures
+    the vibrating tip), which u_f must cancel and can drop only as fast as the
+    vibration decays; designs that damp it faster on the nominal plane reach 10.4 % at
+    the cost of robustness (benchmarks/u_f_content.py, docs/controller.md)."""
     ctrl = CompositeController(plant.arm, case_params(case))
     x0 = np.r_[PAPER_THETA0, PAPER_DELTA0, np.zeros(plant.arm.n_q)]
     r = simulate_closed_loop(plant, ctrl, 10.0, x0=x0)
