@@ -9,7 +9,7 @@ script runs the case in process (flexarm.closedloop.simulate_closed_loop, contro
 (``python -m flexarm.design --out FILE``), and prints the time of first contact and, from 1 s on:
 
 - the largest |u_f| and the largest |.| of its parts below and above 1 Hz (split by a
-  zero-phase 2nd-order Butterworth filter);
+  zero-phase 2nd-order Butterworth filter, flexarm.closedloop.above);
 - the strongest frequency of u_f's part above 1 Hz over 1-3 s;
 - the largest |.| above 1 Hz of u_s, of u_f and of their sum: when the slow law reacts
   to the links' vibration (it measures the tip p = k(theta, delta) and the hub rates)
@@ -28,10 +28,9 @@ import argparse
 import json
 
 import numpy as np
-from scipy.signal import butter, filtfilt
 
 from flexarm import PAPER_DELTA0, PAPER_THETA0, ArmParams, FlexibleArm, Plant
-from flexarm.closedloop import simulate_closed_loop
+from flexarm.closedloop import above, simulate_closed_loop
 from flexarm.control import CompositeController
 from flexarm.design import goal_point, loop_matrices, nominal_plant
 from flexarm.presets import case_params
@@ -56,8 +55,7 @@ def main(argv=None) -> int:
     if r.error:
         print(f"the run stopped: {r.error}")
         return 1
-    b, a = butter(2, 1.0, fs=1.0 / prm.T_s)
-    high = lambda u: u - filtfilt(b, a, u, axis=0)
+    high = lambda u: above(u, prm.T_s)
     norm = lambda u: np.linalg.norm(u, axis=1)
     k1 = int(round(1.0 / prm.T_s))
     after = lambda u: norm(u)[k1:].max()

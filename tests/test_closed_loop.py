@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from flexarm import PAPER_DELTA0, PAPER_THETA0
-from flexarm.closedloop import SampledLoop, simulate_closed_loop
+from flexarm.closedloop import SampledLoop, above, simulate_closed_loop
 from flexarm.control import CompositeController
 from flexarm.presets import case_params
 
@@ -93,13 +93,19 @@ def test_without_fast_control_the_loop_is_unstable(plant, case):
     assert r.error is not None or np.abs(r.f[-200:, 0] - 5.0).max() > 0.5
 
 
+@pytest.fixture(scope="module")
+def paper_state_runs(plant):
+    """Each case for 10 s from the paper's printed theta(0), delta(0)."""
+    x0 = np.r_[PAPER_THETA0, PAPER_DELTA0, np.zeros(plant.arm.n_q)]
+    return {case: simulate_closed_loop(plant, CompositeController(plant.arm, case_params(case)),
+                                       10.0, x0=x0) for case in (1, 2)}
+
+
 @pytest.mark.parametrize("case", [1, 2])
-def test_from_papers_printed_state(plant, case):
+def test_from_papers_printed_state(paper_state_runs, case):
     """The paper's theta(0), delta(0) are not an equilibrium of this model (the tip is
     6 mm off the plane): the loop recovers from that initial transient."""
-    ctrl = CompositeController(plant.arm, case_params(case))
-    x0 = np.r_[PAPER_THETA0, PAPER_DELTA0, np.zeros(plant.arm.n_q)]
-    r = simulate_closed_loop(plant, ctrl, 10.0, x0=x0)
+    r = paper_state_runs[case]
     assert r.error is None
     ufn = np.linalg.norm(r.u_f, axis=1)
     uf1 = ufn[_at(r, 1.0):].max() / ufn.max()
@@ -110,24 +116,41 @@ def test_from_papers_printed_state(plant, case):
 
 
 @pytest.mark.parametrize("case", [1, 2])
-def test_fast_torque_dies_out_from_papers_state(plant, case):
+def test_fast_torque_dies_out_from_papers_state(paper_state_runs, case):
     """Paper, Figs 10 and 18: u_f dies out much faster than u.  From the paper's printed
     state (an initial transient, as in the paper) |u_f| stays below 1 % of its peak
     from 6 s on in both cases (measured 0.06 % and 0.04 %), and below 10 % from 1 s on
     in case 2 (5.6 %, with the washout of dz_f, tau_v).  Case 1 does not reach the 1-s
     mark (24.6 %; 26.6 % with the k_P = 150 presets): after 1 s its u_f is mostly the
-    mirror image of the slow law's reaction to the links' vibration (eqn 20 measures
-    the vibrating tip), which u_f must cancel and can drop only as fast as the
-    vibration decays; designs that damp it faster on the nominal plane reach 10.4 % at
-    the cost of robustness (benchmarks/u_f_content.py, docs/controller.md)."""
-    ctrl = CompositeController(plant.arm, case_params(case))
-    x0 = np.r_[PAPER_THETA0, PAPER_DELTA0, np.zeros(plant.arm.n_q)]
-    r = simulate_closed_loop(plant, ctrl, 10.0, x0=x0)
+    mirror image of the slow law's reaction to the links' vibration (next test), which
+    u_f must cancel and can drop only as fast as the vibration decays; designs that
+    damp it faster on the nominal plane reach 10.4 % at the cost of robustness
+    (benchmarks/u_f_content.py, docs/controller.md)."""
+    r = paper_state_runs[case]
     ufn = np.linalg.norm(r.u_f, axis=1)
     uf1, uf6 = (ufn[_at(r, t):].max() / ufn.max() for t in (1.0, 6.0))
     print(f"case {case}: after 1 s |u_f| <= {uf1:.1%} of its peak, after 6 s {uf6:.2%}")
     assert uf6 < 0.01
     assert uf1 < (0.35 if case == 1 else 0.10)
+
+
+def test_scheme1_fast_torque_mirrors_the_slow_laws_vibration(paper_state_runs):
+    """Why case 1 misses the 1-s mark (docs/controller.md, benchmarks/u_f_content.py).
+    From 1 s on, above 1 Hz: in case 1 eqn 20 reacts to the links' vibration (it
+    measures the vibrating tip and hub rates) and u_f cancels that reaction, so u_s and
+    u_f each carry it and their sum is several times smaller (measured 0.614, 0.502,
+    0.124 N m); in case 2 u_f carries little of it (0.325, 0.034, 0.298)."""
+    peaks = {}
+    for case, r in paper_state_runs.items():
+        k1 = _at(r, 1.0)
+        hp = lambda u: np.linalg.norm(above(u, r.t[1] - r.t[0])[k1:], axis=1).max()
+        peaks[case] = hp(r.u_s), hp(r.u_f), hp(r.u_s + r.u_f)
+        print(f"case {case} above 1 Hz from 1 s on: u_s {peaks[case][0]:.3f}, u_f "
+              f"{peaks[case][1]:.3f}, u_s + u_f {peaks[case][2]:.3f} N m")
+    us, uf, both = peaks[1]
+    assert uf > 0.5 * us and both < 0.3 * min(us, uf)
+    us, uf, both = peaks[2]
+    assert uf < 0.2 * us and both > 0.7 * us
 
 
 @pytest.mark.parametrize("case", [1, 2])

@@ -20,7 +20,7 @@ from .statics import static_equilibrium
 __all__ = ["ClosedLoopResult", "simulate_closed_loop", "initial_plant_state",
            "SampledLoop", "contact_equilibrium", "sample_advance", "equilibrium_eqn25",
            "SteadyState", "steady_state", "SETTLE_WINDOW", "SETTLE_FORCE", "SETTLE_POSITION",
-           "measured_modes"]
+           "measured_modes", "above"]
 
 #: The settling criterion of the operating envelope: over the last SETTLE_WINDOW [s] of
 #: a run, every component of f - f_inf below SETTLE_FORCE times |f_inf| and every
@@ -62,6 +62,16 @@ def steady_state(t, f, p, p_inf, f_inf, window: float = SETTLE_WINDOW) -> Steady
     ep = float(np.abs(np.asarray(p)[last] - p_inf).max())
     ok = ef < SETTLE_FORCE * float(np.linalg.norm(f_inf)) and ep < SETTLE_POSITION
     return SteadyState(ef, ep, bool(ok))
+
+
+def above(u, T_s: float, f_c: float = 1.0) -> np.ndarray:
+    """The part of samples u (N, ...) [any unit], spaced T_s [s], above f_c [Hz]: u less
+    its zero-phase 2nd-order Butterworth low-pass (filtered forth and back along axis
+    0).  For analysis of a finished run, e.g. the vibration carried by u_s and u_f."""
+    from scipy.signal import butter, filtfilt
+    b, a = butter(2, f_c, fs=1.0 / T_s)
+    u = np.asarray(u, dtype=float)
+    return u - filtfilt(b, a, u, axis=0)
 
 
 class ClosedLoopResult(NamedTuple):
