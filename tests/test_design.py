@@ -306,3 +306,15 @@ def test_nominal_lead_picks_the_nominal_plane():
     tags = [(prm.k_e_nominal, pt), (20.0, pt), (prm.k_e_nominal, pt._replace(gain=1.4)),
             (prm.k_e_nominal, pt, "unmodelled mode"), (prm.k_e_nominal, pt._replace(delay=5))]
     np.testing.assert_array_equal(nominal_lead(prm, tags, 0.01), [0.01, 0, 0, 0, 0.01])
+
+
+@pytest.mark.parametrize("bad", [["--nominal-lead", "-0.01"], ["--nominal-lead", "0.5"],
+                                 ["--set", "k_P=-1"]])
+def test_design_command_refuses_bad_values(bad, capsys):
+    """python -m flexarm.design: a bad value ends with exit status 2 and one line, before
+    anything is designed."""
+    from flexarm.design import main
+
+    assert main(["--quick"] + bad) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:"), err

@@ -534,6 +534,10 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--mu", type=float, default=1e-5)
     args = ap.parse_args(argv)
+    if not 0.0 <= args.nominal_lead < 0.1:
+        print(f"error: --nominal-lead {args.nominal_lead:g} must be in [0, 0.1) (a margin "
+              "of spectral radius)", file=sys.stderr)
+        return 2
     from .presets import SLOW
     prm = ControllerParams(scheme=args.scheme, **SLOW[args.scheme])
     arm_prm = ArmParams()
