@@ -318,3 +318,39 @@ def test_design_command_refuses_bad_values(bad, capsys):
     assert main(["--quick"] + bad) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error:"), err
+
+
+def test_slow_goal_radius_leaves_out_planes_beyond_reach(arm):
+    """f_goal = 10 N: on k_e = 20 N/m the goal's tip would rest at x = 1.05 m, beyond the
+    arm's reach (1 m); that plane is left out (k_e_nominal 50 and 500 remain), and on
+    the nominal plane an unreachable goal is still an error."""
+    from dataclasses import replace
+
+    from flexarm.design import slow_goal_radius
+
+    prm = case_params(1)
+    far = replace(prm, trajectory=replace(prm.trajectory, f_goal=(10.0, 0.0)))
+    rho, kes = slow_goal_radius(CompositeController(arm, far))
+    np.testing.assert_array_equal(kes, [50.0, 500.0])
+    assert np.all(rho < 1.0)
+    with pytest.raises(ValueError, match="outside the workspace"):
+        slow_goal_radius(CompositeController(arm, replace(far, k_e_nominal=20.0)))
+
+
+def test_slow_system_designs_no_fast_gains(arm, monkeypatch):
+    """The slow system alone has no u_f, so it must not design K1, K2: a controller with
+    fast_gains = 'quick' (the FMU's fast_gains = 4) once ran three quick designs more
+    for rho_slow (16 s instead of 20 ms)."""
+    import copy
+    from dataclasses import replace
+
+    import flexarm.design as design
+
+    prm = case_params(1)
+    ctrl = CompositeController(arm, prm)
+    monkeypatch.setattr(design, "quick_design",
+                        lambda *a, **k: pytest.fail("the slow system designed fast gains"))
+    quick = copy.copy(ctrl)          # as if its K1, K2 had been designed at initialization
+    object.__setattr__(quick, "params", replace(prm, fast_gains="quick"))
+    rho, _ = design.slow_goal_radius(quick)
+    np.testing.assert_allclose(rho, design.slow_goal_radius(ctrl)[0], rtol=0, atol=0)

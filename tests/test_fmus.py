@@ -350,6 +350,10 @@ def test_controller_checks_the_slow_system_alone(controller_fmu):
     rho_s, rho, warn = run({"k_I": 30.0, "fast_gains": 4})
     assert rho_s == pytest.approx(1.0057, abs=1e-4) and rho < 1.0
     assert len(warn) == 1 and "k_e = 500 N/m (1.0057)" in warn[0]
+    # f_goal = 10 N: on k_e = 20 the goal would lie beyond the arm's reach (tip at x =
+    # 1.05 m); that plane is left out, not an error (the envelope's f_goal row)
+    rho_s, rho, warn = run({"f_goal[1]": 10.0, "fast_gains": 4})
+    assert 0.9 < rho_s < 1.0 and rho < 1.0 and not warn
 
 
 def test_controller_warns_of_a_task_outside_the_model(controller_fmu):

@@ -224,7 +224,9 @@ def slow_system_eigenvalues(arm, prm: ControllerParams, point: DesignPoint,
     if not point.contact:
         contact = replace(contact, k_e=0.0)
     traj = _ending_at(prm, contact, point)
-    ctrl = CompositeController(arm, replace(prm, fast_control=False, trajectory=traj))
+    zero = tuple((0.0,) * arm.n_delta for _ in range(2))   # no u_f (and no gains designed)
+    ctrl = CompositeController(arm, replace(prm, fast_control=False, K1=zero, K2=zero,
+                                            trajectory=traj))
     k_hold = int(round((max(traj.t_move, traj.t_force) + 1.0) / prm.T_s))
     nsub, h = _plant_steps(prm.T_s, h_int)
     m = arm.n_delta
@@ -621,19 +623,27 @@ def slow_goal_radius(ctrl: CompositeController, k_e_set=(min(K_E_SET), max(K_E_S
     task, on the plane it assumes (:func:`nominal_plant`) with k_e_nominal and each
     stiffness of ``k_e_set`` [N/m] (default the extremes of K_E_SET, 20 and 500: the
     force integral is slowest on the softest plane and least damped on the stiffest;
-    in free space when f_goal = 0).  Returns (rho, k_e):
-    the spectral radius on each plane (n,) and the stiffnesses (n,) [N/m]."""
+    in free space when f_goal = 0).  A plane on which the goal's equilibrium lies beyond
+    the arm's reach (a large f_goal on a soft plane) is left out, as in
+    :func:`robust_matrices`, except k_e_nominal's.  Returns (rho, k_e): the spectral
+    radius on each plane evaluated (n,) and their stiffnesses (n,) [N/m]."""
     prm = ctrl.params
     kes = list(dict.fromkeys([float(prm.k_e_nominal)] + [float(k) for k in k_e_set]))
     if not np.any(prm.trajectory.f_goal):
         kes = kes[:1]
-    rho = []
+    rho, done = [], []
     for ke in kes:
         plane = nominal_plant(ctrl.arm, replace(prm, k_e_nominal=ke)).contact
         pt = goal_point(plane, prm.trajectory)
-        rho.append(float(np.abs(slow_system_eigenvalues(ctrl.arm, prm, pt, ke, h_int,
-                                                        contact=plane)).max()))
-    return np.array(rho), np.array(kes)
+        try:
+            lam = slow_system_eigenvalues(ctrl.arm, prm, pt, ke, h_int, contact=plane)
+        except (RuntimeError, ValueError):
+            if ke == prm.k_e_nominal:
+                raise
+            continue                    # the tip would rest beyond the arm's reach
+        rho.append(float(np.abs(lam).max()))
+        done.append(ke)
+    return np.array(rho), np.array(done)
 
 
 def instability_cause(prm: ControllerParams) -> str:
