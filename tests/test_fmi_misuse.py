@@ -83,6 +83,10 @@ CASES = [
      "enter\nexit\n", [0, 0, 0, 0, 0, 3], "outside the workspace"),
     ("goal_beyond_reach", "controller", "inst\nsetr {p_goal[1]} 5\nsetr {p_goal[2]} 5\nsetup 0\n"
      "enter\nexit\n", [0, 0, 0, 0, 0, 3], "p_goal = [5.0, 5.0]"),
+    ("force_goal_beyond_reach_on_the_assumed_plane", "controller",
+     "inst\nsetr {f_goal[1]} 30\nsetup 0\nenter\nexit\n", [0, 0, 0, 0, 3],
+     "k_e_nominal = 50 N/m), the task's static equilibrium at 0% of the path (tip at "
+     "(1.15, -0.55) m pressing 30 N) does not exist: beyond the arm's reach"),
     # ---- doStep arguments
     ("step_size_zero", "both", INIT + "step 0 0\n", OK4 + [3],
      "communicationStepSize = 0.0 must be finite and > 0"),

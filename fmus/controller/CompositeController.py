@@ -9,7 +9,7 @@ import numpy as np
 from flexarm import FlexibleArm
 from flexarm.control import CompositeController as ControlLaw, ControllerState
 from flexarm.design import (goal_spectral_radius, instability_cause, nominal_plant,
-                            slow_goal_radius, task_validity)
+                            slow_goal_radius, task_validity, BEYOND_REACH)
 from flexarm.presets import scheme_defaults
 from flexarm_fmi import tables
 from flexarm_fmi.slave import DISCARD, WARNING, FmiError, Slave
@@ -56,17 +56,20 @@ class CompositeController(Slave):
         arm = FlexibleArm(tables.arm_params(values))
         prm = tables.controller_params(values)
         tables.check_reach(arm, prm.trajectory)
+        plane = nominal_plant(arm, prm)
+        why = task_validity(plane, prm.trajectory)
+        where = (f"on the plane this controller assumes (k_e_nominal = {plane.contact.k_e:g} "
+                 "N/m)" if plane.contact.k_e else "in free space")
+        if why is not None and why.endswith(BEYOND_REACH):   # nothing to design or check
+            raise ValueError(f"{where}, {why}: no controller can hold this task (a smaller "
+                             "f_goal, a stiffer k_e_nominal or a path further inside)")
         self.law = ControlLaw(arm, prm)
         if int(values["fast_gains"]) != 0:      # publish the gains in use
             for name, K in (("K1", self.law.K1), ("K2", self.law.K2)):
                 for i in (1, 2):
                     for j in (1, 2, 3, 4):
                         self[f"{name}[{i},{j}]"] = float(K[i - 1, j - 1])
-        plane = nominal_plant(arm, prm)
-        why = task_validity(plane, prm.trajectory)
         if why is not None:          # no controller can hold it: say so before the run
-            where = (f"on the plane this controller assumes (k_e_nominal = "
-                     f"{plane.contact.k_e:g} N/m)" if plane.contact.k_e else "in free space")
             self.log(f"{where}, {why}; the plant stops with fmi2Discard when it gets there",
                      WARNING)
         rho_s, kes = slow_goal_radius(self.law)

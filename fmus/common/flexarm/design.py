@@ -38,7 +38,7 @@ __all__ = ["DesignPoint", "LoopMatrices", "loop_matrices", "spectral_radius", "d
            "nominal_lead",
            "path_equilibria", "task_validity", "robust_matrices", "design_for", "K_E_SET",
            "GAIN_MARGIN", "slow_system_eigenvalues", "slow_goal_radius", "unmodelled_matrices",
-           "goal_point",
+           "goal_point", "BEYOND_REACH",
            "QUICK_PATH_START", "QUICK_ZERO_FALLBACK",
            "goal_spectral_radius", "instability_cause", "nominal_plant",
            "quick_design"]
@@ -90,6 +90,10 @@ def path_equilibria(p_start=(0.55, -0.55), p_goal=(0.55, -0.35), f_goal=(5.0, 0.
     return [pt._replace(delay=dl) for dl in delays for pt in pts]
 
 
+#: how :func:`task_validity`'s reason ends when an equilibrium of the task does not exist
+BEYOND_REACH = "does not exist: beyond the arm's reach"
+
+
 def task_validity(plant: Plant, trajectory) -> str | None:
     """None when the task's quasi-static path stays inside the plant model, else why not.
 
@@ -124,7 +128,7 @@ def task_validity(plant: Plant, trajectory) -> str | None:
             else:
                 x = contact_equilibrium(plant, p, f)
         except ValueError:
-            return f"{where} does not exist: beyond the arm's reach"
+            return f"{where} {BEYOND_REACH}"
         why = plant.invalid_state(x)
         if why is not None:
             return f"{where} is outside the plant model: {why}"
