@@ -334,7 +334,8 @@ def test_controller_knows_when_it_is_unstable(controller_fmu):
 
 def test_controller_checks_the_slow_system_alone(controller_fmu):
     """rho_slow: the slow law alone on the equivalent rigid arm (eqn 13) at the goal,
-    worst over k_e_nominal, 20 and 500 N/m.  The presets keep it stable (scheme 1
+    worst over k_e_nominal, 20 and 500 N/m (a plane where the goal lies beyond
+    reach left out).  The presets keep it stable (scheme 1
     0.9933, scheme 2 0.9843); scheme 1 with k_I = 30 (designed for, so that the loop
     itself holds at the goal on the nominal plane) fails on the stiffest plane
     (1.0057 at k_e = 500), and one warning says so."""

@@ -221,7 +221,8 @@ CONTROLLER_TABLE: Tuple[Var, ...] = (
     *ARM_VARS,
     Var("rho_slow", "calculatedParameter", 0.0, "spectral radius of the slow system alone "
         "(eqn 13 with the slow law on the equivalent rigid arm) at the goal, worst over "
-        "k_e_nominal, 20 and 500 N/m; above 1 the composite design's premise fails "
+        "k_e_nominal, 20 and 500 N/m (a plane where the goal lies beyond the arm's "
+        "reach left out); above 1 the composite design's premise fails "
         "(a warning names the plane): u_f must then stabilize the slow loop", unit="1"),
 )
 
