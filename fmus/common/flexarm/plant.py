@@ -11,6 +11,7 @@ available (see ``flexarm._ckernel``), with identical results to round-off.
 from __future__ import annotations
 
 import ctypes
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -20,11 +21,19 @@ from .contact import contact_energy, contact_force
 from .model import FlexibleArm
 from .params import ArmParams, ContactParams
 
-__all__ = ["Plant", "MAX_DEFLECTION"]
+__all__ = ["Plant", "MAX_DEFLECTION", "substeps"]
 
 #: Largest tip deflection of a link, as a fraction of its length, inside the model's
 #: validity (the case studies stay below 0.08).
 MAX_DEFLECTION = 0.3
+
+
+def substeps(h: float, h_int: float) -> int:
+    """How many equal RK4 substeps of at most ``h_int`` [s] make up a step of ``h`` [s]:
+    ceil(h / h_int), with a relative slack of 1e-9 so that h = n h_int gives n; at
+    least 1.  Every caller that splits a step (the plant FMU, the in-process loop, the
+    design's linearization, the master) uses this one rule; the substep is h / n."""
+    return max(1, math.ceil(h / h_int - 1e-9))
 
 
 def _diverged(err: int):
