@@ -49,8 +49,70 @@ def test_rk4_matches_reference(plant):
 
 def test_divergence_is_reported(plant):
     x = np.full(plant.n_x, np.nan)
-    with pytest.raises(FloatingPointError, match="diverged"):
+    with pytest.raises(FloatingPointError, match="diverged: non-finite state"):
         plant.advance(x, [0.0, 0.0], 1e-3, 1)
+
+
+def _backends(plant):
+    return plant, Plant(FlexibleArm(plant.arm.params, use_kernel=False), plant.contact,
+                        use_kernel=False)
+
+
+@pytest.mark.parametrize("tau, n, status", [
+    ([2.7, 1.7], 50, 0),           # a valid step
+    ([60.0, -60.0], 400, 3),       # link tip beyond 0.3 of its length (validity)
+    ([1e6, -1e6], 5, 2),           # the arm flies apart: deflections so large that B
+])                                 # (affine in delta) loses positive definiteness
+def test_one_stepper_one_contract(plant, tau, n, status):
+    """Plant.step on both backends: the same status, and on failure the state exactly as
+    it was (the last valid state); on success the two agree to round-off."""
+    x0 = np.r_[-1.4, 1.45, -0.09, 0.002, -0.008, 0.0, np.zeros(6)]
+    out = []
+    for p in _backends(plant):
+        x = x0.copy()
+        assert p.step(x, tau, 1e-3, n) == status, p.backend
+        if status:
+            assert np.array_equal(x, x0), p.backend
+            assert {2: "not positive definite", 3: "deflected by"}[status] in \
+                p.why(status, x, tau, 1e-3, n)
+        out.append(x)
+    np.testing.assert_allclose(out[0], out[1], rtol=1e-9, atol=1e-11)
+
+
+def test_a_non_finite_state_is_status_1_on_both_backends(plant):
+    for p in _backends(plant):
+        x = np.r_[np.nan, np.zeros(plant.n_x - 1)]
+        assert p.step(x, [0.0, 0.0], 1e-3) == 1, p.backend
+        assert np.isnan(x[0]) and not x[1:].any()
+
+
+def test_advance_is_step_on_a_copy_without_the_validity_check(plant):
+    x0 = np.r_[-1.4, 1.45, -0.09, 0.002, -0.008, 0.0, np.zeros(6)]
+    y = plant.advance(x0, [60.0, -60.0], 1e-3, 400)          # beyond 0.3 l: no check
+    assert plant.invalid_state(y) is not None
+    x = x0.copy()
+    assert plant.step(x, [60.0, -60.0], 1e-3, 400, check=False) == 0
+    assert np.array_equal(x, y)
+    assert np.array_equal(x0, np.r_[-1.4, 1.45, -0.09, 0.002, -0.008, 0.0, np.zeros(6)])
+
+
+def test_native_stepper_is_the_kernels_step(plant):
+    """The function a native caller gets (Plant.native_stepper) is Plant.step with the
+    check, status for status and bit for bit."""
+    fn, model = plant.native_stepper()
+    proto = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
+                             ctypes.c_double, ctypes.c_int)(fn)
+    x0 = np.r_[-1.4, 1.45, -0.09, 0.002, -0.008, 0.0, np.zeros(6)]
+    for tau, n in (([2.7, 1.7], 7), ([60.0, -60.0], 400)):
+        tau = np.array(tau)
+        a, b = x0.copy(), x0.copy()
+        assert proto(model, a.ctypes.data, tau.ctypes.data, 1e-3, n) == plant.step(b, tau, 1e-3, n)
+        assert np.array_equal(a, b)
+
+
+def test_step_takes_only_float64_buffers(plant):
+    with pytest.raises(ValueError, match="float64"):
+        plant.step(np.zeros(plant.n_x, dtype=np.float32), [0.0, 0.0], 1e-3)
 
 
 def test_terms_match_reference():

@@ -253,6 +253,14 @@ static const char *state_name(int s) {
     }
 }
 
+/* A slave's native stepper (flexarm_fmi.slave.NativeStepper): fmi2DoStep advances the
+ * state buffer x with the inputs u held by advance(model, x, u, h / n, n), n =
+ * substeps(h, h_int) <= max_substeps; advance returns 0, or non-zero with x unchanged. */
+typedef struct {
+    uint64_t advance, model, x, u;
+    double h_int, max_substeps;
+} NativeStepper;
+
 /* variable table, as handed over by the slave: info[vr] = {type, flags, offset} */
 enum { T_REAL = 0, T_INTEGER = 1, T_BOOLEAN = 2 };
 enum {
@@ -288,7 +296,7 @@ typedef struct {
     double *real;
     int32_t *integer;
     int32_t *flags;               /* [0]: computed values stale */
-    const uint64_t *native;       /* doStep's fast path: {function, context} or {0, 0} */
+    const NativeStepper *native;  /* doStep's fast path (advance 0: none) */
     uint8_t *was_set;             /* [vr]: set by the host since instantiation or reset */
     StateBlob *states;
 } Instance;
@@ -819,6 +827,13 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 }
 
 /* ------------------------------------------------------------------ stepping */
+/* ceil(h / h_int) equal substeps with a relative slack of 1e-9, at least 1: the C twin of
+ * flexarm.plant.substeps (tests/test_fmus.py holds the two equal). */
+static double substeps(double h, double h_int) {
+    double n = ceil(h / h_int - 1e-9);
+    return n < 1.0 ? 1.0 : n;
+}
+
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                       fmi2Real communicationStepSize,
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
@@ -837,12 +852,19 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                     repr(t, b1, sizeof b1), repr(I->time, b2, sizeof b2));
     if (!isfinite(t + h))
         return fail(I, "fmi2DoStep: t + h = %s is not finite", repr(t + h, b1, sizeof b1));
-    if (I->native && I->native[0]) {
-        /* the slave's native fast path: 0 when it took the step, else the Python step
-         * (the reference) repeats it and reports */
-        int (*fast)(void *, double, double) = (int (*)(void *, double, double))(uintptr_t)
-            I->native[0];
-        if (fast((void *)(uintptr_t)I->native[1], I->time, h) == 0) {
+    const NativeStepper *N = I->native;
+    if (N && N->advance) {
+        /* the slave's native stepper on its state buffer: 0 when it took the step (the
+         * computed values are then stale); else the state is unchanged and the Python
+         * step (the reference) repeats it and reports */
+        int (*advance)(const void *, double *, const double *, double, int) =
+            (int (*)(const void *, double *, const double *, double, int))(uintptr_t)
+            N->advance;
+        double n = substeps(h, N->h_int);
+        if (n <= N->max_substeps
+            && advance((const void *)(uintptr_t)N->model, (double *)(uintptr_t)N->x,
+                       (const double *)(uintptr_t)N->u, h / n, (int)n) == 0) {
+            I->flags[0] = 1;
             I->time = I->time + h;
             return fmi2OK;
         }

@@ -41,6 +41,18 @@ _LOGGER = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_int, ctypes.c_char_p,
                            ctypes.c_char_p)
 
 
+class NativeStepper(ctypes.Structure):
+    """Mirror of ``NativeStepper`` in fmi2native.c: doStep's fast path.  The native layer
+    advances the state buffer ``x`` with the inputs ``u`` held by ``int advance(const void
+    *model, double *x, const double *u, double h, int n)`` in n = substeps(h, h_int)
+    equal substeps (at most ``max_substeps``), marks the computed values stale and
+    returns fmi2OK; when advance returns non-zero (x unchanged) it calls
+    :meth:`Slave.fmi_do_step`, which repeats the step and reports.  advance = 0: none."""
+    _fields_ = [("advance", ctypes.c_uint64), ("model", ctypes.c_uint64),
+                ("x", ctypes.c_uint64), ("u", ctypes.c_uint64),
+                ("h_int", ctypes.c_double), ("max_substeps", ctypes.c_double)]
+
+
 class FmiError(Exception):
     """An error to report as fmi2Error with this message (the instance enters Error)."""
 
@@ -93,11 +105,9 @@ class Slave:
         self.real = np.zeros(n["Real"])
         self.integer = np.zeros(n["Integer"], dtype=np.int32)
         self.flags = np.zeros(2, dtype=np.int32)          # [0]: computed values stale
-        #: optional native fast path of doStep: [address of int f(void *ctx, double t,
-        #: double h), address of ctx]; f returns 0 when it took the step, else the
-        #: native layer calls fmi_do_step (see set_native_step)
-        self._native = np.zeros(2, dtype=np.uint64)
-        self._native_ctx = None
+        #: optional native fast path of doStep (see set_native_stepper)
+        self._native = NativeStepper()
+        self._native_keep = None
         #: [vr] 1 once the host has set the variable (native layer; cleared by reset)
         self._was_set = np.zeros(len(table), dtype=np.uint8)
         #: name -> (buffer, offset) for by-name access
@@ -114,28 +124,37 @@ class Slave:
         self._addr_info, self._addr_range = info.ctypes.data, rng.ctypes.data
         self._addr_real, self._addr_integer = self.real.ctypes.data, self.integer.ctypes.data
         self._addr_flags = self.flags.ctypes.data
-        self._addr_native = self._native.ctypes.data
+        self._addr_native = ctypes.addressof(self._native)
         self._addr_was_set = self._was_set.ctypes.data
         self._names_blob = b"".join(v.name.encode() + b"\0" for v in table)
         self._load_starts()
 
     # ------------------------------------------------------------------ values
-    def set_native_step(self, fast) -> None:
-        """Register (function address, context) as doStep's native fast path, or None
-        to remove it.  The context is kept alive here."""
-        self._native[:] = 0
-        self._native_ctx = None
-        if fast is not None:
-            fn, ctx = fast
-            self._native_ctx = ctx
-            self._native[:] = (fn, ctypes.addressof(ctx))
+    def set_native_stepper(self, stepper, x: np.ndarray = None, u: np.ndarray = None,
+                           h_int: float = 0.0, max_substeps: int = 0, keep=None) -> None:
+        """Register doStep's native fast path (:class:`NativeStepper`), or remove it with
+        ``stepper`` None.  ``stepper`` = (address of advance, address of its model);
+        ``x``, ``u``: float64 C-contiguous buffers of the state and the held inputs;
+        ``keep``: what owns the model, kept alive here as long as it is registered."""
+        N = self._native
+        N.advance = 0
+        self._native_keep = None
+        if stepper is None:
+            return
+        for name, a in (("x", x), ("u", u)):
+            if a.dtype != np.float64 or not a.flags.c_contiguous:
+                raise ValueError(f"the native stepper's {name} must be float64, contiguous")
+        self._native_keep = (keep, x, u)
+        N.model, N.x, N.u = stepper[1], x.ctypes.data, u.ctypes.data
+        N.h_int, N.max_substeps = float(h_int), float(max_substeps)
+        N.advance = stepper[0]
 
     def was_set(self, name: str) -> bool:
         """Whether the host has set this variable (since instantiation or reset)."""
         return bool(self._was_set[self.vr[name]])
 
     def _load_starts(self) -> None:
-        self.set_native_step(None)
+        self.set_native_stepper(None)
         self._was_set[:] = 0
         for v in self.TABLE:
             self[v.name] = v.start
@@ -207,7 +226,7 @@ class Slave:
         if key == self._built_from:
             return False
         self._built_from = None
-        self.set_native_step(None)            # it points into the model being replaced
+        self.set_native_stepper(None)            # it points into the model being replaced
         try:
             self.configure(self.values())
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:

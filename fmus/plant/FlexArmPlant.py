@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from flexarm import FlexibleArm, Plant
+from flexarm.plant import substeps
 from flexarm_fmi import tables
 from flexarm_fmi.slave import DISCARD, WARNING, FmiError, Slave
 
@@ -40,7 +41,6 @@ class FlexArmPlant(Slave):
         self._tau = self.real[t1:t1 + 2]          # a view: the torques the host set
         self.plant = None
         self.x = None
-        self._advance = None
 
     def configure(self, values):
         arm = FlexibleArm(tables.arm_params(values))
@@ -60,7 +60,6 @@ class FlexArmPlant(Slave):
             self.log(f"zeta_unmodelled = {values['zeta_unmodelled']!r} has no effect: it "
                      "damps the modes beyond the second, and modes_per_link = "
                      f"{values['modes_per_link']}", WARNING)
-        self._substeps = {}                   # communication step -> RK4 substeps
         m = arm.params.link1.n_modes
         self._out_x = tables.output_indices(m)
         first2 = [0, 1, m, m + 1]                     # the first two modes of each link
@@ -84,24 +83,19 @@ class FlexArmPlant(Slave):
         self.flags[0] = 0
 
     def step(self, t, h):
-        n = self._substeps.get(h)
-        if n is None:
-            n = max(1, math.ceil(h / self._h_int - 1e-9))
-            if n > MAX_SUBSTEPS:
-                raise FmiError(f"a step of {h!r} s needs {n} RK4 substeps of h_int = "
-                               f"{self._h_int!r} s, more than {MAX_SUBSTEPS} per doStep; "
-                               "use a smaller communication step")
-            if len(self._substeps) < 64:
-                self._substeps[h] = n
-        try:
-            self._advance(h / n, n)
-            why = self.plant.invalid_state(self.x)
-        except (FloatingPointError, ValueError, np.linalg.LinAlgError) as exc:
-            why = str(exc)
+        """The Python path of doStep (the native stepper takes the step when it can):
+        the same substeps and stepper; on failure x is unchanged: the last valid state."""
+        n = substeps(h, self._h_int)
+        if n > MAX_SUBSTEPS:
+            raise FmiError(f"a step of {h!r} s needs {n} RK4 substeps of h_int = "
+                           f"{self._h_int!r} s, more than {MAX_SUBSTEPS} per doStep; "
+                           "use a smaller communication step")
+        err = self.plant.step(self.x, self._tau, h / n, n)
         self.flags[0] = 1                     # outputs are computed when a host reads them
-        if why:                               # x: the last finite state, for the outputs
+        if err:
             self.log(f"the simulation diverged in the step from t = {t:.9g} s "
-                     f"(tau = {self._tau.tolist()} N.m): {why}", DISCARD)
+                     f"(tau = {self._tau.tolist()} N.m): "
+                     f"{self.plant.why(err, self.x, self._tau, h / n, n)}", DISCARD)
             return DISCARD
         return None
 
@@ -116,9 +110,8 @@ class FlexArmPlant(Slave):
         self._use_buffer()
 
     def _use_buffer(self):
-        """Steppers on self.x for this plant: the Python one (reference, messages) and
-        the kernel's native fast path, taken by fmi2DoStep without entering Python."""
-        self._advance = self.plant.stepper(self.x, self._tau)
-        self.set_native_step(self.plant.native_step(self.x, self._tau, self._h_int,
-                                                    MAX_SUBSTEPS, self.flags))
+        """The kernel's stepper on self.x as doStep's native fast path (taken without
+        entering Python; :meth:`step` is the Python path)."""
+        self.set_native_stepper(self.plant.native_stepper(), self.x, self._tau,
+                                self._h_int, MAX_SUBSTEPS, keep=self.plant)
 

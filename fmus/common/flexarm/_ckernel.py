@@ -17,6 +17,7 @@ from __future__ import annotations
 import ctypes
 import functools
 import hashlib
+import math
 import os
 import platform
 import shutil
@@ -28,8 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["load_kernel", "library_name", "compile_kernel", "ModelStruct", "pack_model",
-           "StepContext"]
+__all__ = ["load_kernel", "library_name", "compile_kernel", "ModelStruct", "pack_model"]
 
 _HERE = Path(__file__).resolve().parent
 _SOURCE = _HERE / "_kernel.c"
@@ -51,23 +51,14 @@ class ModelStruct(ctypes.Structure):
         ("K", ctypes.c_double * (2 * MAXM)), ("D", ctypes.c_double * (2 * MAXM)),
         ("k_e", ctypes.c_double), ("nx", ctypes.c_double), ("ny", ctypes.c_double),
         ("pox", ctypes.c_double), ("poy", ctypes.c_double),
+        ("w_max", ctypes.c_double * 2),
     ]
 
 
-class StepContext(ctypes.Structure):
-    """Mirror of ``step_ctx_t`` in _kernel.c (see :meth:`flexarm.Plant.native_step`)."""
-    _fields_ = [
-        ("M", ctypes.c_void_p), ("x", ctypes.c_void_p), ("tau", ctypes.c_void_p),
-        ("stale", ctypes.c_void_p), ("h_int", ctypes.c_double),
-        ("max_substeps", ctypes.c_double), ("tip1", ctypes.c_double * MAXN),
-        ("tip2", ctypes.c_double * MAXN), ("w1_max", ctypes.c_double),
-        ("w2_max", ctypes.c_double),
-    ]
-
-
-def pack_model(arm, contact=None) -> ModelStruct:
+def pack_model(arm, contact=None, max_deflection: float = math.inf) -> ModelStruct:
     """Fill a :class:`ModelStruct` from a FlexibleArm and ContactParams (None: no
-    contact, for the arm's terms alone)."""
+    contact, for the arm's terms alone); ``max_deflection``: the validity bound on each
+    link's tip deflection as a fraction of its length (``flexarm_step``'s check)."""
     s = ModelStruct()
     m1, m2 = arm.params.n_modes
     s.m1, s.m2, s.n = m1, m2, arm.n_q
@@ -86,6 +77,7 @@ def pack_model(arm, contact=None) -> ModelStruct:
         s.k_e = float(contact.k_e)
         s.nx, s.ny = (float(v) for v in contact.n)
         s.pox, s.poy = (float(v) for v in contact.p_o)
+    s.w_max[:] = [max_deflection * float(arm.l1), max_deflection * float(arm.l2)]
     return s
 
 
@@ -128,12 +120,12 @@ def _bind(path: Path):
     mptr = ctypes.POINTER(ModelStruct)
     lib.flexarm_derivative.argtypes = [mptr, vp, vp, vp]
     lib.flexarm_derivative.restype = ctypes.c_int
-    lib.flexarm_rk4.argtypes = [mptr, vp, vp, ctypes.c_double, ctypes.c_int]
-    lib.flexarm_rk4.restype = ctypes.c_int
+    lib.flexarm_step.argtypes = [mptr, vp, vp, ctypes.c_double, ctypes.c_int, ctypes.c_int]
+    lib.flexarm_step.restype = ctypes.c_int
     lib.flexarm_terms.argtypes = [mptr, vp]
     lib.flexarm_terms.restype = None
-    lib.flexarm_step_checked.argtypes = [vp, ctypes.c_double, ctypes.c_double]
-    lib.flexarm_step_checked.restype = ctypes.c_int
+    lib.flexarm_step_valid.argtypes = [vp, vp, vp, ctypes.c_double, ctypes.c_int]
+    lib.flexarm_step_valid.restype = ctypes.c_int
     return lib
 
 

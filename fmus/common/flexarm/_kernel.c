@@ -18,6 +18,7 @@ typedef struct {
     double phi1e[MAXM], dphi1e[MAXM], phi2e[MAXM];
     double a2[MAXN], B0[MAXN * MAXN], K[2 * MAXM], D[2 * MAXM];
     double k_e, nx, ny, pox, poy;
+    double w_max[2];            /* validity: largest tip deflection of each link [m] */
 } model_t;
 
 static double dot(const double *a, const double *b, int m) {
@@ -109,7 +110,8 @@ static void terms(const model_t *M, const double *q, const double *dq, double *B
 }
 
 /* Writes dx (2n) for state x (2n), torques tau (2); f (2) receives the contact force.
- * Returns 0, or 2 if B is not positive definite. */
+ * Returns 0, 1 if B is not finite (a non-finite state) or 2 if B is not positive
+ * definite. */
 static int derivative(const model_t *M, const double *x, const double *tau,
                       double *dx, double *f) {
     const int n = M->n;
@@ -132,7 +134,7 @@ static int derivative(const model_t *M, const double *x, const double *tau,
     for (j = 0; j < n; j++) {
         double s = B[j * n + j];
         for (k = 0; k < j; k++) s -= B[j * n + k] * B[j * n + k];
-        if (!(s > 0.0)) return 2;
+        if (!(s > 0.0)) return isnan(s) ? 1 : 2;       /* NaN: a non-finite state */
         const double Ljj = sqrt(s);
         B[j * n + j] = Ljj;
         for (i = j + 1; i < n; i++) {
@@ -173,58 +175,47 @@ int flexarm_derivative(const model_t *M, const double *x, const double *tau, dou
     return 0;
 }
 
-/* Public: nsteps classical RK4 steps of length h from x (2n), tau held; the result
- * overwrites x.  Returns 0, or 1 / 2 as above (x then holds the last finite state). */
-int flexarm_rk4(const model_t *M, double *x, const double *tau, double h, int nsteps) {
+/* nsteps classical RK4 steps of length h from x (2n), tau held, into y (2n); x is only
+ * read.  Returns 0, 1 (a non-finite state) or 2 (B not positive definite). */
+static int rk4(const model_t *M, const double *x, const double *tau, double h, int nsteps,
+               double *y) {
     const int N = 2 * M->n;
-    double k1[2 * MAXN], k2[2 * MAXN], k3[2 * MAXN], k4[2 * MAXN], y[2 * MAXN], f[2];
+    double k1[2 * MAXN], k2[2 * MAXN], k3[2 * MAXN], k4[2 * MAXN], z[2 * MAXN], f[2];
+    memcpy(y, x, sizeof(double) * N);
     for (int s = 0; s < nsteps; s++) {
-        int err = derivative(M, x, tau, k1, f);
-        for (int i = 0; i < N && !err; i++) y[i] = x[i] + 0.5 * h * k1[i];
-        if (!err) err = derivative(M, y, tau, k2, f);
-        for (int i = 0; i < N && !err; i++) y[i] = x[i] + 0.5 * h * k2[i];
-        if (!err) err = derivative(M, y, tau, k3, f);
-        for (int i = 0; i < N && !err; i++) y[i] = x[i] + h * k3[i];
-        if (!err) err = derivative(M, y, tau, k4, f);
+        int err = derivative(M, y, tau, k1, f);
+        for (int i = 0; i < N && !err; i++) z[i] = y[i] + 0.5 * h * k1[i];
+        if (!err) err = derivative(M, z, tau, k2, f);
+        for (int i = 0; i < N && !err; i++) z[i] = y[i] + 0.5 * h * k2[i];
+        if (!err) err = derivative(M, z, tau, k3, f);
+        for (int i = 0; i < N && !err; i++) z[i] = y[i] + h * k3[i];
+        if (!err) err = derivative(M, z, tau, k4, f);
         if (err) return err;
-        for (int i = 0; i < N; i++) y[i] = x[i] + (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+        for (int i = 0; i < N; i++) y[i] += (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
         for (int i = 0; i < N; i++) if (!isfinite(y[i])) return 1;
-        memcpy(x, y, sizeof(double) * N);
     }
     return 0;
 }
 
-/* One communication step for a co-simulation slave (flexarm_fmi's native fast path):
- * ceil(h / h_int - 1e-9) RK4 substeps of x with tau held, then the model's validity
- * check of Plant.invalid_state (tip deflections).  Returns 0 when the step was taken and
- * x is valid.  Otherwise x is restored and -1 returned: the caller then takes the
- * reference path (FlexArmPlant.step), which repeats the step and reports why. */
-typedef struct {
-    const model_t *M;
-    double *x;
-    const double *tau;
-    int *stale;                 /* set to 1: the outputs must be computed again */
-    double h_int, max_substeps;
-    double tip1[MAXN], tip2[MAXN], w1_max, w2_max;
-} step_ctx_t;
+/* Public, the one stepper (Plant.step is its reference): nsteps RK4 steps of length h
+ * from x (2n) with tau (2) held, then, when check is non-zero, the model's validity
+ * (Plant.invalid_state: each link tip deflected by at most w_max[i]).  Returns 0 with x
+ * advanced, or the reason with x unchanged: 1 a non-finite state, 2 B not positive
+ * definite, 3 a link tip beyond w_max. */
+int flexarm_step(const model_t *M, double *x, const double *tau, double h, int nsteps,
+                 int check) {
+    double y[2 * MAXN];
+    int err = rk4(M, x, tau, h, nsteps, y);
+    if (!err && check) {
+        const double w1 = dot(M->phi1e, y + 2, M->m1), w2 = dot(M->phi2e, y + 2 + M->m1, M->m2);
+        if (!(fabs(w1) <= M->w_max[0] && fabs(w2) <= M->w_max[1])) err = 3;
+    }
+    if (!err) memcpy(x, y, sizeof(double) * 2 * M->n);
+    return err;
+}
 
-int flexarm_step_checked(void *ctx, double t, double h) {
-    step_ctx_t *S = (step_ctx_t *)ctx;
-    const int N = 2 * S->M->n;
-    double x0[2 * MAXN], nd = ceil(h / S->h_int - 1e-9);
-    (void)t;
-    if (!(nd <= S->max_substeps)) return -1;
-    int n = nd < 1.0 ? 1 : (int)nd;
-    memcpy(x0, S->x, sizeof(double) * N);
-    int err = flexarm_rk4(S->M, S->x, S->tau, h / n, n);
-    if (!err) {
-        double w1 = dot(S->tip1, S->x, S->M->n), w2 = dot(S->tip2, S->x, S->M->n);
-        if (!(fabs(w1) <= S->w1_max && fabs(w2) <= S->w2_max)) err = 3;
-    }
-    if (err) {
-        memcpy(S->x, x0, sizeof(double) * N);
-        return -1;
-    }
-    *S->stale = 1;
-    return 0;
+/* Public: flexarm_step with the validity check, in the form of a native stepper
+ * int advance(const void *model, double *x, const double *u, double h, int n). */
+int flexarm_step_valid(const void *M, double *x, const double *tau, double h, int nsteps) {
+    return flexarm_step((const model_t *)M, x, tau, h, nsteps, 1);
 }

@@ -5,8 +5,9 @@ q = [theta (2) rad, delta (m) m], dq their rates.  Input tau (2,) [N m] joint to
 held constant over a step.
 
 :meth:`Plant.derivative` and :meth:`Plant.rk4_step` are the numpy reference;
-:meth:`Plant.advance` integrates whole steps, in the compiled kernel when it is
-available (see ``flexarm._ckernel``), with identical results to round-off.
+:meth:`Plant.step` is the one stepper (in place, state unchanged on failure, a status),
+in the compiled kernel when it is available (see ``flexarm._ckernel``), with identical
+results to round-off; :meth:`Plant.advance` is the same on a copy.
 """
 from __future__ import annotations
 
@@ -21,7 +22,7 @@ from .contact import contact_energy, contact_force
 from .model import FlexibleArm
 from .params import ArmParams, ContactParams
 
-__all__ = ["Plant", "MAX_DEFLECTION", "substeps"]
+__all__ = ["Plant", "PlantDiverged", "MAX_DEFLECTION", "substeps"]
 
 #: Largest tip deflection of a link, as a fraction of its length, inside the model's
 #: validity (the case studies stay below 0.08).
@@ -36,9 +37,18 @@ def substeps(h: float, h_int: float) -> int:
     return max(1, math.ceil(h / h_int - 1e-9))
 
 
-def _diverged(err: int):
-    why = "non-finite state" if err == 1 else "inertia matrix not positive definite"
-    raise FloatingPointError(f"plant integration diverged: {why}")
+class PlantDiverged(FloatingPointError):
+    """The plant's integration failed: a non-finite state or an inertia matrix B that is
+    not positive definite (``status`` 1 or 2, as :meth:`Plant.step` returns)."""
+
+    def __init__(self, message: str, status: int):
+        super().__init__(message)
+        self.status = status
+
+
+#: Reasons of a failed :meth:`Plant.step`, by status.
+_WHY = {1: "plant integration diverged: non-finite state",
+        2: "plant integration diverged: inertia matrix not positive definite"}
 
 
 @dataclass(frozen=True, eq=False)
@@ -53,7 +63,8 @@ class Plant:
         lib = _ckernel.load_kernel() if self.use_kernel and self.arm._kernel else None
         object.__setattr__(self, "_lib", lib)
         object.__setattr__(self, "_struct",
-                           _ckernel.pack_model(self.arm, self.contact) if lib else None)
+                           _ckernel.pack_model(self.arm, self.contact, MAX_DEFLECTION)
+                           if lib else None)
         object.__setattr__(self, "_struct_ref",
                            ctypes.byref(self._struct) if lib else None)
         # rows of phi_i(l_i) over q: tip deflections as one product
@@ -74,7 +85,8 @@ class Plant:
         return 2 * self.arm.n_q
 
     def derivative(self, x, tau) -> np.ndarray:
-        """dx/dt for state x (2n,) and torques tau (2,) [N m]; returns (2n,)."""
+        """dx/dt for state x (2n,) and torques tau (2,) [N m]; returns (2n,).  Raises
+        numpy.linalg.LinAlgError when B(q) is not positive definite."""
         n = self.arm.n_q
         q, dq = x[:n], x[n:]
         t = self.arm.terms(q, dq)
@@ -82,6 +94,7 @@ class Plant:
         rhs = -t.c - t.g - t.J.T @ f
         rhs[2:] -= self.arm.K * q[2:] + self.arm.D * dq[2:]
         rhs[:2] += tau
+        np.linalg.cholesky(t.B)     # LinAlgError when B is not positive definite, as the kernel
         return np.concatenate([dq, np.linalg.solve(t.B, rhs)])
 
     def rk4_step(self, x, tau, h: float) -> np.ndarray:
@@ -92,71 +105,63 @@ class Plant:
         k4 = self.derivative(x + h * k3, tau)
         return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
-    def advance(self, x, tau, h: float, n_steps: int = 1) -> np.ndarray:
-        """n_steps RK4 steps of length h [s] from x (2n,) with tau (2,) held.
-
-        Returns the new state (a new array).  Raises FloatingPointError when the state
-        stops being finite (a diverging simulation) or B loses positive definiteness.
-        """
-        y = np.array(x, dtype=float)
+    def step(self, x: np.ndarray, tau, h: float, n_steps: int = 1,
+             check: bool = True) -> int:
+        """The plant's one stepper: ``n_steps`` RK4 steps of length h [s] on the buffer
+        ``x`` (2n,) float64, in place, with tau (2,) [N m] held; with ``check`` then the
+        model's validity (:meth:`invalid_state`).  Returns 0 with x advanced, or the
+        reason with x unchanged: 1 a non-finite state, 2 B not positive definite, 3 a
+        link tip beyond the validity bound (:meth:`why` says it in words).  The compiled
+        kernel (``flexarm_step``) and the numpy reference keep the same contract."""
+        if not (isinstance(x, np.ndarray) and x.dtype == np.float64
+                and x.flags.c_contiguous and x.flags.writeable and x.shape == (self.n_x,)):
+            raise ValueError(f"x must be a writable, contiguous float64 array of shape "
+                             f"({self.n_x},)")
         tau = np.ascontiguousarray(tau, dtype=float)
         if self._lib is not None:
-            err = self._lib.flexarm_rk4(self._struct_ref, y.ctypes.data, tau.ctypes.data,
-                                        float(h), int(n_steps))
-        else:
-            err = 0
-            for _ in range(n_steps):
-                try:
-                    z = self.rk4_step(y, tau, h)
-                except np.linalg.LinAlgError:
-                    err = 2
-                    break
-                if not np.all(np.isfinite(z)):
-                    err = 1
-                    break
-                y = z
+            return self._lib.flexarm_step(self._struct_ref, x.ctypes.data, tau.ctypes.data,
+                                          float(h), int(n_steps), int(check))
+        y = x
+        for _ in range(n_steps):
+            try:
+                y = self.rk4_step(y, tau, h)
+            except np.linalg.LinAlgError:
+                return 2
+            if not np.all(np.isfinite(y)):
+                return 1
+        if check and self.invalid_state(y) is not None:
+            return 3
+        x[:] = y
+        return 0
+
+    def why(self, status: int, x, tau, h: float, n_steps: int = 1) -> str:
+        """The reason of a :meth:`step` from ``x`` that returned ``status`` != 0, in
+        words (status 3: the step is taken again on a copy, to name the link and its
+        deflection)."""
+        if status == 3:
+            return self.invalid_state(self.advance(x, tau, h, n_steps)) or "status 3"
+        return _WHY.get(status, f"status {status}")
+
+    def advance(self, x, tau, h: float, n_steps: int = 1) -> np.ndarray:
+        """n_steps RK4 steps of length h [s] from x (2n,) with tau (2,) held, without
+        the validity check: :meth:`step` on a copy.  Returns the new state (x is not
+        changed); raises :class:`PlantDiverged` (a FloatingPointError) when the state
+        stops being finite or B loses positive definiteness."""
+        y = np.array(x, dtype=float)
+        err = self.step(y, tau, h, n_steps, check=False)
         if err:
-            _diverged(err)
+            raise PlantDiverged(_WHY[err], err)
         return y
 
-    def stepper(self, x: np.ndarray, tau: np.ndarray):
-        """``step(h, n_steps)``: :meth:`advance` in place on the buffers ``x`` (2n,) and
-        ``tau`` (2,) (float64, C-contiguous, kept alive by the caller), for callers that
-        step often (one RK4 step per FMI call).  Raises like :meth:`advance`; ``x`` then
-        holds the last finite state (compiled kernel) or the start (numpy path)."""
-        if self._lib is None:
-            def step(h: float, n_steps: int = 1) -> None:
-                x[:] = self.advance(x, tau, h, n_steps)
-            return step
-        fn, model = self._lib.flexarm_rk4, self._struct_ref
-        xp, tp = x.ctypes.data, tau.ctypes.data
-
-        def step(h: float, n_steps: int = 1) -> None:
-            err = fn(model, xp, tp, h, n_steps)
-            if err:
-                _diverged(err)
-        return step
-
-    def native_step(self, x: np.ndarray, tau: np.ndarray, h_int: float, max_substeps: int,
-                    stale: np.ndarray, max_deflection: float = MAX_DEFLECTION):
-        """(address of the kernel's ``flexarm_step_checked``, its context) for a native
-        caller, or None without the compiled kernel.  The function advances the buffer
-        ``x`` by a communication step h in ceil(h / h_int) RK4 substeps with the torques
-        in ``tau``, sets ``stale[0] = 1`` and returns 0, or returns -1 with x unchanged
-        when the step needs more than ``max_substeps`` or :meth:`invalid_state` would
-        object.  The caller keeps the buffers and the context alive."""
+    def native_stepper(self):
+        """(address of ``int flexarm_step_valid(const void *model, double *x, const double
+        *tau, double h, int n)``, address of its model) for native callers that step
+        buffers of their own: :meth:`step` with ``check``, same statuses; None without
+        the compiled kernel.  The model lives as long as this Plant."""
         if self._lib is None:
             return None
-        ctx = _ckernel.StepContext()
-        ctx.M = ctypes.addressof(self._struct)
-        ctx.x, ctx.tau, ctx.stale = x.ctypes.data, tau.ctypes.data, stale.ctypes.data
-        ctx.h_int, ctx.max_substeps = float(h_int), float(max_substeps)
-        ctx.tip1[:self.arm.n_q] = self._tip_rows[0].tolist()
-        ctx.tip2[:self.arm.n_q] = self._tip_rows[1].tolist()
-        ctx.w1_max = max_deflection * self.arm.l1
-        ctx.w2_max = max_deflection * self.arm.l2
-        fn = ctypes.cast(self._lib.flexarm_step_checked, ctypes.c_void_p).value
-        return fn, ctx
+        return (ctypes.cast(self._lib.flexarm_step_valid, ctypes.c_void_p).value,
+                ctypes.addressof(self._struct))
 
     def simulate(self, x0, tau, t_end: float, h: float = 1e-3) -> np.ndarray:
         """Fixed-step RK4 from x0 over [0, t_end] with constant tau.
