@@ -109,3 +109,20 @@ def test_after_discard_the_outputs_are_the_last_valid_state_on_both_kernels(plan
     x = np.array(c["after"][:12])                # 2 modes per link: x is the outputs
     assert plant.invalid_state(x) is None
     assert plant.step(x, [60.0, -60.0], 1e-3) == 3
+
+
+def test_getters_after_terminate_give_the_final_values(plant_fmu):
+    """50 steps with no read in between, then fmi2Terminate: the outputs are those after
+    the 50th step (the native steps leave them to be computed on the next read)."""
+    fmu = _open(plant_fmu)
+    tau = np.array([3.0, 1.5])
+    fmu.slave.setReal([fmu.vr["tau[1]"], fmu.vr["tau[2]"]], tau.tolist())
+    x = _x(fmu)
+    for k in range(50):
+        fmu.slave.doStep(k * 1e-3, 1e-3)
+    fmu.slave.terminate()
+    assert Plant().step(x, tau, 1e-3, 50) == 0
+    p, _, f, _ = Plant().observe(x)
+    assert np.array_equal(_x(fmu), x)
+    assert fmu.slave.getReal([fmu.vr["p[1]"], fmu.vr["p[2]"]]) == p.tolist()
+    fmu.free()

@@ -645,6 +645,13 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
 fmi2Status fmi2Terminate(fmi2Component c) {
     Instance *I = (Instance *)c;
     ALLOWED("fmi2Terminate", StepComplete | StepFailed | Error);
+    if (I->state != Error && I->flags[0]) {
+        /* the getters of Terminated give the final values: compute them now */
+        fmi2Status s = call_slave(I, "fmi_refresh", "");
+        if (s >= fmi2Error)
+            return fail(I, "fmi2Terminate: the final values could not be computed (see "
+                        "the message above)");
+    }
     I->state = Terminated;
     return fmi2OK;
 }

@@ -9,7 +9,8 @@ The kernel is a plain C shared library (no Python API), found in this order:
 
 ``<hash>`` is a digest of the C source, so a stale library is never loaded.  Set
 ``FLEXARM_KERNEL=python`` to force the numpy reference path.  When no library can be
-had the plant runs on the numpy path (same results, about 50x slower) and a warning
+had the plant runs on the numpy path (same results, about 300x slower:
+``python benchmarks/kernel_speedup.py``) and a warning
 says why.
 """
 from __future__ import annotations
@@ -145,5 +146,5 @@ def load_kernel():
         return _bind(cached)
     except (OSError, RuntimeError, AttributeError) as exc:
         warnings.warn(f"flexarm: compiled kernel unavailable ({exc}); using the numpy "
-                      "path, about 50x slower", RuntimeWarning, stacklevel=2)
+                      "path, about 300x slower", RuntimeWarning, stacklevel=2)
         return None
