@@ -107,7 +107,8 @@ PLANT_TABLE: Tuple[Var, ...] = (
         "force come from all (for unmodelled dynamics against a 2-mode controller)",
         type="Integer", min=2, max=6),
     Var("h_int", "parameter", 1e-3, "internal RK4 step; a communication step is split "
-        "into ceil(step / h_int) equal substeps (at most MAX_SUBSTEPS per doStep)",
+        "into ceil(step / h_int) equal substeps (at most 100000 per doStep: a longer step is "
+        "refused)",
         unit="s", min=1e-6, max=0.1),
     *vector("k", (0.0,) * 4, "calculatedParameter", "k_ij, modal stiffness {i} (matrix K, "
             "eqn 5)", unit="N/m"),
@@ -168,7 +169,7 @@ CONTROLLER_TABLE: Tuple[Var, ...] = (
     Var("k_A", "parameter", _CP.k_A, "k_A (eqn 31)", **_rng(ControllerParams, "k_A")),
     Var("k_V", "parameter", _CP.k_V, "k_V (eqn 31)", **_rng(ControllerParams, "k_V")),
     Var("T_s", "parameter", _CP.T_s, "sampling period of the controller (at most "
-        "MAX_SAMPLES samples per doStep)", **_rng(ControllerParams, "T_s")),
+        "20000 samples per doStep: a longer step is refused)", **_rng(ControllerParams, "T_s")),
     *vector("p_start", _T.p_start, "parameter", "start of p_d, component {i}",
             **_rng(Trajectory, "p_start")),
     *vector("p_goal", _T.p_goal, "parameter", "end of p_d, component {i}",
