@@ -13,7 +13,7 @@ and beta solves the 2x2 frequency determinant.  Each mode is normalized so that
 
 and signed so that phi''(0) > 0 (the convention of De Luca & Siciliano's transcription);
 its modal stiffness is k = w^2 m.  With the paper's data this gives K = diag(38.787,
-513.31, 536.09, 20792.7) N/m (section 6 prints 38.79, 513.37, 536.09, 20792.7).
+513.31, 536.09, 20792.7) N/m (section 6 prints 38.79, 513.37, 536.09, 20792.09).
 """
 from __future__ import annotations
 
