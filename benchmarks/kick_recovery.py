@@ -10,7 +10,7 @@ torque held at the limit for 5, 5, 10, 20 ms with signs (-,-), (+,-), (-,-), (+,
 each for tau_max (20, 20), (20, 10), (10, 10), (30, 30), (20, 8) N m.  A run settles
 as in the envelope (flexarm.closedloop.steady_state): over its last second |f - f_d| <
 1 % of f_d and the tip within 1 mm of eqn 25's equilibrium.
-Prints a markdown table (docs/controller.md quotes it).
+Prints a markdown table (docs/robustness.md quotes it).
 """
 from __future__ import annotations
 

@@ -6,7 +6,7 @@ m_p"): plant m_p = 0.11 kg, controller 0.1 kg, k_e = 50 N/m, 10-s runs in proces
 For each case, at 10 s: the true tip error from eqn 25's point, the tip the controller
 computes with its own model, k(theta, delta) with its mode shapes (its regulation error
 as it sees it), and the difference of the two (the kinematic error of its mode shapes).
-Prints a markdown table (docs/controller.md quotes it).
+Prints a markdown table (docs/robustness.md quotes it).
 """
 from __future__ import annotations
 

@@ -5,7 +5,7 @@
     python benchmarks/slow_gain_candidates.py cand.json [--u-f-share 1]
 
 Reads the gains file the design command writes (its slow gains and K1, K2) and prints
-what docs/controller.md's tables of candidates quote: the worst spectral radius over
+what docs/design.md's tables of candidates quote: the worst spectral radius over
 the presets' 135 design points (flexarm.design.robust_matrices) and over those on
 k_e_nominal; in process
 (flexarm.closedloop.simulate_closed_loop): |u_f| after 1 s and after 6 s of its peak

@@ -9,7 +9,7 @@ slow gains this prints the largest modulus of the sampled slow loop's eigenvalue
 (flexarm.design.slow_system_eigenvalues) at the goal of case 1 (the tip on the plane at
 eqn 25, pressing 5 N) for each k_e of flexarm.design.K_E_SET, and in free space at the
 path's start.  Above 1 the slow loop is unstable and the fast action has to stabilize
-it.  Prints a markdown table (docs/controller.md quotes it).
+it.  Prints a markdown table (docs/design.md quotes it).
 
 ``--grid`` also scans scheme 1's slow gains (k_P 100-300, k_D 4-12, k_I 5-20, k_F 0-1,
 192 sets; worst over k_e = 20, 100, 500; about 10 s) and prints the ten best;
