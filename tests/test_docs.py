@@ -265,6 +265,14 @@ def test_controller_case_study_table(static_runs):
               f"case {c} u_f after 6 s")
 
 
+def test_controller_peak_torques(static_runs):
+    s = " ".join(text("docs/controller.md").split())
+    m = re.search(r"largest torques per joint are ([\d.]+) and ([\d.]+) N m in case 1, "
+                  r"([\d.]+) and ([\d.]+) N m in case 2", s)
+    check(m.groups(), np.r_[np.abs(static_runs[1].tau).max(axis=0),
+                            np.abs(static_runs[2].tau).max(axis=0)], "peak torques")
+
+
 def test_controller_u_f_claim(paper_runs):
     rows = {r[0]: r[1:] for r in table("docs/controller.md", "| | \\|u_f\\| after 1 s")}
     for c in (1, 2):
