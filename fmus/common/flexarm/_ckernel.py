@@ -30,7 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["load_kernel", "library_name", "compile_kernel", "ModelStruct", "pack_model"]
+__all__ = ["load_kernel", "library_name", "compile_kernel", "ModelStruct", "pack_model",
+           "LawStruct", "pack_law"]
 
 _HERE = Path(__file__).resolve().parent
 _SOURCE = _HERE / "_kernel.c"
@@ -54,6 +55,54 @@ class ModelStruct(ctypes.Structure):
         ("pox", ctypes.c_double), ("poy", ctypes.c_double),
         ("w_max", ctypes.c_double * 2),
     ]
+
+
+class LawStruct(ctypes.Structure):
+    """Mirror of ``law_t`` in _kernel.c: one composite controller (control.py)."""
+    _fields_ = [
+        ("arm", ModelStruct),
+        ("scheme", ctypes.c_int), ("fast_control", ctypes.c_int),
+        ("z_s_at_state", ctypes.c_int), ("slow_kinematics", ctypes.c_int),
+        ("k_P", ctypes.c_double), ("k_D", ctypes.c_double), ("k_F", ctypes.c_double),
+        ("k_I", ctypes.c_double), ("k_A", ctypes.c_double), ("k_V", ctypes.c_double),
+        ("T_s", ctypes.c_double), ("epsilon", ctypes.c_double),
+        ("pc", ctypes.c_double * 5), ("a_w", ctypes.c_double), ("a_v", ctypes.c_double),
+        ("u_f_share", ctypes.c_double), ("tau_max", ctypes.c_double * 2),
+        ("K1", ctypes.c_double * (4 * MAXM)), ("K2", ctypes.c_double * (4 * MAXM)),
+        ("p_start", ctypes.c_double * 2), ("p_goal", ctypes.c_double * 2),
+        ("t_move", ctypes.c_double), ("f_goal", ctypes.c_double * 2),
+        ("t_force", ctypes.c_double),
+    ]
+
+
+_SLOW_KINEMATICS = {"exact": 0, "rigid": 1, "first_order": 2}
+
+
+def pack_law(arm, prm, K1, K2, pc_map, a_w: float, a_v: float) -> LawStruct:
+    """Fill a :class:`LawStruct` for the controller on ``arm`` (FlexibleArm) with
+    ControllerParams ``prm``, fast gains K1, K2 (2, m), eqn 31's discretization
+    ``pc_map`` ((a11, a12, b1), (0, a22, b2)) and the washouts' low-pass gains."""
+    L = LawStruct()
+    L.arm = pack_model(arm)
+    L.scheme, L.fast_control = int(prm.scheme), int(bool(prm.fast_control))
+    L.z_s_at_state = int(bool(prm.z_s_at_state))
+    L.slow_kinematics = _SLOW_KINEMATICS[prm.slow_kinematics]
+    for name in ("k_P", "k_D", "k_F", "k_I", "k_A", "k_V", "T_s"):
+        setattr(L, name, float(getattr(prm, name)))
+    L.epsilon = float(arm.epsilon)
+    (a11, a12, b1), (_, a22, b2) = pc_map
+    L.pc[:] = [float(a11), float(a12), float(b1), float(a22), float(b2)]
+    L.a_w, L.a_v, L.u_f_share = float(a_w), float(a_v), float(prm.u_f_share)
+    L.tau_max[:] = [float(v) for v in prm.tau_max]
+    K1 = np.ascontiguousarray(K1, dtype=float).ravel()
+    K2 = np.ascontiguousarray(K2, dtype=float).ravel()
+    L.K1[:K1.size] = K1.tolist()
+    L.K2[:K2.size] = K2.tolist()
+    tr = prm.trajectory
+    L.p_start[:], L.p_goal[:] = list(tr.p_start), list(tr.p_goal)
+    L.f_goal[:] = list(tr.f_goal)
+    L.t_move, L.t_force = float(tr.t_move), float(tr.t_force)
+    return L
 
 
 def pack_model(arm, contact=None, max_deflection: float = math.inf) -> ModelStruct:
@@ -125,6 +174,8 @@ def _bind(path: Path):
     lib.flexarm_step.restype = ctypes.c_int
     lib.flexarm_terms.argtypes = [mptr, vp]
     lib.flexarm_terms.restype = None
+    lib.flexarm_control_step.argtypes = [ctypes.POINTER(LawStruct), vp, vp, vp]
+    lib.flexarm_control_step.restype = ctypes.c_int
     lib.flexarm_step_valid.argtypes = [vp, vp, vp, ctypes.c_double, ctypes.c_int]
     lib.flexarm_step_valid.restype = ctypes.c_int
     return lib

@@ -219,3 +219,158 @@ int flexarm_step(const model_t *M, double *x, const double *tau, double h, int n
 int flexarm_step_valid(const void *M, double *x, const double *tau, double h, int nsteps) {
     return flexarm_step((const model_t *)M, x, tau, h, nsteps, 1);
 }
+
+/* ------------------------------------------------------------------ control law
+ * One sample of the composite controller (control.py, CompositeController.step, the
+ * reference; tests/test_kernel.py holds the two equal to round-off): eqn 7, the slow law
+ * of scheme 1 (eqns 20-21) or 2 (eqns 27-31), eqn 19 on z = K delta with the washouts,
+ * the actuator limit.  The constants come precomputed from Python (flexarm._ckernel). */
+typedef struct {
+    model_t arm;                  /* the controller's model of the arm (no contact) */
+    int scheme, fast_control, z_s_at_state, slow_kinematics;  /* 0 exact 1 rigid 2 first */
+    double k_P, k_D, k_F, k_I, k_A, k_V, T_s, epsilon;
+    double pc[5];                 /* exact ZOH of eqn 31: a11, a12, b1, a22, b2 */
+    double a_w, a_v, u_f_share, tau_max[2];
+    double K1[2 * 2 * MAXM], K2[2 * 2 * MAXM];     /* 2 x m, row major */
+    double p_start[2], p_goal[2], t_move, f_goal[2], t_force;
+} law_t;
+
+/* trajectory.quintic: value, first and second derivative of start -> goal in T */
+static void quintic(double t, double T, const double *start, const double *goal,
+                    double *s0, double *s1, double *s2) {
+    for (int i = 0; i < 2; i++) {
+        const double d = goal[i] - start[i];
+        if (T <= 0.0 || t >= T) { s0[i] = start[i] + d; s1[i] = 0.0 * d; s2[i] = 0.0 * d; continue; }
+        if (t <= 0.0) { s0[i] = start[i]; s1[i] = 0.0 * d; s2[i] = 0.0 * d; continue; }
+        const double r = t / T, r2 = r * r;
+        const double s = r2 * r * (10.0 - 15.0 * r + 6.0 * r2);
+        const double ds = 30.0 * r2 * (1.0 - 2.0 * r + r2) / T;
+        const double dds = 60.0 * r * (1.0 - 3.0 * r + 2.0 * r2) / (T * T);
+        s0[i] = start[i] + s * d; s1[i] = ds * d; s2[i] = dds * d;
+    }
+}
+
+/* x = A^-1 b for a 2 x 2 A (row major, leading dimension lda); 0, or 1 if singular */
+static int solve2(const double *A, int lda, const double *b, double *x) {
+    const double a = A[0], bb = A[1], c = A[lda], d = A[lda + 1];
+    const double det = a * d - bb * c;
+    if (!(det != 0.0) || !isfinite(det)) return 1;
+    x[0] = (d * b[0] - bb * b[1]) / det;
+    x[1] = (a * b[1] - c * b[0]) / det;
+    return 0;
+}
+
+static double clip(double x, double lo, double hi) { return x < lo ? lo : (x > hi ? hi : x); }
+
+/* Public: one sample at t_k = state[0] T_s.  state = [k, xi (2), p_c (2), dp_c (2), w (m),
+ * v (m)] is advanced in place; meas = [theta (2), dtheta (2), delta (m), ddelta (m), f (2)];
+ * out = [tau, u_s, u_f, p_d, f_d, p] (2 each).  Returns 0, or 1 (a non-finite torque) /
+ * 2 (a singular 2 x 2 system: B_tt, or J_theta in scheme 2) with state and out unchanged. */
+int flexarm_control_step(const law_t *L, double *state, const double *meas, double *out) {
+    const model_t *M = &L->arm;
+    const int n = M->n, m = n - 2;
+    const double *theta = meas, *dtheta = meas + 2, *delta = meas + 4, *ddelta = meas + 4 + m;
+    const double *f = meas + 4 + 2 * m;
+    const double *xi = state + 1, *p_c = state + 3, *dp_c = state + 5, *w = state + 7,
+                 *v = state + 7 + m;
+    double q[MAXN], dq[MAXN], q0[MAXN], dq0[MAXN];
+    double B[MAXN * MAXN], c[MAXN], g[MAXN], p[2], J[2 * MAXN], h[2], Ug;
+    double rB[MAXN * MAXN], rc[MAXN], rg[MAXN], rp[2], rJ[2 * MAXN], rh[2];
+    double ns[7 + 4 * MAXM], o[12];
+    memset(q0, 0, sizeof q0); memset(dq0, 0, sizeof dq0);
+    q[0] = q0[0] = theta[0]; q[1] = q0[1] = theta[1];
+    dq[0] = dq0[0] = dtheta[0]; dq[1] = dq0[1] = dtheta[1];
+    for (int i = 0; i < m; i++) { q[2 + i] = delta[i]; dq[2 + i] = ddelta[i]; }
+    terms(M, q, dq, B, c, g, p, J, h, &Ug);             /* at the measured state */
+    terms(M, q0, dq0, rB, rc, rg, rp, rJ, rh, &Ug);    /* overbar: delta = 0 */
+
+    /* the tip the slow law uses (slow_kinematics) */
+    double ps[2], dps[2];
+    for (int r = 0; r < 2; r++) {
+        const double *Jr = J + r * n, *rJr = rJ + r * n;
+        if (L->slow_kinematics == 0) {
+            ps[r] = p[r]; dps[r] = dot(Jr, dq, n);
+        } else if (L->slow_kinematics == 1) {
+            ps[r] = rp[r]; dps[r] = rJr[0] * dq[0] + rJr[1] * dq[1];
+        } else {
+            ps[r] = rp[r] + dot(rJr + 2, delta, m); dps[r] = dot(rJr, dq, n);
+        }
+    }
+    const double t = state[0] * L->T_s;
+    double p_d[2], dp_d[2], ddp_d[2], f_d[2], df[2], ddf[2], e_f[2], u_s[2];
+    const double zero[2] = {0.0, 0.0};
+    quintic(t, L->t_move, L->p_start, L->p_goal, p_d, dp_d, ddp_d);
+    quintic(t, L->t_force, zero, L->f_goal, f_d, df, ddf);
+    memcpy(ns, state, sizeof(double) * (7 + 2 * m));
+    for (int i = 0; i < 2; i++) e_f[i] = f_d[i] - f[i];
+    if (L->scheme == 1) {                                /* eqns 20-21 */
+        double e[2];
+        for (int i = 0; i < 2; i++)
+            e[i] = L->k_P * ((p_d[i] + (L->k_F * e_f[i] + L->k_I * xi[i]) / L->k_P) - ps[i]);
+        for (int j = 0; j < 2; j++)
+            u_s[j] = (rJ[j] * e[0] + rJ[n + j] * e[1]) - L->k_D * dtheta[j];
+        for (int i = 0; i < 2; i++) ns[1 + i] = xi[i] + L->T_s * e_f[i];
+    } else {                                             /* eqns 27-31 */
+        double a_s[2], y[2];
+        for (int i = 0; i < 2; i++) {
+            const double ddp_c = (e_f[i] - L->k_V * dp_c[i]) / L->k_A;
+            const double p_r = p_d[i] + p_c[i], dp_r = dp_d[i] + dp_c[i], ddp_r = ddp_d[i] + ddp_c;
+            a_s[i] = ddp_r + L->k_D * (dp_r - dps[i]) + L->k_P * (p_r - ps[i]) - rh[i];
+        }
+        if (solve2(rJ, n, a_s, y)) return 2;
+        for (int j = 0; j < 2; j++) u_s[j] = (rB[j * n] * y[0] + rB[j * n + 1] * y[1]) + rc[j];
+        for (int i = 0; i < 2; i++) {
+            ns[3 + i] = L->pc[0] * p_c[i] + L->pc[1] * dp_c[i] + L->pc[2] * e_f[i];
+            ns[5 + i] = L->pc[3] * dp_c[i] + L->pc[4] * e_f[i];
+        }
+    }
+    double u_f[2] = {0.0, 0.0};
+    if (L->fast_control) {                               /* eqns 8, 12, 19 */
+        const double *sB = L->z_s_at_state ? B : rB, *sc = L->z_s_at_state ? c : rc,
+                     *sg = L->z_s_at_state ? g : rg, *sJ = L->z_s_at_state ? J : rJ;
+        double r[2], y[2], dz[MAXN], zf[MAXN];
+        r[0] = u_s[0] - sc[0]; r[1] = u_s[1] - sc[1];
+        if (solve2(sB, n, r, y)) return 2;
+        for (int i = 0; i < m; i++) {
+            const double *Bi = sB + (2 + i) * n;
+            const double z_s = -(Bi[0] * y[0] + Bi[1] * y[1]) - sc[2 + i] - sg[2 + i]
+                               - (sJ[2 + i] * f[0] + sJ[n + 2 + i] * f[1]);
+            zf[i] = M->K[i] * delta[i] - z_s;
+            dz[i] = L->epsilon * M->K[i] * ddelta[i];
+        }
+        for (int j = 0; j < 2; j++) {
+            double a = 0.0, b = 0.0;
+            for (int i = 0; i < m; i++) {
+                a += L->K1[j * m + i] * (dz[i] - v[i]);
+                b += L->K2[j * m + i] * (zf[i] - w[i]);
+            }
+            u_f[j] = a + b;
+        }
+        for (int i = 0; i < m; i++) {
+            ns[7 + i] = w[i] + L->a_w * (zf[i] - w[i]);
+            ns[7 + m + i] = v[i] + L->a_v * (dz[i] - v[i]);
+        }
+    }
+    double base[2];                                      /* eqns 7, 16 */
+    for (int j = 0; j < 2; j++) base[j] = g[j] + (J[j] * f[0] + J[n + j] * f[1]) + u_s[j];
+    const double *lim = L->tau_max;
+    if (fabs(base[0] + u_f[0]) > lim[0] || fabs(base[1] + u_f[1]) > lim[1]) {
+        /* saturated: the fast action yields first; xi and the washouts are held */
+        for (int j = 0; j < 2; j++) {
+            const double ul = L->u_f_share * lim[j];
+            u_f[j] = clip(u_f[j], -ul, ul);
+        }
+        memcpy(ns + 1, xi, sizeof(double) * 2);
+        memcpy(ns + 7, w, sizeof(double) * 2 * m);
+    }
+    for (int j = 0; j < 2; j++) {
+        o[j] = clip(base[j] + u_f[j], -lim[j], lim[j]);
+        o[2 + j] = u_s[j]; o[4 + j] = u_f[j]; o[6 + j] = p_d[j]; o[8 + j] = f_d[j];
+        o[10 + j] = p[j];
+    }
+    if (!isfinite(o[0]) || !isfinite(o[1])) return 1;
+    ns[0] = state[0] + 1.0;
+    memcpy(state, ns, sizeof(double) * (7 + 2 * m));
+    memcpy(out, o, sizeof o);
+    return 0;
+}
