@@ -255,11 +255,27 @@ static const char *state_name(int s) {
 
 /* A slave's native stepper (flexarm_fmi.slave.NativeStepper): fmi2DoStep advances the
  * state buffer x with the inputs u held by advance(model, x, u, h / n, n), n =
- * substeps(h, h_int) <= max_substeps; advance returns 0, or non-zero with x unchanged. */
+ * substeps(h, h_int) <= max_substeps; advance returns 0, or non-zero with x unchanged.
+ * The outputs are then written natively (observe) or marked stale. */
 typedef struct {
     uint64_t advance, model, x, u;
     double h_int, max_substeps;
+    /* optional: after a step, real[map[2 i]] = x[map[2 i + 1]] for i < n_map (int32
+     * pairs) and observe(model, x, real + obs_offset); observe 0: the computed values are
+     * marked stale instead, for the slave to compute on the next read */
+    uint64_t observe, map;
+    int32_t n_map, obs_offset;
 } NativeStepper;
+
+/* A sampled slave's native law (flexarm_fmi.slave.NativeSampler): fmi2DoStep takes every
+ * sample t_k = k T_s in [t, t + h) by sample(law, state, u, y) on a copy of the state
+ * (state[0] = k, n_state values), with the inputs u as set, the outputs written to y,
+ * and commits the copy at the end; sample returns 0, or non-zero with the copy and y
+ * unchanged, and then the Python step repeats the whole step and reports. */
+typedef struct {
+    uint64_t sample, law, state, u, y;
+    double T_s, max_samples, n_state;
+} NativeSampler;
 
 /* variable table, as handed over by the slave: info[vr] = {type, flags, offset} */
 enum { T_REAL = 0, T_INTEGER = 1, T_BOOLEAN = 2 };
@@ -297,6 +313,7 @@ typedef struct {
     int32_t *integer;
     int32_t *flags;               /* [0]: computed values stale */
     const NativeStepper *native;  /* doStep's fast path (advance 0: none) */
+    const NativeSampler *sampler; /* or this one (sample 0: none) */
     uint8_t *was_set;             /* [vr]: set by the host since instantiation or reset */
     StateBlob *states;
 } Instance;
@@ -414,10 +431,10 @@ static int take_layout(Instance *I, char *err, size_t n) {
     static const char *attrs[] = {"_n_vars", "_addr_info", "_addr_range", "_addr_real",
                                   "_addr_integer", "_addr_flags", "_names_blob",
                                   "_n_real", "_n_integer", "_addr_native",
-                                  "_addr_was_set"};
-    PyObject *o[11] = {0};
+                                  "_addr_was_set", "_addr_sampler"};
+    PyObject *o[12] = {0};
     int ok = 1;
-    for (int i = 0; i < 11 && ok; i++) {
+    for (int i = 0; i < 12 && ok; i++) {
         o[i] = py.GetAttrString(I->slave, attrs[i]);
         if (!o[i]) { fetch_error(err, n); ok = 0; }
     }
@@ -432,6 +449,7 @@ static int take_layout(Instance *I, char *err, size_t n) {
         I->n_int = (size_t)py.LongAsLong(o[8]);
         I->native = py.LongAsVoidPtr(o[9]);
         I->was_set = py.LongAsVoidPtr(o[10]);
+        I->sampler = py.LongAsVoidPtr(o[11]);
         const char *blob = py.BytesAsString(o[6]);       /* kept alive by the slave */
         if (py.ErrOccurred() || !blob || !I->info || !I->range || !I->flags
             || !I->was_set) {
@@ -871,7 +889,38 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
         if (n <= N->max_substeps
             && advance((const void *)(uintptr_t)N->model, (double *)(uintptr_t)N->x,
                        (const double *)(uintptr_t)N->u, h / n, (int)n) == 0) {
-            I->flags[0] = 1;
+            const double *x = (const double *)(uintptr_t)N->x;
+            if (N->observe) {
+                void (*observe)(const void *, const double *, double *) =
+                    (void (*)(const void *, const double *, double *))(uintptr_t)N->observe;
+                const int32_t *map = (const int32_t *)(uintptr_t)N->map;
+                for (int32_t i = 0; i < N->n_map; i++) I->real[map[2 * i]] = x[map[2 * i + 1]];
+                observe((const void *)(uintptr_t)N->model, x, I->real + N->obs_offset);
+            } else {
+                I->flags[0] = 1;
+            }
+            I->time = I->time + h;
+            return fmi2OK;
+        }
+    }
+    const NativeSampler *S = I->sampler;
+    if (S && S->sample && S->n_state <= 64) {
+        /* the sampled law at every t_k in [t, t + h), as the slave's Python step */
+        int (*sample)(const void *, double *, const double *, double *) =
+            (int (*)(const void *, double *, const double *, double *))(uintptr_t)S->sample;
+        double *state = (double *)(uintptr_t)S->state, copy[64], T_s = S->T_s;
+        double tol = 1e-9 * T_s, k = ceil((I->time - tol) / T_s);
+        double k_end = ceil((I->time + h - tol) / T_s);
+        int ok = 1;
+        memcpy(copy, state, sizeof(double) * (size_t)S->n_state);
+        if (k < copy[0]) k = copy[0];
+        if (k_end - k > S->max_samples) ok = 0;
+        copy[0] = k;
+        while (ok && copy[0] < k_end)
+            ok = sample((const void *)(uintptr_t)S->law, copy, (const double *)(uintptr_t)S->u,
+                        (double *)(uintptr_t)S->y) == 0;
+        if (ok) {
+            memcpy(state, copy, sizeof(double) * (size_t)S->n_state);
             I->time = I->time + h;
             return fmi2OK;
         }

@@ -47,10 +47,30 @@ class NativeStepper(ctypes.Structure):
     *model, double *x, const double *u, double h, int n)`` in n = substeps(h, h_int)
     equal substeps (at most ``max_substeps``), marks the computed values stale and
     returns fmi2OK; when advance returns non-zero (x unchanged) it calls
-    :meth:`Slave.fmi_do_step`, which repeats the step and reports.  advance = 0: none."""
+    :meth:`Slave.fmi_do_step`, which repeats the step and reports.  advance = 0: none.
+    Optionally the outputs are written natively after the step: ``real[map[2 i]] =
+    x[map[2 i + 1]]`` (int32 pairs, ``n_map`` of them) and ``void observe(const void
+    *model, const double *x, double *obs)`` into ``real[obs_offset:]``; observe = 0: they
+    are marked stale, for :meth:`Slave.publish` on the next read."""
     _fields_ = [("advance", ctypes.c_uint64), ("model", ctypes.c_uint64),
                 ("x", ctypes.c_uint64), ("u", ctypes.c_uint64),
-                ("h_int", ctypes.c_double), ("max_substeps", ctypes.c_double)]
+                ("h_int", ctypes.c_double), ("max_substeps", ctypes.c_double),
+                ("observe", ctypes.c_uint64), ("map", ctypes.c_uint64),
+                ("n_map", ctypes.c_int32), ("obs_offset", ctypes.c_int32)]
+
+
+class NativeSampler(ctypes.Structure):
+    """Mirror of ``NativeSampler`` in fmi2native.c: doStep's fast path for a sampled law.
+    The native layer takes every sample t_k = k T_s in [t, t + h) by ``int sample(const
+    void *law, double *state, const double *u, double *y)`` on a copy of ``state``
+    (float64, state[0] = k, ``n_state`` values), reading the inputs at ``u`` and writing
+    the outputs at ``y``, and commits the copy; when a sample returns non-zero, or the
+    step holds more than ``max_samples`` samples, it calls :meth:`Slave.fmi_do_step`,
+    which repeats the step and reports.  sample = 0: none."""
+    _fields_ = [("sample", ctypes.c_uint64), ("law", ctypes.c_uint64),
+                ("state", ctypes.c_uint64), ("u", ctypes.c_uint64), ("y", ctypes.c_uint64),
+                ("T_s", ctypes.c_double), ("max_samples", ctypes.c_double),
+                ("n_state", ctypes.c_double)]
 
 
 class FmiError(Exception):
@@ -108,6 +128,8 @@ class Slave:
         #: optional native fast path of doStep (see set_native_stepper)
         self._native = NativeStepper()
         self._native_keep = None
+        self._sampler = NativeSampler()
+        self._sampler_keep = None
         #: [vr] 1 once the host has set the variable (native layer; cleared by reset)
         self._was_set = np.zeros(len(table), dtype=np.uint8)
         #: name -> (buffer, offset) for by-name access
@@ -125,17 +147,22 @@ class Slave:
         self._addr_real, self._addr_integer = self.real.ctypes.data, self.integer.ctypes.data
         self._addr_flags = self.flags.ctypes.data
         self._addr_native = ctypes.addressof(self._native)
+        self._addr_sampler = ctypes.addressof(self._sampler)
         self._addr_was_set = self._was_set.ctypes.data
         self._names_blob = b"".join(v.name.encode() + b"\0" for v in table)
         self._load_starts()
 
     # ------------------------------------------------------------------ values
     def set_native_stepper(self, stepper, x: np.ndarray = None, u: np.ndarray = None,
-                           h_int: float = 0.0, max_substeps: int = 0, keep=None) -> None:
+                           h_int: float = 0.0, max_substeps: int = 0, keep=None,
+                           observe: int = 0, x_outputs=(), obs_offset: int = 0) -> None:
         """Register doStep's native fast path (:class:`NativeStepper`), or remove it with
         ``stepper`` None.  ``stepper`` = (address of advance, address of its model);
         ``x``, ``u``: float64 C-contiguous buffers of the state and the held inputs;
-        ``keep``: what owns the model, kept alive here as long as it is registered."""
+        ``keep``: what owns the model, kept alive here as long as it is registered;
+        ``observe``: address of the model's observe function, with ``x_outputs`` the
+        (offset in :attr:`real`, index in x) pairs of the outputs that are entries of x
+        and ``obs_offset`` where observe writes (0: the outputs are marked stale)."""
         N = self._native
         N.advance = 0
         self._native_keep = None
@@ -144,10 +171,38 @@ class Slave:
         for name, a in (("x", x), ("u", u)):
             if a.dtype != np.float64 or not a.flags.c_contiguous:
                 raise ValueError(f"the native stepper's {name} must be float64, contiguous")
-        self._native_keep = (keep, x, u)
+        pairs = np.ascontiguousarray(np.array(x_outputs, dtype=np.int32).reshape(-1, 2))
+        if pairs.size and (pairs[:, 0].min() < 0 or pairs[:, 0].max() >= self.real.size
+                           or pairs[:, 1].min() < 0 or pairs[:, 1].max() >= x.size):
+            raise ValueError("the native stepper's output map points outside the buffers")
+        self._native_keep = (keep, x, u, pairs)
         N.model, N.x, N.u = stepper[1], x.ctypes.data, u.ctypes.data
         N.h_int, N.max_substeps = float(h_int), float(max_substeps)
+        N.observe, N.map, N.n_map = int(observe), pairs.ctypes.data, len(pairs)
+        N.obs_offset = int(obs_offset)
         N.advance = stepper[0]
+
+    def set_native_sampler(self, sampler, state: np.ndarray = None, u: np.ndarray = None,
+                           y: np.ndarray = None, T_s: float = 0.0, max_samples: int = 0,
+                           keep=None) -> None:
+        """Register doStep's native fast path for a sampled law (:class:`NativeSampler`),
+        or remove it with ``sampler`` None.  ``sampler`` = (address of sample, address of
+        its law); ``state`` (at most 64 values), ``u``, ``y``: float64 contiguous
+        buffers; ``keep``: what owns the law, kept alive while it is registered."""
+        S = self._sampler
+        S.sample = 0
+        self._sampler_keep = None
+        if sampler is None:
+            return
+        for name, a in (("state", state), ("u", u), ("y", y)):
+            if a.dtype != np.float64 or not a.flags.c_contiguous:
+                raise ValueError(f"the native sampler's {name} must be float64, contiguous")
+        if state.size > 64:
+            raise ValueError("the native sampler's state has more than 64 values")
+        self._sampler_keep = (keep, state, u, y)
+        S.law, S.state, S.u, S.y = sampler[1], state.ctypes.data, u.ctypes.data, y.ctypes.data
+        S.T_s, S.max_samples, S.n_state = float(T_s), float(max_samples), float(state.size)
+        S.sample = sampler[0]
 
     def was_set(self, name: str) -> bool:
         """Whether the host has set this variable (since instantiation or reset)."""
@@ -155,6 +210,7 @@ class Slave:
 
     def _load_starts(self) -> None:
         self.set_native_stepper(None)
+        self.set_native_sampler(None)
         self._was_set[:] = 0
         for v in self.TABLE:
             self[v.name] = v.start
@@ -226,7 +282,8 @@ class Slave:
         if key == self._built_from:
             return False
         self._built_from = None
-        self.set_native_stepper(None)            # it points into the model being replaced
+        self.set_native_stepper(None)            # they point into the model being replaced
+        self.set_native_sampler(None)
         try:
             self.configure(self.values())
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:

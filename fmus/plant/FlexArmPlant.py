@@ -36,6 +36,8 @@ class FlexArmPlant(Slave):
         self._out = np.array([off[n] for n in _OUT], dtype=np.intp)
         self._calc = np.array([off[n] for n in _CALC], dtype=np.intp)
         self._out_x = tables.output_indices(2)      # which entries of x are outputs
+        # p, dp, f, energy: one block, where the kernel's observe writes after a native step
+        assert self._out[12:].tolist() == list(range(self._out[12], self._out[12] + 7))
         t1 = off["tau[1]"]
         assert off["tau[2]"] == t1 + 1
         self._tau = self.real[t1:t1 + 2]          # a view: the torques the host set
@@ -110,8 +112,12 @@ class FlexArmPlant(Slave):
         self._use_buffer()
 
     def _use_buffer(self):
-        """The kernel's stepper on self.x as doStep's native fast path (taken without
-        entering Python; :meth:`step` is the Python path)."""
+        """The kernel's stepper on self.x as doStep's native fast path, with the outputs
+        computed by the kernel after each step (no Python on the fast path; :meth:`step`
+        and :meth:`publish` are the Python path)."""
         self.set_native_stepper(self.plant.native_stepper(), self.x, self._tau,
-                                self._h_int, MAX_SUBSTEPS, keep=self.plant)
+                                self._h_int, MAX_SUBSTEPS, keep=self.plant,
+                                observe=self.plant.native_observer(),
+                                x_outputs=np.c_[self._out[:12], self._out_x],
+                                obs_offset=int(self._out[12]))
 

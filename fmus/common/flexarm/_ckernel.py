@@ -174,6 +174,8 @@ def _bind(path: Path):
     lib.flexarm_step.restype = ctypes.c_int
     lib.flexarm_terms.argtypes = [mptr, vp]
     lib.flexarm_terms.restype = None
+    lib.flexarm_observe.argtypes = [vp, vp, vp]
+    lib.flexarm_observe.restype = None
     lib.flexarm_control_step.argtypes = [ctypes.POINTER(LawStruct), vp, vp, vp]
     lib.flexarm_control_step.restype = ctypes.c_int
     lib.flexarm_step_valid.argtypes = [vp, vp, vp, ctypes.c_double, ctypes.c_int]

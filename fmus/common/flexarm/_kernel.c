@@ -220,6 +220,27 @@ int flexarm_step_valid(const void *M, double *x, const double *tau, double h, in
     return flexarm_step((const model_t *)M, x, tau, h, nsteps, 1);
 }
 
+/* Public: what the plant shows of state x (2n) (Plant.observe, the reference): obs =
+ * [p (2) m, dp = J dq (2) m/s, f (2) N (eqn 23), energy J: kinetic + gravity + link
+ * elastic + contact spring]. */
+void flexarm_observe(const void *model, const double *x, double *obs) {
+    const model_t *M = (const model_t *)model;
+    const int n = M->n;
+    const double *q = x, *dq = x + n;
+    double B[MAXN * MAXN], c[MAXN], g[MAXN], J[2 * MAXN], p[2], h[2], Ug, Bdq[MAXN];
+    terms(M, q, dq, B, c, g, p, J, h, &Ug);
+    const double pen = M->nx * (p[0] - M->pox) + M->ny * (p[1] - M->poy);
+    double f0 = 0.0, f1 = 0.0, Uc = 0.0;
+    if (pen > 0.0) { f0 = M->k_e * pen * M->nx; f1 = M->k_e * pen * M->ny; Uc = 0.5 * M->k_e * pen * pen; }
+    matvec(B, dq, Bdq, n);
+    double Ue = 0.0;
+    for (int k = 0; k < n - 2; k++) Ue += q[2 + k] * (M->K[k] * q[2 + k]);
+    obs[0] = p[0]; obs[1] = p[1];
+    obs[2] = dot(J, dq, n); obs[3] = dot(J + n, dq, n);
+    obs[4] = f0; obs[5] = f1;
+    obs[6] = 0.5 * dot(dq, Bdq, n) + Ug + 0.5 * Ue + Uc;
+}
+
 /* ------------------------------------------------------------------ control law
  * One sample of the composite controller (control.py, CompositeController.step, the
  * reference; tests/test_kernel.py holds the two equal to round-off): eqn 7, the slow law

@@ -163,6 +163,14 @@ class Plant:
         return (ctypes.cast(self._lib.flexarm_step_valid, ctypes.c_void_p).value,
                 ctypes.addressof(self._struct))
 
+    def native_observer(self) -> int:
+        """Address of ``void flexarm_observe(const void *model, const double *x, double
+        *obs)``, :meth:`observe` for native callers (obs = [p, dp, f, energy], 7 values)
+        with the model of :meth:`native_stepper`; 0 without the compiled kernel."""
+        if self._lib is None:
+            return 0
+        return ctypes.cast(self._lib.flexarm_observe, ctypes.c_void_p).value
+
     def simulate(self, x0, tau, t_end: float, h: float = 1e-3) -> np.ndarray:
         """Fixed-step RK4 from x0 over [0, t_end] with constant tau.
 
@@ -185,7 +193,18 @@ class Plant:
     def observe(self, x):
         """(p, dp, f, energy) of state x from one evaluation of the dynamics terms:
         tip position (2,) [m], velocity (2,) [m/s], contact force (2,) [N], total
-        energy [J]: kinetic + gravity + link elastic + contact spring."""
+        energy [J]: kinetic + gravity + link elastic + contact spring.  In the compiled
+        kernel when it is available (``flexarm_observe``, also the plant FMU's after a
+        native step), else :meth:`observe_reference`; the two agree to round-off."""
+        if self._lib is None:
+            return self.observe_reference(x)
+        x = np.ascontiguousarray(x, dtype=float)
+        obs = np.empty(7)
+        self._lib.flexarm_observe(self._struct_ref, x.ctypes.data, obs.ctypes.data)
+        return obs[0:2], obs[2:4], obs[4:6], float(obs[6])
+
+    def observe_reference(self, x):
+        """:meth:`observe` in numpy (the reference)."""
         n = self.arm.n_q
         q, dq = x[:n], x[n:]
         t = self.arm.terms(q, dq)
