@@ -3,8 +3,8 @@ linearization as a one-sample map (the stability judge of the controller design)
 
 The loop, at each sample t_k = k T_s: the controller reads the plant state (theta,
 dtheta, delta, ddelta) and the contact force f, its torques are held while the plant
-integrates T_s / h_int RK4 steps.  This is the reference that the FMU co-simulation
-must reproduce.
+integrates :func:`sample_steps` (T_s, h_int) RK4 steps.  This is the reference that the
+FMU co-simulation must reproduce.
 """
 from __future__ import annotations
 
@@ -14,13 +14,14 @@ import numpy as np
 from scipy.optimize import root
 
 from .control import CompositeController, ControllerState
-from .plant import Plant
+from .plant import Plant, substeps
 from .statics import static_equilibrium
 
 __all__ = ["ClosedLoopResult", "simulate_closed_loop", "initial_plant_state",
            "SampledLoop", "contact_equilibrium", "sample_advance", "equilibrium_eqn25",
            "SteadyState", "steady_state", "SETTLE_WINDOW", "SETTLE_FORCE", "SETTLE_POSITION",
-           "measured_modes", "above"]
+           "measured_modes", "above", "sample_steps", "central_jacobian",
+           "newton_fixed_point"]
 
 #: The settling criterion of the operating envelope: over the last SETTLE_WINDOW [s] of
 #: a run, every component of f - f_inf below SETTLE_FORCE times |f_inf| and every
@@ -105,11 +106,12 @@ def initial_plant_state(plant: Plant, p_start=(0.55, -0.55)) -> np.ndarray:
     return np.concatenate([s.theta, s.delta, np.zeros(plant.arm.n_q)])
 
 
-def _substeps(T_s: float, h_int: float) -> int:
-    n = int(round(T_s / h_int))
-    if n < 1 or abs(n * h_int - T_s) > 1e-9 * T_s:
-        raise ValueError(f"h_int = {h_int} must divide T_s = {T_s}")
-    return n
+def sample_steps(T_s: float, h_int: float):
+    """(n, h): one sample T_s [s] as n = :func:`flexarm.plant.substeps` (T_s, h_int)
+    RK4 steps of h [s]; h = h_int when it divides T_s (n h_int = T_s to 1e-9), else the
+    equal split T_s / n (as the plant FMU splits a communication step)."""
+    n = substeps(T_s, h_int)
+    return n, (h_int if abs(n * h_int - T_s) <= 1e-9 * T_s else T_s / n)
 
 
 def sample_advance(plant: Plant, h_int: float, nsub: int, delay: int = 0):
@@ -162,7 +164,8 @@ def simulate_closed_loop(plant: Plant, ctrl: CompositeController, t_end: float,
     t_end records them.
 
     ``advance(x, tau)`` integrates the plant over one sample with tau held; default:
-    T_s / h_int RK4 steps of h_int (what the plant FMU does with 1 ms steps), the new
+    the RK4 steps of :func:`sample_steps` (T_s, h_int) (h_int when it divides T_s:
+    what the plant FMU does with 1 ms steps), the new
     torque reaching the plant ``delay`` steps late (see :func:`sample_advance`; the
     first sample's torque acts at once).
 
@@ -178,9 +181,9 @@ def simulate_closed_loop(plant: Plant, ctrl: CompositeController, t_end: float,
     of the controller's torque over the first n samples (the controller still runs).
     """
     T_s = ctrl.params.T_s
-    nsub = _substeps(T_s, h_int)
+    nsub, h = sample_steps(T_s, h_int)
     if advance is None:
-        late = sample_advance(plant, h_int, nsub, delay)
+        late = sample_advance(plant, h, nsub, delay)
         held = {}
 
         def advance(x, tau):
@@ -228,6 +231,35 @@ def simulate_closed_loop(plant: Plant, ctrl: CompositeController, t_end: float,
                             error)
 
 
+def central_jacobian(phi, X, steps) -> np.ndarray:
+    """d phi / dX (N, N) at X (N,) by central differences, with step steps[i] along
+    coordinate i: column i is (phi(X + s e_i) - phi(X - s e_i)) / (2 s), s = steps[i]."""
+    X = np.asarray(X, dtype=float)
+    cols = []
+    for i, s in enumerate(np.broadcast_to(np.asarray(steps, dtype=float), X.shape)):
+        e = np.zeros(X.size)
+        e[i] = s
+        cols.append((phi(X + e) - phi(X - e)) / (2 * s))
+    return np.column_stack(cols)
+
+
+def newton_fixed_point(phi, X0, jacobian, tol: float = 1e-11, max_iter: int = 30,
+                       what: str = "fixed point") -> np.ndarray:
+    """X (N,) with phi(X) = X to max |phi(X) - X| < tol, by Newton's method from X0
+    (least-squares steps, so a map with neutral directions, eigenvalue 1, still
+    converges); ``jacobian(X)`` gives d phi / dX (N, N).  Raises RuntimeError ("no
+    <what>") after ``max_iter`` steps.  The fixed point of :class:`SampledLoop` and of
+    the design's slow system (:func:`flexarm.design.slow_system_eigenvalues`)."""
+    X = np.array(X0, dtype=float)
+    for _ in range(max_iter):
+        r = phi(X) - X
+        if np.abs(r).max() < tol:
+            return X
+        A = jacobian(X)
+        X = X + np.linalg.lstsq(A - np.eye(X.size), -r, rcond=None)[0]
+    raise RuntimeError(f"no {what} (residual {np.abs(phi(X) - X).max():.2e})")
+
+
 def contact_equilibrium(plant: Plant, p_tip, f_tip, elbow: int = 1) -> np.ndarray:
     """Static state in contact: tip at p_tip (2,) pressing with force f_tip (2,) [N]
     (consistent with eqn 23), at rest.  Returns x (2n,)."""
@@ -261,10 +293,10 @@ class SampledLoop:
                  t_hold: float | None = None, delay: int = 0):
         self.plant, self.ctrl = plant, ctrl
         self._modes = measured_modes(plant.arm, ctrl.arm)
-        self.nsub = _substeps(ctrl.params.T_s, h_int)
+        self.nsub, h = sample_steps(ctrl.params.T_s, h_int)
         self.h_int = h_int
         self.delay = int(delay)
-        self.advance = sample_advance(plant, h_int, self.nsub, self.delay)
+        self.advance = sample_advance(plant, h, self.nsub, self.delay)
         tr = ctrl.params.trajectory
         self.t_hold = max(tr.t_move, tr.t_force) + 1.0 if t_hold is None else t_hold
         self.k_hold = int(round(self.t_hold / ctrl.params.T_s))
@@ -301,26 +333,14 @@ class SampledLoop:
         return self.pack(self.advance(x, tau_prev, out.tau), cs, out.tau)
 
     def fixed_point(self, X0, tol: float = 1e-11) -> np.ndarray:
-        """Newton iteration on Phi(X) = X from a close guess X0."""
-        X = np.array(X0, dtype=float)
-        for _ in range(30):
-            r = self(X) - X
-            if np.abs(r).max() < tol:
-                return X
-            A = self.jacobian(X)
-            dX = np.linalg.lstsq(A - np.eye(X.size), -r, rcond=None)[0]
-            X = X + dX
-        raise RuntimeError(f"no fixed point (residual {np.abs(self(X) - X).max():.2e})")
+        """Newton iteration on Phi(X) = X from a close guess X0
+        (:func:`newton_fixed_point`)."""
+        return newton_fixed_point(self, X0, self.jacobian, tol)
 
     def jacobian(self, X, eps: float = 1e-7) -> np.ndarray:
-        """dPhi/dX by central differences, (N, N)."""
+        """dPhi/dX by central differences with steps eps max(1, |X_i|), (N, N)."""
         X = np.asarray(X, dtype=float)
-        cols = []
-        for i in range(X.size):
-            e = np.zeros(X.size)
-            e[i] = eps * max(1.0, abs(X[i]))
-            cols.append((self(X + e) - self(X - e)) / (2 * e[i]))
-        return np.column_stack(cols)
+        return central_jacobian(self, X, eps * np.maximum(1.0, np.abs(X)))
 
     def case_fixed_point(self, p_eq, f_eq) -> np.ndarray:
         """Fixed point near the static contact equilibrium (p_eq, f_eq), with the
