@@ -19,9 +19,9 @@ import argparse
 import numpy as np
 
 from flexarm import ArmParams, ContactParams, FlexibleArm, Plant
+from flexarm.cases import case_params
 from flexarm.closedloop import simulate_closed_loop
 from flexarm.control import CompositeController
-from flexarm.presets import case_params
 
 TAU_MAX = ((20.0, 20.0), (20.0, 10.0), (10.0, 10.0), (30.0, 30.0), (20.0, 8.0))
 PULSES = (((-1, -1), 1), ((1, -1), 1), ((-1, -1), 2), ((1, 1), 4))

@@ -15,9 +15,9 @@ from dataclasses import replace
 import numpy as np
 
 from flexarm import ArmParams, ContactParams, FlexibleArm, Plant
+from flexarm.cases import case_params
 from flexarm.closedloop import simulate_closed_loop
 from flexarm.control import CompositeController
-from flexarm.presets import case_params
 
 
 def main() -> int:

@@ -18,9 +18,10 @@ from dataclasses import replace
 import numpy as np
 
 from flexarm import ArmParams, FlexibleArm, LinkParams
+from flexarm.cases import case_params
 from flexarm.control import CompositeController
 from flexarm.design import goal_spectral_radius
-from flexarm.presets import PAPER_K1, PAPER_K2, case_params
+from flexarm.presets import PAPER_K1, PAPER_K2
 
 
 def _damped(arm_prm: ArmParams, zeta: float) -> ArmParams:

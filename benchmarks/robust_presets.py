@@ -12,8 +12,9 @@ from __future__ import annotations
 import numpy as np
 
 from flexarm import ArmParams, FlexibleArm
+from flexarm.cases import case_params
 from flexarm.design import K_E_SET, robust_matrices, spectral_radius
-from flexarm.presets import DESIGNED_GAINS, case_params
+from flexarm.presets import DESIGNED_GAINS
 
 
 def main() -> int:

@@ -24,12 +24,12 @@ import numpy as np
 
 import kick_recovery as kr
 from flexarm import PAPER_DELTA0, PAPER_THETA0, ArmParams, ContactParams, FlexibleArm
+from flexarm.cases import case_params
 from flexarm.closedloop import simulate_closed_loop
 from flexarm.control import CompositeController
 from flexarm.design import (nominal_lead, robust_matrices, spectral_radius,
                             unmodelled_matrices)
 from flexarm.plant import Plant
-from flexarm.presets import case_params
 
 SLOW = ("k_P", "k_D", "k_F", "k_I", "tau_v", "tau_w")
 

@@ -24,8 +24,9 @@ import itertools
 import numpy as np
 
 from flexarm import ArmParams, ContactParams, FlexibleArm
+from flexarm.cases import case_params
 from flexarm.design import K_E_SET, DesignPoint, goal_point, slow_system_eigenvalues
-from flexarm.presets import PAPER_SLOW, case_params
+from flexarm.presets import PAPER_SLOW
 
 #: (label, scheme, slow gains): the paper's, the presets before and the present presets
 GAINS = (

@@ -30,10 +30,10 @@ import json
 import numpy as np
 
 from flexarm import PAPER_DELTA0, PAPER_THETA0, ArmParams, FlexibleArm, Plant
+from flexarm.cases import case_params
 from flexarm.closedloop import above, simulate_closed_loop
 from flexarm.control import CompositeController
 from flexarm.design import goal_point, loop_matrices, nominal_plant
-from flexarm.presets import case_params
 
 
 def main(argv=None) -> int:

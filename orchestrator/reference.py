@@ -13,7 +13,7 @@ from scipy.integrate import solve_ivp
 
 from flexarm import FlexibleArm, Plant
 from flexarm.closedloop import ClosedLoopResult, simulate_closed_loop
-from flexarm.control import CompositeController
+from flexarm.gains import controller_for
 
 from flexarm_fmi import tables
 
@@ -37,7 +37,7 @@ def build_inprocess(plant_over: Dict, ctrl_over: Dict, controller: bool = True):
     plant = Plant(FlexibleArm(tables.arm_params(pv)), tables.contact_params(pv))
     ctrl_arm, ctrl_prm = FlexibleArm(tables.arm_params(cv)), tables.controller_params(cv)
     tables.check_reach(ctrl_arm, ctrl_prm.trajectory)        # as the controller FMU does
-    ctrl = CompositeController(ctrl_arm, ctrl_prm) if controller else None
+    ctrl = controller_for(ctrl_arm, ctrl_prm) if controller else None
     return plant, ctrl, tables.plant_initial_state(plant, pv), pv, cv
 
 

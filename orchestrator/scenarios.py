@@ -9,7 +9,7 @@ from __future__ import annotations
 from typing import Dict, Iterable, Tuple
 
 from flexarm_fmi.tables import CONTROLLER_TABLE, PLANT_TABLE
-from flexarm.presets import scheme_defaults
+from flexarm.cases import scheme_defaults
 
 __all__ = ["CASES", "scenario", "scenario_with", "parse_overrides", "table_values",
            "model_mismatch"]

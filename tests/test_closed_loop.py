@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from flexarm import PAPER_DELTA0, PAPER_THETA0
+from flexarm.cases import case_params
 from flexarm.closedloop import SampledLoop, above, simulate_closed_loop
 from flexarm.control import CompositeController
-from flexarm.presets import case_params
 
 P_EQ = np.array([0.65, -0.35])        # eqn 25: (I - n n^T) p_d + n n^T (f_d / k_e + p_o)
 

@@ -2,11 +2,12 @@
 import numpy as np
 import pytest
 
+from flexarm.cases import case_params
 from flexarm.closedloop import SampledLoop
 from flexarm.control import CompositeController
 from flexarm.design import (design_structured_gains, loop_matrices, path_equilibria,
                             spectral_radius)
-from flexarm.presets import DESIGNED_GAINS, case_params
+from flexarm.presets import DESIGNED_GAINS
 
 
 @pytest.fixture(scope="module")
@@ -78,8 +79,8 @@ def test_goal_self_check_tells_stable_from_unstable(arm):
     from dataclasses import replace as _replace
 
     from flexarm.control import CompositeController
+    from flexarm.cases import case_params
     from flexarm.design import goal_spectral_radius, instability_cause
-    from flexarm.presets import case_params
 
     for case, worst in ((1, 0.9930), (2, 0.9873)):     # measured 0.99297, 0.98727
         r = goal_spectral_radius(CompositeController(arm, case_params(case)))
@@ -135,8 +136,9 @@ def test_quick_design_repairs_stiffer_links():
 
     from flexarm import ArmParams, FlexibleArm, LinkParams
     from flexarm.control import CompositeController
+    from flexarm.cases import case_params
     from flexarm.design import goal_spectral_radius, quick_design
-    from flexarm.presets import case_params
+    from flexarm.gains import controller_for
 
     arm = FlexibleArm(_replace(ArmParams(), link1=LinkParams(EI=20.0),
                                link2=LinkParams(EI=20.0)))
@@ -146,7 +148,7 @@ def test_quick_design_repairs_stiffer_links():
     K1, K2, rho = quick_design(arm, prm)
     print(f"quick design: {time.perf_counter() - t0:.1f} s, worst rho {rho.max():.5f}")
     assert rho.size == 27 + 4 * 3 and rho.max() < 1.0
-    ctrl = CompositeController(arm, _replace(prm, fast_gains="quick"))
+    ctrl = controller_for(arm, _replace(prm, fast_gains="quick"))
     np.testing.assert_array_equal(ctrl.K1, K1)
     assert goal_spectral_radius(ctrl).max() < 1.0
 
@@ -163,8 +165,8 @@ def test_quick_design_falls_back_to_zero_gains(monkeypatch):
 
     from flexarm import ArmParams, FlexibleArm
     from flexarm.control import CompositeController
+    from flexarm.cases import case_params
     from flexarm.design import QUICK_ZERO_FALLBACK, goal_spectral_radius, quick_design
-    from flexarm.presets import case_params
 
     arm = FlexibleArm(ArmParams())
     prm = case_params(1)
@@ -345,10 +347,11 @@ def test_slow_system_designs_no_fast_gains(arm, monkeypatch):
     from dataclasses import replace
 
     import flexarm.design as design
+    import flexarm.gains
 
     prm = case_params(1)
     ctrl = CompositeController(arm, prm)
-    monkeypatch.setattr(design, "quick_design",
+    monkeypatch.setattr(flexarm.gains, "quick_design",     # where controller_for finds it
                         lambda *a, **k: pytest.fail("the slow system designed fast gains"))
     quick = copy.copy(ctrl)          # as if its K1, K2 had been designed at initialization
     object.__setattr__(quick, "params", replace(prm, fast_gains="quick"))

@@ -7,11 +7,12 @@ import numpy as np
 import pytest
 
 from flexarm import ArmParams, FlexibleArm, LinkParams
+from flexarm.cases import case_params
 from flexarm.closedloop import simulate_closed_loop
 from flexarm.control import CompositeController
+from flexarm.gains import controller_for
 from flexarm.params import ContactParams
 from flexarm.plant import Plant
-from flexarm.presets import case_params
 
 
 def settles(plant_arm, ctrl_arm, case, k_e):
@@ -85,7 +86,7 @@ def test_soft_links_on_a_stiff_plane():
     and the run stopped there.)"""
     soft = FlexibleArm(replace(ArmParams(), link1=LinkParams(EI=5.0), link2=LinkParams(EI=5.0)))
     plant = Plant(soft, ContactParams(k_e=500.0))
-    r = simulate_closed_loop(plant, CompositeController(soft, case_params(1, fast_gains="quick")),
+    r = simulate_closed_loop(plant, controller_for(soft, case_params(1, fast_gains="quick")),
                              10.0)
     assert r.error is None and r.steady_state(plant.contact).settled
     assert np.abs([plant.tip_deflections(x) for x in r.x]).max() > 0.12

@@ -15,9 +15,9 @@ from fmpy.validation import validate_fmu
 
 import flexarm
 from flexarm import static_equilibrium
+from flexarm.cases import case_params
 from flexarm.closedloop import contact_equilibrium
 from flexarm.control import CompositeController
-from flexarm.presets import case_params
 from orchestrator.master import FmuInstance
 
 pytestmark = pytest.mark.integration

@@ -7,10 +7,11 @@ import math
 import numpy as np
 
 from flexarm import FlexibleArm
-from flexarm.control import CompositeController as ControlLaw, ControllerState
+from flexarm.cases import scheme_defaults
+from flexarm.control import ControllerState
 from flexarm.design import (goal_spectral_radius, instability_cause, nominal_plant,
                             slow_goal_radius, task_validity, BEYOND_REACH)
-from flexarm.presets import scheme_defaults
+from flexarm.gains import controller_for
 from flexarm_fmi import tables
 from flexarm_fmi.slave import DISCARD, WARNING, FmiError, Slave
 
@@ -63,7 +64,7 @@ class CompositeController(Slave):
         if why is not None and why.endswith(BEYOND_REACH):   # nothing to design or check
             raise ValueError(f"{where}, {why}: no controller can hold this task (a smaller "
                              "f_goal, a stiffer k_e_nominal or a path further inside)")
-        self.law = ControlLaw(arm, prm)
+        self.law = controller_for(arm, prm)
         if int(values["fast_gains"]) != 0:      # publish the gains in use
             for name, K in (("K1", self.law.K1), ("K2", self.law.K2)):
                 for i in (1, 2):

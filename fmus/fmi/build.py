@@ -128,9 +128,9 @@ def _stage_resources(res: Path, script: Path) -> None:
     for src, name in ((PKG_FLEXARM, "flexarm"), (HERE, "flexarm_fmi")):
         out = res / name
         out.mkdir()
-        for f in src.iterdir():
-            if (f.suffix == ".py" and f.name != "build.py") or (name == "flexarm" and f.suffix == ".c"):
-                shutil.copy2(f, out / f.name)
+        for f in _package_files(src, name):
+            (out / f.relative_to(src)).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(f, out / f.relative_to(src))
     try:
         _ckernel.compile_kernel(res / "flexarm" / "_lib")
     except RuntimeError as exc:
@@ -324,11 +324,22 @@ def _slave_scripts_dir() -> Path:
                      "controller/CompositeController.py) are not found")
 
 
+def _package_files(src: Path, name: str) -> List[Path]:
+    """The sources of package ``name`` at ``src`` that an FMU ships: flexarm's .py and
+    .c files with its subpackages (flexarm.design), flexarm_fmi's .py files but build.py."""
+    files = sorted(src.rglob("*")) if name == "flexarm" else sorted(src.iterdir())
+    return [f for f in files if f.is_file() and "__pycache__" not in f.parts
+            and ((f.suffix == ".py" and f.name != "build.py")
+                 or (name == "flexarm" and f.suffix == ".c"))]
+
+
 def source_files() -> List[Path]:
     """Every file an FMU is built from (physics, FMI layer, slave scripts)."""
     base = _slave_scripts_dir()
     files = [f for d in (PKG_FLEXARM, HERE) for f in sorted(d.iterdir())
              if f.suffix in (".py", ".c")]
+    files += [f for f in sorted(PKG_FLEXARM.rglob("*")) if f.parent != PKG_FLEXARM
+              and "__pycache__" not in f.parts and f.suffix in (".py", ".c")]
     return files + [base / rel for rel, _ in FMUS.values()]
 
 

@@ -45,7 +45,9 @@ K1, K2 (``fast_gains``): by default the structured gains designed on the sampled
 closed loop (:mod:`flexarm.design`, :mod:`flexarm.presets`); the paper's printed
 matrices; or the paper's method, a discrete LQ design on the fast system (eqn 15)
 sampled at T_s (in the fast time scale, T_s / epsilon) at the initial configuration
-(:func:`design_fast_gains`).
+(:func:`design_fast_gains`); :func:`law_gains`.  The quick design on the sampled loop
+(``fast_gains = "quick"``) is made above this module, by :func:`flexarm.gains.fast_gains`,
+and given to the controller (:func:`flexarm.gains.controller_for`).
 """
 from __future__ import annotations
 
@@ -58,14 +60,13 @@ from scipy.linalg import expm, solve_discrete_are
 
 from .model import FlexibleArm
 from .params import _as_tuple, bounded, check_fields
+from .presets import DESIGNED_GAINS, PAPER_K1, PAPER_K2, TAU_W
 from .statics import static_equilibrium
 from .trajectory import Trajectory
 
 __all__ = ["ControllerParams", "ControllerState", "ControlOutput", "FastDesign",
-           "CompositeController", "design_fast_gains", "fast_system",
+           "CompositeController", "design_fast_gains", "fast_system", "law_gains",
            "PAPER_K1", "PAPER_K2"]
-
-from .presets import PAPER_K1, PAPER_K2, TAU_W
 
 
 @dataclass(frozen=True)
@@ -78,7 +79,7 @@ class ControllerParams:
     k_F = 1, k_I = 15, tau_v = 0.1 s; scheme 2 k_A = 0.7, k_V = 5), retuned to hold for
     k_e from 20 to 500 N/m without being told k_e (docs/controller.md).  Scheme 2's
     preset also has k_P = 200 and k_D = 22, where the defaults here are scheme 1's: use
-    :func:`flexarm.presets.case_params` (or ``scheme_defaults``) for either case.
+    :func:`flexarm.cases.case_params` (or ``scheme_defaults``) for either case.
     Units: k_P [N/m] (scheme
     1) or [1/s^2] (scheme 2), k_D [N m s/rad] or [1/s], k_F [-], k_I [1/s],
     k_A [N s^2/m], k_V [N s/m].
@@ -91,9 +92,10 @@ class ControllerParams:
     - ``"paper"``: the K1, K2 printed in section 6;
     - ``"lq"``: discrete LQ on eqn 15 at the initial configuration (the paper's
       method) with weights ``q_z`` on z_f, ``q_dz`` on dz_f/dt_f, ``r`` on u_f;
-    - ``"quick"``: designed here for these parameters and this arm
+    - ``"quick"``: designed for these parameters and this arm
       (:func:`flexarm.design.quick_design`, a few seconds, warm-started from the
-      presets, on the plane the controller assumes: ``k_e_nominal``);
+      presets, on the plane the controller assumes: ``k_e_nominal``); build such a
+      controller with :func:`flexarm.gains.controller_for`;
     - explicit ``K1``, ``K2`` (2 x m tuples) override all of these.
     """
 
@@ -244,41 +246,64 @@ def design_fast_gains(arm: FlexibleArm, theta, T_s: float, q_z: float = 1.0,
     return FastDesign(K1, K2, Ad, Bd, rho)
 
 
+def law_gains(arm: FlexibleArm, prm: ControllerParams) -> Tuple[np.ndarray, np.ndarray]:
+    """The fast gains K1, K2 (2, m) of ``prm`` that need no design on the sampled loop:
+    the given ``prm.K1``, ``prm.K2``; the presets' designed gains of the scheme
+    (``"designed"``) or the paper's printed ones (``"paper"``), both for 2 + 2 modes;
+    or LQ on eqn 15 at the initial configuration (``"lq"``, :func:`design_fast_gains`).
+    ``fast_gains = "quick"`` raises ValueError: that design is
+    :func:`flexarm.gains.fast_gains`."""
+    shape = (2, arm.n_delta)
+    if prm.K1 is not None:
+        K1 = np.array(prm.K1, dtype=float)
+        K2 = np.array(prm.K2, dtype=float)
+        if K1.shape != shape or K2.shape != shape:
+            raise ValueError(f"K1 and K2 must be {shape[0]} x {shape[1]}")
+    elif prm.fast_gains == "quick":
+        raise ValueError("fast_gains = 'quick' is designed on the sampled loop: build the "
+                         "controller with flexarm.gains.controller_for(arm, params), or "
+                         "give K1, K2")
+    elif prm.fast_gains == "lq":
+        theta0 = static_equilibrium(arm, prm.trajectory.p_start).theta
+        d = design_fast_gains(arm, theta0, prm.T_s, prm.q_z, prm.q_dz, prm.r)
+        K1, K2 = d.K1, d.K2
+    else:
+        K1, K2 = (PAPER_K1, PAPER_K2) if prm.fast_gains == "paper" \
+            else DESIGNED_GAINS[prm.scheme]
+        K1, K2 = np.array(K1, dtype=float), np.array(K2, dtype=float)
+        if K1.shape != shape:
+            raise ValueError(f"fast_gains = {prm.fast_gains!r} has gains for 2 + 2 modes; "
+                             f"this arm has {arm.params.n_modes}: give K1, K2 or "
+                             "use fast_gains='lq'")
+    return K1, K2
+
+
 @dataclass(frozen=True, eq=False)
 class CompositeController:
     """The composite controller for one arm model; immutable, state passed explicitly.
 
     ``step(state, theta, dtheta, delta, ddelta, f)`` returns the held outputs and the
-    next state.  Attributes ``K1``, ``K2`` (2, m) are the fast gains in use.
+    next state.  ``K1``, ``K2`` (2, m): the fast gains in use; given (e.g. designed by
+    :func:`flexarm.gains.controller_for` for ``fast_gains = "quick"``) or, by default,
+    :func:`law_gains` of ``params``.  ``params`` is kept as given either way.
     """
 
     arm: FlexibleArm
     params: ControllerParams = field(default_factory=ControllerParams)
+    K1: Optional[np.ndarray] = None
+    K2: Optional[np.ndarray] = None
 
     def __post_init__(self) -> None:
         prm = self.params
-        if prm.K1 is not None:
-            K1 = np.array(prm.K1, dtype=float)
-            K2 = np.array(prm.K2, dtype=float)
+        if (self.K1 is None) != (self.K2 is None):
+            raise ValueError("K1 and K2 must be given together")
+        if self.K1 is None:
+            K1, K2 = law_gains(self.arm, prm)
+        else:
+            K1, K2 = np.array(self.K1, dtype=float), np.array(self.K2, dtype=float)
             shape = (2, self.arm.n_delta)
             if K1.shape != shape or K2.shape != shape:
                 raise ValueError(f"K1 and K2 must be {shape[0]} x {shape[1]}")
-        elif prm.fast_gains == "quick":          # designed here, for these parameters
-            from .design import quick_design
-            K1, K2, _ = quick_design(self.arm, prm)
-        elif prm.fast_gains == "lq":
-            theta0 = static_equilibrium(self.arm, prm.trajectory.p_start).theta
-            d = design_fast_gains(self.arm, theta0, prm.T_s, prm.q_z, prm.q_dz, prm.r)
-            K1, K2 = d.K1, d.K2
-        else:
-            from . import presets
-            K1, K2 = (presets.PAPER_K1, presets.PAPER_K2) if prm.fast_gains == "paper" \
-                else presets.DESIGNED_GAINS[prm.scheme]
-            K1, K2 = np.array(K1, dtype=float), np.array(K2, dtype=float)
-            if K1.shape != (2, self.arm.n_delta):
-                raise ValueError(f"fast_gains = {prm.fast_gains!r} has gains for 2 + 2 modes; "
-                                 f"this arm has {self.arm.params.n_modes}: give K1, K2 or "
-                                 "use fast_gains='lq'")
         K1.setflags(write=False)
         K2.setflags(write=False)
         object.__setattr__(self, "K1", K1)

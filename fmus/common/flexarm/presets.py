@@ -6,7 +6,13 @@ largest spectral radius of the sampled closed loop minimized over the design poi
 :func:`flexarm.design.path_equilibria`: nine equilibria of the task, each with the new
 torque reaching the plant at once, 1 ms late and one whole 5 ms sample late, as under
 masters that step the FMUs in parallel).  Regenerate with the command given beside each.
+
+Pure data: no imports, no functions.  The case studies' ControllerParams are made from
+these by :mod:`flexarm.cases`.
 """
+
+__all__ = ["PAPER_K1", "PAPER_K2", "PAPER_SLOW", "SLOW", "U_F_SHARE", "TAU_W",
+           "DESIGNED_GAINS"]
 
 #: Fast gains printed in section 6 (the paper's LQ design on eqn 15, weights unknown).
 PAPER_K1 = ((-0.0372, -0.0204, -0.0375, 0.1495), (0.0573, 0.0903, 0.0080, -0.7856))
@@ -44,11 +50,6 @@ SLOW = {
 U_F_SHARE = {1: 1.0, 2: 1.0}
 
 
-def scheme_defaults(scheme: int) -> dict:
-    """The ControllerParams fields a scheme's preset sets (SLOW and U_F_SHARE)."""
-    return dict(SLOW[scheme], u_f_share=U_F_SHARE[scheme])
-
-
 #: Washout time constant of z_f [s] the designed gains are made for (ControllerParams.tau_w).
 TAU_W = 0.1
 
@@ -65,22 +66,3 @@ DESIGNED_GAINS = {
     2: (((0.562011, 0.168674, 0.525943, -0.026798), (0.149996, -0.00920184, 0.147245, -0.00326796)),
         ((3.88365, 0.956875, 2.43674, 0.0483487), (-0.0257673, -0.0855866, 1.14839, -0.0444166))),
 }
-
-
-def case_params(case: int, paper: bool = False, **overrides):
-    """ControllerParams of the paper's case study ``case`` (1: regulation, scheme 1;
-    2: tracking, scheme 2).
-
-    ``paper=True`` gives the paper's slow gains with its printed K1, K2 (unstable on
-    this model, see the README); otherwise the default slow gains with the designed
-    fast gains.  ``overrides`` replace any field.
-    """
-    from .control import ControllerParams
-    if case not in (1, 2):
-        raise ValueError(f"case = {case!r} must be 1 or 2")
-    if paper:
-        base = dict(PAPER_SLOW[case], fast_gains="paper", tau_w=0.0)
-    else:
-        base = dict(scheme_defaults(case), fast_gains="designed")
-    base.update(overrides)
-    return ControllerParams(scheme=case, **base)

@@ -1,0 +1,4 @@
+"""``python -m flexarm.design``: see :func:`flexarm.design.cli.main`."""
+from .cli import main
+
+raise SystemExit(main())

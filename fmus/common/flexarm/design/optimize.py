@@ -1,0 +1,188 @@
+"""Optimization of the structured fast gains (eqn 19, constant K1, K2) on linearized
+sampled loops: the largest spectral radius over the design points is minimized.
+
+The paper designs K1, K2 by LQ on the fast system (eqn 15) alone.  On this model that
+is not enough: at 5 ms the slow laws with the measured tip position excite the first
+flexible modes, and the loop is unstable already in continuous time (see the README).
+Here the judge is the whole sampled closed loop (plant + controller, one sample
+period) at the design points (:mod:`flexarm.design.linearize`), whose loop matrix
+A0 + B_u [K1 K2] C is affine in the gains.  :func:`design_structured_gains` keeps the
+paper's structure and minimizes the largest spectral radius over the equilibria (a
+smooth log-sum-exp bound, L-BFGS with continuation, several starts, a small penalty on
+the gain size); :func:`quick_design` is its few-seconds variant for one controller.
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+from scipy.optimize import minimize
+
+from ..control import ControllerParams
+from ..model import FlexibleArm
+from ..params import ArmParams
+from ..presets import DESIGNED_GAINS
+from .linearize import LoopMatrices, robust_matrices, unmodelled_matrices
+from .points import K_E_SET
+
+__all__ = ["spectral_radius", "design_structured_gains", "nominal_lead", "quick_design",
+           "design_for", "QUICK_ZERO_FALLBACK"]
+
+#: whether a quick design that ends unstable from the warm start runs again from zero
+#: gains, per scheme.  Measured (python -m flexarm.design --scheme N --quick --set
+#: T_s=0.01, docs/controller.md): scheme 1 with its k_P = 150 presets went from 1.006
+#: to 0.9915 (9.0 s in all; the present presets hold there from the warm start, 0.988);
+#: scheme 2 from 1.057 to 1.014, still unstable, in 15.5 s instead of 7.7, so it has none
+QUICK_ZERO_FALLBACK = {1: True, 2: False}
+
+
+def spectral_radius(mats: Sequence[LoopMatrices], K1, K2) -> np.ndarray:
+    """Spectral radius of the sampled loop with gains K1, K2 (2, m) at each equilibrium."""
+    K = np.hstack([np.asarray(K1, float), np.asarray(K2, float)])
+    return np.array([np.abs(np.linalg.eigvals(M.A0 + M.B_u @ K @ M.C)).max() for M in mats])
+
+
+def _lse(Kv, mats, beta, mu, m, lead):
+    """Smooth maximum (log-sum-exp, sharpness beta) of |lambda| + lead[j] over every
+    eigenvalue of every loop matrix j, plus mu |K|^2, and its gradient in K (flattened
+    2 x 2m)."""
+    K = Kv.reshape(2, 2 * m)
+    eig = []
+    for M in mats:
+        w, V = np.linalg.eig(M.A0 + M.B_u @ K @ M.C)
+        W = np.linalg.inv(V)
+        eig.append((w, W @ M.B_u, M.C @ V))        # d lambda_i / dK = WB[i] (x) CV[:, i]
+    mods = [np.maximum(np.abs(w), 1e-300) for w, _, _ in eig]
+    top = max(a.max() + c for a, c in zip(mods, lead))
+    total, g = 0.0, np.zeros((2, 2 * m))
+    for (w, WB, CV), a, c in zip(eig, mods, lead):
+        e = np.exp(beta * (a + c - top))
+        total += e.sum()
+        coef = e * np.conj(w) / a                    # weight of d|lambda_i| = Re(...)
+        g += np.real((WB.T * coef) @ CV.T)
+    return top + np.log(total) / beta + mu * Kv @ Kv, g.ravel() / total + 2 * mu * Kv
+
+
+def design_structured_gains(mats: Sequence[LoopMatrices], n_starts: int = 8,
+                            seed: int = 0, mu: float = 1e-5, K0=None, progress=None,
+                            lead=None):
+    """Minimize max spectral radius over ``mats`` with u_f = K1 dz_f/dt_f + K2 z_f.
+
+    Parameters
+    ----------
+    mats : loop matrices at the design equilibria (:func:`loop_matrices`)
+    n_starts : random starts besides zero gains (and K0 when given)
+    seed : seed of the random starts (the design is deterministic)
+    mu : penalty on |K|^2, keeps gains moderate
+    K0 : optional (K1, K2) to start from
+    progress : optional ``progress(done, total, best_rho)``, called after each start
+    lead : optional (len(mats),) offsets added to each point's radius in the objective
+        (default 0): max_j (rho_j + lead_j) is minimized, so a point with lead 0.005 is
+        held 0.005 below the worst point with lead 0 (:func:`nominal_lead`)
+
+    Returns
+    -------
+    (K1, K2, rho) : gains (2, m) and the spectral radius at each equilibrium.
+    """
+    m = mats[0].C.shape[0] // 2
+    lead = np.zeros(len(mats)) if lead is None else np.asarray(lead, float)
+    rng = np.random.default_rng(seed)
+    starts = [np.zeros(4 * m)]
+    if K0 is not None:
+        starts.append(np.hstack([np.asarray(K0[0], float), np.asarray(K0[1], float)]).ravel())
+    starts += [rng.normal(0.0, 0.3, 4 * m) for _ in range(n_starts)]
+    best = (np.inf, None)
+    for i, K in enumerate(starts, 1):
+        for beta in (30.0, 100.0, 300.0, 1000.0, 3000.0):
+            K = minimize(_lse, K, args=(mats, beta, mu, m, lead), jac=True,
+                         method="L-BFGS-B", options={"maxiter": 3000}).x
+        Kr = K.reshape(2, 2 * m)
+        r = (spectral_radius(mats, Kr[:, :m], Kr[:, m:]) + lead).max()
+        if r < best[0]:
+            best = (r, Kr)
+        if progress is not None:
+            progress(i, len(starts), best[0])
+    Kr = best[1]
+    return Kr[:, :m].copy(), Kr[:, m:].copy(), spectral_radius(mats, Kr[:, :m], Kr[:, m:])
+
+
+def nominal_lead(prm: ControllerParams, tags, lead: float) -> np.ndarray:
+    """Offsets for :func:`design_structured_gains`' ``lead``: ``lead`` for the design
+    points on the plane the controller assumes (k_e_nominal, u_f unscaled, the plant
+    modelled), 0 for the others.  The design then holds the task's own environment
+    ``lead`` below the worst of the others: the nominal plane gets the damping the
+    paper's u_f claim needs, the other planes keep stability."""
+    return np.array([lead if (t[0] == prm.k_e_nominal and t[1].gain == 1.0 and len(t) == 2)
+                     else 0.0 for t in tags])
+
+
+def design_for(prm: ControllerParams, arm=None, k_e_set=K_E_SET, gains=None,
+               n_starts: int = 8, seed: int = 0, mu: float = 1e-5, K0=None, progress=None,
+               unmodelled=(), lead: float = 0.0):
+    """Design structured fast gains for slow gains ``prm`` over :func:`robust_matrices`
+    (the task's path in every environment of ``k_e_set``, with the gain margin
+    ``gains``), and over :func:`unmodelled_matrices` on the planes ``unmodelled``
+    (k_e [N/m]; default none).  Returns (K1, K2, rho per
+    design point, [(k_e, design point)]).  ``progress(message)`` receives one line per
+    stage (linearization, each start)."""
+    arm = FlexibleArm(ArmParams()) if arm is None else arm
+    mats, tags = robust_matrices(arm, prm, k_e_set, gains=gains, progress=progress)
+    if unmodelled:
+        more, more_tags = unmodelled_matrices(arm, prm, unmodelled)
+        mats, tags = mats + more, tags + more_tags
+        if progress is not None:
+            progress(f"linearized the sampled loop at {len(more)} design points with one "
+                     "undamped mode more per link in the plant")
+    report = None if progress is None else (
+        lambda i, n, r: progress(f"start {i}/{n}: best worst-case spectral radius {r:.5f}"
+                                 + (f" (with the nominal lead {lead:g})" if lead else "")))
+    K1, K2, rho = design_structured_gains(mats, n_starts=n_starts, seed=seed, mu=mu, K0=K0,
+                                          progress=report,
+                                          lead=nominal_lead(prm, tags, lead))
+    return K1, K2, rho, tags
+
+
+def quick_design(arm, prm: ControllerParams, K0=None, progress=None,
+                 k_e_set=K_E_SET, lead: float = 0.0):
+    """Fast gains for the controller parameters ``prm`` on ``arm`` in a few seconds:
+    the structured design of :func:`design_structured_gains` over the task's design
+    points on the :func:`flexarm.design.nominal_plant` and the goal (and, per
+    :data:`flexarm.design.QUICK_PATH_START`, the path's start) in each environment of
+    ``k_e_set`` (:func:`robust_matrices` with ``quick``), warm-started from ``K0``
+    (default: the preset gains of the scheme) with a short continuation; when that ends
+    unstable (worst radius >= 1) and :data:`QUICK_ZERO_FALLBACK` says so for the
+    scheme, the continuation is run again from zero gains (the first start of
+    :func:`design_structured_gains`) and the better result kept, which doubles the time
+    of such a design.
+    ``lead``: the design points on k_e_nominal are held that much below the others
+    (:func:`nominal_lead`).
+    Deterministic.  Returns (K1, K2, rho per design point); the start is kept when the
+    optimization does not improve on it."""
+
+    mats, tags = robust_matrices(arm, prm, k_e_set, quick=True)
+    offsets = nominal_lead(prm, tags, lead)
+    m = arm.n_delta
+    K0 = DESIGNED_GAINS[prm.scheme] if K0 is None else K0
+    K0 = (np.asarray(K0[0], float), np.asarray(K0[1], float))
+    if K0[0].shape != (2, m):
+        K0 = (np.zeros((2, m)), np.zeros((2, m)))         # another number of modes
+    best = [(spectral_radius(mats, *K0) + offsets).max(), K0]
+
+    def continuation(label, K, betas):
+        for i, beta in enumerate(betas, 1):      # 250 evaluations each: 3-10 s in all
+            K = minimize(_lse, K, args=(mats, beta, 1e-5, m, offsets), jac=True,
+                         method="L-BFGS-B", options={"maxiter": 1000, "maxfun": 250}).x
+            Kr = K.reshape(2, 2 * m)
+            r = (spectral_radius(mats, Kr[:, :m], Kr[:, m:]) + offsets).max()
+            if r < best[0]:
+                best[:] = r, (Kr[:, :m].copy(), Kr[:, m:].copy())
+            if progress is not None:
+                progress(f"quick design ({label}), stage {i}/{len(betas)}: worst spectral "
+                         f"radius {best[0]:.5f}" + (f" (with the nominal lead {lead:g})"
+                                                    if lead else ""))
+
+    continuation("warm start", np.hstack(K0).ravel(), (100.0, 300.0, 1000.0, 3000.0))
+    if spectral_radius(mats, *best[1]).max() >= 1.0 and QUICK_ZERO_FALLBACK[prm.scheme]:
+        continuation("from zero gains", np.zeros(4 * m), (30.0, 100.0, 300.0, 1000.0))
+    K1, K2 = best[1]
+    return K1, K2, spectral_radius(mats, K1, K2)
