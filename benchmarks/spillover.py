@@ -22,10 +22,7 @@ from flexarm import ArmParams, FlexibleArm
 from flexarm.design import loop_matrices, nominal_plant, path_equilibria, spectral_radius
 from flexarm.model import with_damping_ratio
 
-try:
-    from flexarm.cases import case_params
-except ImportError:                      # the layout before flexarm.cases
-    from flexarm.presets import case_params
+from flexarm.cases import case_params
 
 
 def worst(case: int, zeta: float, k_e: float) -> list[float]:

@@ -21,10 +21,7 @@ from flexarm.closedloop import SampledLoop, simulate_closed_loop
 from flexarm.control import CompositeController, ControllerParams
 from flexarm.design import goal_spectral_radius, slow_goal_radius
 
-try:
-    from flexarm.cases import case_params
-except ImportError:                      # before flexarm.cases (issue 19)
-    from flexarm.presets import case_params
+from flexarm.cases import case_params
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
@@ -189,7 +186,7 @@ def test_controller_self_check_figures(arm):
           [goal(case_params(1)), slow(case_params(1))], "case 1 rho_goal, rho_slow")
     check([rows["case 2 presets"][0], rows["case 2 presets"][1]],
           [goal(case_params(2)), slow(case_params(2))], "case 2 rho_goal, rho_slow")
-    check([rows["case 1, the paper's K1, K2 (`fast_gains = 2`)"][0]],
+    check([rows["case 1, the paper's slow gains and K1, K2 (`case_params(1, paper=True)`)"][0]],
           [goal(case_params(1, paper=True))], "rho_goal with the paper's gains")
     check([rows["case 1, no fast control"][0]],
           [goal(replace(case_params(1), fast_control=False))], "rho_goal without u_f")

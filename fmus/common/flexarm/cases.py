@@ -24,7 +24,7 @@ def case_params(case: int, paper: bool = False, **overrides) -> ControllerParams
     if case not in (1, 2):
         raise ValueError(f"case = {case!r} must be 1 or 2")
     if paper:
-        base = dict(PAPER_SLOW[case], fast_gains="paper", tau_w=0.0)
+        base = dict(PAPER_SLOW[case], fast_gains="paper", tau_w=0.0, tau_v=0.0)
     else:
         base = dict(scheme_defaults(case), fast_gains="designed")
     base.update(overrides)
