@@ -123,3 +123,64 @@ def test_terms_match_reference():
         for a, b, name in zip(fast, ref, fast._fields):
             np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(b).max()),
                                        err_msg=name)
+
+
+def _law_variants():
+    from flexarm.cases import case_params
+    yield "case 1", case_params(1)
+    yield "case 2", case_params(2)
+    yield "case 1, no fast control", case_params(1, fast_control=False)
+    yield "case 2, z_s at delta = 0", case_params(2, z_s_at_state=False)
+    yield "case 1, rigid kinematics", case_params(1, slow_kinematics="rigid")
+    yield "case 2, first-order kinematics", case_params(2, slow_kinematics="first_order")
+    yield "case 1, no washouts", case_params(1, tau_w=0.0, tau_v=0.0)
+    yield "case 2, saturating", case_params(2, tau_max=(2.0, 1.5), u_f_share=0.5)
+    yield "case 1, saturating", case_params(1, tau_max=(2.5, 1.0))
+    yield "case 1, paper's gains", case_params(1, paper=True)
+
+
+@pytest.mark.parametrize("label, prm", list(_law_variants()), ids=lambda v: str(v)[:30])
+def test_control_law_matches_reference(label, prm):
+    """The compiled sample (flexarm_control_step) against CompositeController's numpy
+    reference on random states, measurements and controller states: outputs and next
+    state equal to round-off, in both schemes, with and without the actuator limit."""
+    from flexarm.control import CompositeController, ControllerState
+    arm = FlexibleArm(ArmParams())
+    ctrl = CompositeController(arm, prm)
+    assert ctrl.backend == "c"
+    rng = np.random.default_rng(11)
+    m, saturated = arm.n_delta, 0
+    for _ in range(100):
+        st = ControllerState(int(rng.integers(0, 2000)), rng.normal(0, 0.1, 2),
+                             rng.normal(0, 0.01, 2), rng.normal(0, 0.01, 2),
+                             rng.normal(0, 1, m), rng.normal(0, 1, m))
+        meas = (np.array([-1.4, 1.45]) + rng.normal(0, 0.1, 2), rng.normal(0, 0.3, 2),
+                rng.normal(0, 0.02, m), rng.normal(0, 0.05, m), rng.uniform(0, 6, 2))
+        (out, nxt), (ref, nref) = ctrl.step(st, *meas), ctrl.step_reference(st, *meas)
+        saturated += bool(np.any(np.abs(ref.tau) >= np.array(prm.tau_max)))
+        for a, b, name in zip(out, ref, ref._fields):
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12, err_msg=name)
+        assert nxt.k == nref.k == st.k + 1
+        for a, b, name in zip(nxt[1:], nref[1:], nref._fields[1:]):
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12, err_msg=name)
+    # both branches of the actuator limit are taken where the variant is about it
+    assert saturated > 10 if "saturating" in label else saturated < 100
+
+
+def test_control_law_on_a_three_mode_arm_and_at_a_singularity():
+    from flexarm.cases import case_params
+    from flexarm.control import CompositeController
+    from flexarm.gains import controller_for
+    arm3 = FlexibleArm(ArmParams(link1=LinkParams(n_modes=3), link2=LinkParams(n_modes=3)))
+    ctrl = CompositeController(arm3, case_params(1, fast_gains="lq"))
+    st = ctrl.initial_state()
+    meas = (np.array([-1.4, 1.45]), np.array([0.1, -0.2]), np.full(6, 0.01), np.full(6, 0.1),
+            np.array([3.0, 0.0]))
+    (a, _), (b, _) = ctrl.step(st, *meas), ctrl.step_reference(st, *meas)
+    np.testing.assert_allclose(np.concatenate(a), np.concatenate(b), rtol=1e-12, atol=1e-12)
+    # theta_2 = 0 (arm stretched): J_theta singular; the kernel declines, the reference
+    # raises as before
+    ctrl2 = controller_for(FlexibleArm(ArmParams()), case_params(2))
+    meas = (np.array([-1.0, 0.0]), np.zeros(2), np.zeros(4), np.zeros(4), np.zeros(2))
+    with pytest.raises(np.linalg.LinAlgError):
+        ctrl2.step(ctrl2.initial_state(), *meas)

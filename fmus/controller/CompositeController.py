@@ -38,12 +38,27 @@ class CompositeController(Slave):
         i0, o0 = off[0], off[len(_IN)]
         assert off[:len(_IN)] == list(range(i0, i0 + len(_IN)))          # contiguous:
         assert off[len(_IN):] == list(range(o0, o0 + len(_OUT)))         # views, no copies
-        x = self.real[i0:i0 + len(_IN)]
+        x = self._u = self.real[i0:i0 + len(_IN)]
         self._meas = (x[0:2], x[2:4], x[4:8], x[8:12], x[12:14])
-        y = self.real[o0:o0 + len(_OUT)]
+        y = self._y = self.real[o0:o0 + len(_OUT)]
         self._outs = tuple(y[2 * k:2 * k + 2] for k in range(len(_OUT_NAMES)))
         self.law = None
-        self.state = None
+        self._cs = None           # the law's state, packed (ControlLaw.pack_state)
+
+    @property
+    def state(self) -> ControllerState:
+        return self.law.unpack_state(self._cs)
+
+    @state.setter
+    def state(self, value: ControllerState) -> None:
+        self._cs[:] = self.law.pack_state(value)
+
+    def _use_buffers(self, state: ControllerState) -> None:
+        """A fresh state buffer holding ``state``, and the compiled law on it as doStep's
+        native fast path (no Python per sample; :meth:`step` is the Python path)."""
+        self._cs = self.law.pack_state(state)
+        self.set_native_sampler(self.law.native_law(), self._cs, self._u, self._y,
+                                self.law.params.T_s, MAX_SAMPLES, keep=self.law)
 
     def resolve_defaults(self):
         """Slow gains (and tau_v, u_f_share) the host left alone take the preset of the
@@ -101,7 +116,7 @@ class CompositeController(Slave):
     def initialize(self):
         T_s = self.law.params.T_s
         k0 = int(math.ceil(self.start_time / T_s - 1e-9))
-        self.state = self.law.initial_state()._replace(k=k0)
+        self._use_buffers(self.law.initial_state()._replace(k=k0))
         # the first sample's outputs for the present inputs (the state does not advance)
         try:
             self._publish(self.law.step(self.state, *self._inputs())[0])
@@ -112,7 +127,8 @@ class CompositeController(Slave):
         self.flags[0] = 0             # outputs are held from the last sample
 
     def step(self, t, h):
-        """Sample at every t_k = k T_s in [t, t + h); hold the last sample's outputs."""
+        """Sample at every t_k = k T_s in [t, t + h); hold the last sample's outputs (the
+        Python path of doStep: the native sampler does the same without Python)."""
         T_s = self.law.params.T_s
         tol = 1e-9 * T_s
         k = max(self.state.k, int(math.ceil((t - tol) / T_s)))
@@ -148,8 +164,6 @@ class CompositeController(Slave):
         n = 8 + 2 * m
         if arr.shape != (n,) or arr[0] != int(arr[0]):
             raise FmiError(f"the state is not a controller state ({n} values, integer k)")
-        self.state = ControllerState(int(arr[0]), arr[1:3].copy(), arr[3:5].copy(),
-                                     arr[5:7].copy(), arr[7:7 + m].copy(),
-                                     arr[7 + m:7 + 2 * m].copy())
+        self._use_buffers(self.law.unpack_state(arr[:n - 1]))
         self.start_time = float(arr[n - 1])
 

@@ -51,6 +51,7 @@ and given to the controller (:func:`flexarm.gains.controller_for`).
 """
 from __future__ import annotations
 
+import ctypes
 import math
 from dataclasses import dataclass, field
 from typing import NamedTuple, Optional, Tuple
@@ -58,6 +59,7 @@ from typing import NamedTuple, Optional, Tuple
 import numpy as np
 from scipy.linalg import expm, solve_discrete_are
 
+from . import _ckernel
 from .model import FlexibleArm
 from .params import _as_tuple, bounded, check_fields
 from .presets import DESIGNED_GAINS, PAPER_K1, PAPER_K2, TAU_W
@@ -318,6 +320,40 @@ class CompositeController:
         # the washouts' low-passes of z_f (w) and of dz_f/dt_f (v)
         object.__setattr__(self, "_a_w", _lowpass_gain(prm.T_s, prm.tau_w))
         object.__setattr__(self, "_a_v", _lowpass_gain(prm.T_s, prm.tau_v))
+        # the compiled law (flexarm_control_step) where the arm's kernel is there
+        lib = _ckernel.load_kernel() if self.arm._kernel is not None else None
+        law = _ckernel.pack_law(self.arm, prm, K1, K2, self._pc_map, self._a_w,
+                                self._a_v) if lib is not None else None
+        object.__setattr__(self, "_lib", lib)
+        object.__setattr__(self, "_law", law)
+        object.__setattr__(self, "_law_ref", ctypes.byref(law) if law is not None else None)
+
+    @property
+    def backend(self) -> str:
+        """'c' when the compiled law takes the samples, else 'numpy'."""
+        return "c" if self._law is not None else "numpy"
+
+    def pack_state(self, state: ControllerState) -> np.ndarray:
+        """The state as one float64 vector [k, xi (2), p_c (2), dp_c (2), w (m), v (m)]."""
+        return np.concatenate([[float(state.k)], state.xi, state.p_c, state.dp_c, state.w,
+                               state.v])
+
+    def unpack_state(self, S) -> ControllerState:
+        """Inverse of :meth:`pack_state` (copies)."""
+        m = self.arm.n_delta
+        S = np.array(S, dtype=float)
+        return ControllerState(int(S[0]), S[1:3], S[3:5], S[5:7], S[7:7 + m], S[7 + m:])
+
+    def native_law(self):
+        """(address of ``int flexarm_control_step(const void *law, double *state, const
+        double *meas, double *out)``, address of its law) for native callers: one
+        sample on the packed state (:meth:`pack_state`), meas = [theta, dtheta, delta,
+        ddelta, f], out = [tau, u_s, u_f, p_d, f_d, p]; 0 or non-zero with state and out
+        unchanged.  None without the compiled kernel.  The law lives as long as self."""
+        if self._law is None:
+            return None
+        return (ctypes.cast(self._lib.flexarm_control_step, ctypes.c_void_p).value,
+                ctypes.addressof(self._law))
 
     def initial_state(self) -> ControllerState:
         z = np.zeros(2)
@@ -388,7 +424,27 @@ class CompositeController:
         return u_s, xi, p_c, dp_c, p_d, f_d
 
     def step(self, state: ControllerState, theta, dtheta, delta, ddelta, f):
-        """One sample of the control law at t_k = state.k * T_s.
+        """One sample of the control law at t_k = state.k * T_s: :meth:`step_reference`,
+        in the compiled kernel when it is available (the two agree to round-off,
+        tests/test_kernel.py); where the kernel declines (a singular system, a
+        non-finite torque) the reference takes the sample and says why."""
+        if self._law is None:
+            return self.step_reference(state, theta, dtheta, delta, ddelta, f)
+        S = self.pack_state(state)
+        meas = np.concatenate([np.asarray(a, dtype=float).ravel()
+                               for a in (theta, dtheta, delta, ddelta, f)])
+        if meas.size != 6 + 2 * self.arm.n_delta:
+            raise ValueError(f"the measurements have {meas.size} values; this controller "
+                             f"needs {6 + 2 * self.arm.n_delta}")
+        out = np.empty(12)
+        if self._lib.flexarm_control_step(self._law_ref, S.ctypes.data, meas.ctypes.data,
+                                          out.ctypes.data):
+            return self.step_reference(state, theta, dtheta, delta, ddelta, f)
+        return (ControlOutput(out[0:2], out[2:4], out[4:6], out[6:8], out[8:10], out[10:12]),
+                self.unpack_state(S))
+
+    def step_reference(self, state: ControllerState, theta, dtheta, delta, ddelta, f):
+        """One sample of the control law at t_k = state.k * T_s (numpy, the reference).
 
         Parameters
         ----------
