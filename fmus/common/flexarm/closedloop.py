@@ -11,7 +11,6 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from scipy.optimize import root
 
 from .control import CompositeController, ControllerState
 from .plant import Plant, substeps
@@ -273,6 +272,7 @@ def contact_equilibrium(plant: Plant, p_tip, f_tip, elbow: int = 1) -> np.ndarra
         t = arm.terms(z, zero)
         return np.concatenate([t.p - p_tip, arm.K * z[2:] + t.g[2:] + t.J[:, 2:].T @ f_tip])
 
+    from scipy.optimize import root      # here: importing flexarm stays light
     sol = root(res, np.r_[s0.theta, s0.delta], method="hybr", options={"xtol": 1e-14})
     if np.abs(res(sol.x)).max() > 1e-9:
         raise ValueError("no static contact equilibrium found")

@@ -57,7 +57,6 @@ from dataclasses import dataclass, field
 from typing import NamedTuple, Optional, Tuple
 
 import numpy as np
-from scipy.linalg import expm, solve_discrete_are
 
 from . import _ckernel
 from .model import FlexibleArm
@@ -224,6 +223,7 @@ def _zoh(A, B, T):
     M = np.zeros((n + p, n + p))
     M[:n, :n] = A
     M[:n, n:] = B
+    from scipy.linalg import expm        # here: importing flexarm stays light
     E = expm(M * T)
     return E[:n, :n], E[:n, n:]
 
@@ -241,6 +241,7 @@ def design_fast_gains(arm: FlexibleArm, theta, T_s: float, q_z: float = 1.0,
     Ad, Bd = _zoh(A, B, T_s / arm.epsilon)
     Q = np.diag([q_z] * m + [q_dz] * m)
     R = r * np.eye(2)
+    from scipy.linalg import solve_discrete_are
     P = solve_discrete_are(Ad, Bd, Q, R)
     Kd = np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad)
     K2, K1 = -Kd[:, :m], -Kd[:, m:]

@@ -21,7 +21,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import brentq
 
 __all__ = ["LinkModes", "clamped_mass_modes"]
 
@@ -107,6 +106,16 @@ def _det(b: float, m_hat: float, j_hat: float) -> float:
     return F[0, 0] * F[1, 1] - F[0, 1] * F[1, 0]
 
 
+def _det_grid(b: np.ndarray, m_hat: float, j_hat: float) -> np.ndarray:
+    """:func:`_det` at every b of an array at once (to bracket the roots; the roots
+    themselves are refined on :func:`_det`)."""
+    c, s, ch, sh = np.cos(b), np.sin(b), np.cosh(b), np.sinh(b)
+    jb3, mb = j_hat * b ** 3, m_hat * b
+    F00, F01 = (-c - ch + jb3 * (s + sh)) / ch, (-s - sh - jb3 * (c - ch)) / ch
+    F10, F11 = (s - sh + mb * (c - ch)) / ch, (-c - ch + mb * (s - sh)) / ch
+    return F00 * F11 - F01 * F10
+
+
 def clamped_mass_modes(length: float, rho: float, EI: float, tip_mass: float,
                        tip_inertia: float, n_modes: int = 2) -> LinkModes:
     """Compute the first ``n_modes`` clamped-mass modes of a uniform link.
@@ -126,7 +135,8 @@ def clamped_mass_modes(length: float, rho: float, EI: float, tip_mass: float,
     j_hat = tip_inertia / (rho * length ** 3)
     # Bracket the roots b = beta l of the frequency determinant on a fine grid.
     grid = np.linspace(1e-3, math.pi * (n_modes + 2), 400 * (n_modes + 2))
-    vals = np.array([_det(b, m_hat, j_hat) for b in grid])
+    vals = _det_grid(grid, m_hat, j_hat)
+    from scipy.optimize import brentq   # here: importing flexarm stays light
     roots = []
     for i in np.nonzero(np.sign(vals[:-1]) * np.sign(vals[1:]) < 0)[0]:
         roots.append(brentq(_det, grid[i], grid[i + 1], args=(m_hat, j_hat),

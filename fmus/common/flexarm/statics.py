@@ -13,7 +13,6 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from scipy.optimize import root
 
 from .model import FlexibleArm
 
@@ -78,6 +77,7 @@ def static_equilibrium(arm: FlexibleArm, p_target, elbow: int = 1,
         return np.vstack([t.J, dg])
 
     z0 = np.concatenate([rigid_inverse_kinematics(arm, p_target, elbow), np.zeros(n - 2)])
+    from scipy.optimize import root      # here: importing flexarm stays light
     sol = root(residual, z0, jac=jac, method="hybr", options={"xtol": 1e-14})
     z = sol.x
     for _ in range(3):                                   # Newton polish
