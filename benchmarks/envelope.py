@@ -25,7 +25,7 @@ from pathlib import Path
 
 from flexarm.design import task_validity
 from flexarm.presets import SLOW
-from flexarm_fmi import tables
+from flexarm_fmi import convert
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -75,7 +75,7 @@ def outside_model(case: str, combo) -> str | None:
     from orchestrator.scenarios import scenario_with
 
     plant, _, _, _, cv = build_inprocess(*scenario_with(case, combo), controller=False)
-    return task_validity(plant, tables.controller_params(cv).trajectory)
+    return task_validity(plant, convert.trajectory(cv))
 
 
 def goal_radius(case: str, combo) -> float | None:

@@ -13,21 +13,25 @@ __all__ = ["animate_arm"]
 def animate_arm(result, plant_vals: Dict, path: Path, title: str = "", fps: int = 20,
                 speed: float = 1.0, deflection_scale: float = 1.0) -> Path:
     """Write a GIF of ``result`` (a CoSimResult) for the plant of ``plant_vals`` (FMI
-    names).  One frame every ``speed / fps`` simulated seconds; deflections drawn
-    ``deflection_scale`` times their size.  Returns the path."""
+    names, :mod:`flexarm_fmi.convert`).  The links are drawn from the recorded theta and
+    delta (the first two modes of each link; with modes_per_link > 2 the others, not
+    outputs, are drawn at zero, the tip trace is the recorded p).  One frame every
+    ``speed / fps`` simulated seconds; deflections drawn ``deflection_scale`` times
+    their size.  Returns the path."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.animation import FuncAnimation, PillowWriter
 
     from flexarm import FlexibleArm
-    from flexarm_fmi.tables import arm_params, contact_params
+    from flexarm_fmi.convert import arm_params, contact_params, recorded_configuration
 
     arm = FlexibleArm(arm_params(plant_vals))
     contact = contact_params(plant_vals)
     t = result.time
-    q = np.column_stack([result.vector("plant.theta", 2),
-                         deflection_scale * result.vector("plant.delta", 4)])
+    q = recorded_configuration(result.vector("plant.theta", 2),
+                               deflection_scale * result.vector("plant.delta", 4),
+                               arm.params.link1.n_modes)
     f = result.vector("plant.f", 2)
     p = result.vector("plant.p", 2)
     step = max(1, int(round(speed / fps / max(t[1] - t[0], 1e-12)))) if len(t) > 1 else 1

@@ -2,7 +2,7 @@
 only, no FMUs) and a high-accuracy integration of the plant (scipy solve_ivp, DOP853,
 rtol 1e-10) with the control held over each sample.
 
-Parameters are taken by FMI name and converted with flexarm_fmi.tables, the same
+Parameters are taken by FMI name and converted with flexarm_fmi.convert, the same
 conversion the FMUs use.
 """
 from __future__ import annotations
@@ -11,34 +11,31 @@ from typing import Dict
 
 from scipy.integrate import solve_ivp
 
-from flexarm import FlexibleArm, Plant
 from flexarm.closedloop import ClosedLoopResult, simulate_closed_loop
-from flexarm.control import CompositeController
 
-from flexarm_fmi import tables
+from flexarm_fmi import convert
 
-from .scenarios import table_values
+from .scenarios import checked_values
 
-__all__ = ["build_inprocess", "run_inprocess", "run_high_accuracy"]
+__all__ = ["build_inprocess", "inprocess_models", "run_inprocess", "run_high_accuracy"]
+
+
+def inprocess_models(plant_values: Dict, ctrl_values: Dict, controller: bool = True):
+    """(plant, controller, x0) of the FMUs' values (every variable by FMI name), by
+    :mod:`flexarm_fmi.convert`, the conversion the FMUs make.  ``controller=False``
+    builds no control law (which designs its gains when fast_gains = 4): None."""
+    plant = convert.plant(plant_values)
+    ctrl = convert.controller(ctrl_values) if controller else None
+    return plant, ctrl, convert.plant_initial_state(plant, plant_values)
 
 
 def build_inprocess(plant_over: Dict, ctrl_over: Dict, controller: bool = True):
-    """(plant, controller, x0, plant values, controller values) from FMI-name overrides.
-    ``controller=False`` validates the controller's parameters without building its law
-    (which designs its gains when fast_gains = 4) and returns None for it.
+    """(plant, controller, x0, plant values, controller values) from FMI-name overrides:
+    :func:`~orchestrator.scenarios.checked_values`, then :func:`inprocess_models`.
 
     Raises ValueError naming a parameter outside its range."""
-    pv = table_values(tables.PLANT_TABLE, plant_over)
-    cv = table_values(tables.CONTROLLER_TABLE, ctrl_over)
-    for table, vals in ((tables.PLANT_TABLE, pv), (tables.CONTROLLER_TABLE, cv)):
-        msgs = tables.invalid_parameters(table, vals)
-        if msgs:
-            raise ValueError("; ".join(msgs))
-    plant = Plant(FlexibleArm(tables.arm_params(pv)), tables.contact_params(pv))
-    ctrl_arm, ctrl_prm = FlexibleArm(tables.arm_params(cv)), tables.controller_params(cv)
-    tables.check_reach(ctrl_arm, ctrl_prm.trajectory)        # as the controller FMU does
-    ctrl = CompositeController(ctrl_arm, ctrl_prm) if controller else None
-    return plant, ctrl, tables.plant_initial_state(plant, pv), pv, cv
+    pv, cv = checked_values(plant_over, ctrl_over)
+    return (*inprocess_models(pv, cv, controller), pv, cv)
 
 
 def run_inprocess(plant, ctrl, x0, t_end: float, h_int: float) -> ClosedLoopResult:

@@ -32,7 +32,7 @@ def expected_equilibrium(plant_vals: Dict, ctrl_vals: Dict):
     """(p_inf, f_inf) of eqns 25-26 from the plane and the final set points; None when
     k_e = 0 (the plane exerts no force: no equilibrium with a force along n)."""
     from flexarm.closedloop import equilibrium_eqn25
-    from flexarm_fmi.tables import contact_params
+    from flexarm_fmi.convert import contact_params
     return equilibrium_eqn25(contact_params(plant_vals),
                              (ctrl_vals["p_goal[1]"], ctrl_vals["p_goal[2]"]),
                              (ctrl_vals["f_goal[1]"], ctrl_vals["f_goal[2]"]))

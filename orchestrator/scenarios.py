@@ -12,7 +12,7 @@ from flexarm_fmi.tables import CONTROLLER_TABLE, PLANT_TABLE
 from flexarm.presets import scheme_defaults
 
 __all__ = ["CASES", "scenario", "scenario_with", "parse_overrides", "table_values",
-           "model_mismatch"]
+           "checked_values", "model_mismatch"]
 
 CASES = {
     "case1": "force/position regulation, scheme 1 (eqns 20-21), Figs 3-10",
@@ -116,3 +116,16 @@ def table_values(table, overrides: Dict[str, object]) -> Dict[str, object]:
         if v.name in overrides:
             vals[v.name] = parse_value(v.type, v.name, overrides[v.name])
     return vals
+
+
+def checked_values(plant_over: Dict[str, object], ctrl_over: Dict[str, object]
+                   ) -> Tuple[Dict[str, object], Dict[str, object]]:
+    """(plant values, controller values) of :func:`table_values`, checked as the FMUs
+    check them at initialization, without building a model
+    (:func:`flexarm_fmi.convert.check_values`: ranges, the parameters' own checks, the
+    reach).  Raises ValueError naming what is wrong."""
+    from flexarm_fmi.convert import check_values
+
+    pv, cv = table_values(PLANT_TABLE, plant_over), table_values(CONTROLLER_TABLE, ctrl_over)
+    check_values(pv, cv)
+    return pv, cv

@@ -84,15 +84,14 @@ def run_one(case: str, combo: Dict[str, str], plant_fmu: str, controller_fmu: st
 
     The FMU pair is created once per dask worker (or per ``cache`` dict outside dask)
     and reset between runs."""
-    from .reference import build_inprocess
     from .results import summarize
-    from .scenarios import scenario_with
+    from .scenarios import checked_values, scenario_with
 
     row: Dict[str, object] = dict(combo)
     t0 = time.perf_counter()
     try:
         plant_set, ctrl_set = scenario_with(case, combo, fast_control)
-        *_, pv, cv = build_inprocess(plant_set, ctrl_set, controller=False)  # validates
+        pv, cv = checked_values(plant_set, ctrl_set)
         sim = _worker_sim(_path(plant_fmu), _path(controller_fmu), plant_set, ctrl_set,
                           cache)
         res = sim.run(t_end)

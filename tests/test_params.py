@@ -48,12 +48,12 @@ def test_fmi_ranges_are_the_dataclass_ranges():
 
     import pytest as _pytest
 
-    from flexarm_fmi import tables
+    from flexarm_fmi import convert as cv, tables
     from flexarm_fmi.variables import check_range
 
-    convert = {id(tables.PLANT_TABLE): lambda v: (tables.arm_params(v), tables.contact_params(v)),
-               id(tables.CONTROLLER_TABLE): lambda v: (tables.arm_params(v),
-                                                       tables.controller_params(v))}
+    convert = {id(tables.PLANT_TABLE): lambda v: (cv.arm_params(v), cv.contact_params(v)),
+               id(tables.CONTROLLER_TABLE): lambda v: (cv.arm_params(v),
+                                                       cv.controller_params(v))}
     checked = 0
     for table in (tables.PLANT_TABLE, tables.CONTROLLER_TABLE):
         base = {v.name: v.start for v in table}

@@ -11,7 +11,7 @@ from flexarm.control import CompositeController as ControlLaw, ControllerState
 from flexarm.design import (goal_spectral_radius, instability_cause, nominal_plant,
                             slow_goal_radius, task_validity, BEYOND_REACH)
 from flexarm.presets import scheme_defaults
-from flexarm_fmi import tables
+from flexarm_fmi import convert, tables
 from flexarm_fmi.slave import DISCARD, WARNING, FmiError, Slave
 
 #: Most samples one doStep may take (bounds the work of a call).
@@ -53,9 +53,9 @@ class CompositeController(Slave):
                 self[name] = value
 
     def configure(self, values):
-        arm = FlexibleArm(tables.arm_params(values))
-        prm = tables.controller_params(values)
-        tables.check_reach(arm, prm.trajectory)
+        arm = FlexibleArm(convert.arm_params(values))
+        prm = convert.controller_params(values)
+        convert.check_reach(arm, prm.trajectory)
         plane = nominal_plant(arm, prm)
         why = task_validity(plane, prm.trajectory)
         where = (f"on the plane this controller assumes (k_e_nominal = {plane.contact.k_e:g} "

@@ -1,5 +1,5 @@
-"""The FMU interface contract: variable tables of the two FMUs and their conversion to
-the package's dataclasses.
+"""The FMU interface contract: the variable tables of the two FMUs (their values become
+models in :mod:`flexarm_fmi.convert`).
 
 Plant ``FlexArmPlant`` and controller ``CompositeController`` connect name to name:
 the controller's inputs carry the names of the plant outputs it needs, and the plant's
@@ -10,22 +10,15 @@ from __future__ import annotations
 
 from typing import Dict, List, Tuple
 
-import numpy as np
-
-from flexarm.closedloop import initial_plant_state
 from flexarm.control import ControllerParams
-from flexarm.model import with_damping_ratio
 from flexarm.params import ArmParams, ContactParams, LinkParams, field_range
-from flexarm.plant import Plant
 from flexarm.presets import DESIGNED_GAINS, SLOW
-from flexarm.statics import rigid_inverse_kinematics
 from flexarm.trajectory import Trajectory
 
 from .variables import Var, check_range, vector
 
 __all__ = ["ARM_VARS", "CONTACT_VARS", "PLANT_TABLE", "CONTROLLER_TABLE", "FAST_GAINS",
-           "arm_params", "contact_params", "controller_params", "plant_initial_state",
-           "invalid_parameters", "check_reach"]
+           "invalid_parameters"]
 
 _A, _L1, _L2, _C = ArmParams(), LinkParams(), LinkParams(), ContactParams()
 
@@ -236,82 +229,3 @@ def invalid_parameters(table: Tuple[Var, ...], values: Dict[str, object]) -> Lis
             if m:
                 msgs.append(m)
     return msgs
-
-
-def _vec(values, name, n):
-    return tuple(float(values[f"{name}[{i}]"]) for i in range(1, n + 1))
-
-
-def arm_params(values: Dict[str, object]) -> ArmParams:
-    """ArmParams from the values of :data:`ARM_VARS` (and the plant's ``modes_per_link``
-    and ``zeta_unmodelled`` when present: the damping ratio of the modes beyond the
-    second of each link, :func:`flexarm.model.with_damping_ratio`)."""
-    l, rho, EI, D = (_vec(values, k, n) for k, n in (("l", 2), ("rho", 2), ("EI", 2), ("D", 4)))
-    m_h, J_h = _vec(values, "m_h", 2), _vec(values, "J_h", 2)
-    m = int(values.get("modes_per_link", 2))
-    links = [LinkParams(length=l[i], rho=rho[i], EI=EI[i], n_modes=m,
-                        damping=D[2 * i:2 * i + 2] + (0.0,) * (m - 2)) for i in (0, 1)]
-    arm = ArmParams(link1=links[0], link2=links[1], m_h1=m_h[0], m_h2=m_h[1], J_h1=J_h[0],
-                    J_h2=J_h[1], J_h2_rotor=float(values["J_h2_rotor"]),
-                    m_p=float(values["m_p"]), J_p=float(values["J_p"]),
-                    J_modes_1=None if values["J_modes_1_computed"]
-                    else float(values["J_modes_1"]),
-                    g0=float(values["g0"]))
-    return with_damping_ratio(arm, float(values.get("zeta_unmodelled", 0.0)), 3)
-
-
-def contact_params(values: Dict[str, object]) -> ContactParams:
-    """ContactParams from the values of :data:`CONTACT_VARS`."""
-    return ContactParams(k_e=float(values["k_e"]), n=_vec(values, "n", 2),
-                         p_o=_vec(values, "p_o", 2))
-
-
-def plant_initial_state(plant: Plant, values: Dict[str, object]) -> np.ndarray:
-    """x(0) (2n,): static equilibrium at p_start, or theta_start, delta_start at rest."""
-    if values["static_start"]:
-        return initial_plant_state(plant, _vec(values, "p_start", 2))
-    m = plant.arm.params.link1.n_modes                   # modes beyond the second: 0
-    d = np.zeros(2 * m)
-    d[[0, 1, m, m + 1]] = _vec(values, "delta_start", 4)
-    return np.concatenate([_vec(values, "theta_start", 2), d, np.zeros(plant.arm.n_q)])
-
-
-def output_indices(n_modes: int) -> np.ndarray:
-    """Indices in the plant state x of theta[1..2], delta[1..4], dtheta[1..2],
-    ddelta[1..4] (the first two modes of each link) for ``n_modes`` modes per link."""
-    n = 2 + 2 * n_modes
-    q = [0, 1, 2, 3, 2 + n_modes, 3 + n_modes]
-    return np.array(q + [n + i for i in q])
-
-
-def controller_params(values: Dict[str, object]) -> ControllerParams:
-    """ControllerParams from the values of :data:`CONTROLLER_TABLE`."""
-    src = FAST_GAINS[int(values["fast_gains"])]
-    K = {}
-    if src == "custom":
-        K = {name: tuple(tuple(float(values[f"{name}[{i},{j}]"]) for j in (1, 2, 3, 4))
-                         for i in (1, 2)) for name in ("K1", "K2")}
-    traj = Trajectory(p_start=_vec(values, "p_start", 2), p_goal=_vec(values, "p_goal", 2),
-                      t_move=float(values["t_move"]), f_goal=_vec(values, "f_goal", 2),
-                      t_force=float(values["t_force"]))
-    prm = ControllerParams(
-        scheme=int(values["scheme"]), fast_control=bool(values["fast_control"]),
-        **{k: float(values[k]) for k in ("k_P", "k_D", "k_F", "k_I", "k_A", "k_V", "T_s",
-                                         "q_z", "q_dz", "r")},
-        trajectory=traj, fast_gains="designed" if src == "custom" else src,
-        z_s_at_state=bool(values["z_s_at_state"]), tau_max=_vec(values, "tau_max", 2),
-        k_e_nominal=float(values["k_e_nominal"]), tau_w=float(values["tau_w"]),
-        tau_v=float(values["tau_v"]),
-        u_f_share=float(values["u_f_share"]), **K)
-    return prm
-
-
-def check_reach(arm, trajectory: Trajectory) -> None:
-    """ValueError naming p_start or p_goal when it lies outside the undeformed arm's
-    workspace (the controller would chase a point it cannot reach)."""
-    for name in ("p_start", "p_goal"):
-        p = getattr(trajectory, name)
-        try:
-            rigid_inverse_kinematics(arm, p)
-        except ValueError as exc:
-            raise ValueError(f"{name} = {list(p)}: {exc}") from None

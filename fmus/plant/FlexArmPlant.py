@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from flexarm import FlexibleArm, Plant
-from flexarm_fmi import tables
+from flexarm_fmi import convert, tables
 from flexarm_fmi.slave import DISCARD, WARNING, FmiError, Slave
 
 #: Most RK4 substeps one doStep may take (bounds the work of a call).
@@ -34,7 +34,7 @@ class FlexArmPlant(Slave):
         off = {v.name: self._info[self.vr[v.name], 2] for v in self.TABLE}
         self._out = np.array([off[n] for n in _OUT], dtype=np.intp)
         self._calc = np.array([off[n] for n in _CALC], dtype=np.intp)
-        self._out_x = tables.output_indices(2)      # which entries of x are outputs
+        self._out_x = convert.output_indices(2)     # which entries of x are outputs
         t1 = off["tau[1]"]
         assert off["tau[2]"] == t1 + 1
         self._tau = self.real[t1:t1 + 2]          # a view: the torques the host set
@@ -43,7 +43,7 @@ class FlexArmPlant(Slave):
         self._advance = None
 
     def configure(self, values):
-        arm = FlexibleArm(tables.arm_params(values))
+        arm = FlexibleArm(convert.arm_params(values))
         if not (np.all(np.isfinite(arm.K)) and np.all(arm.K > 0)
                 and math.isfinite(arm.epsilon)):
             raise ValueError(f"the link parameters give no valid modes (K = "
@@ -54,7 +54,7 @@ class FlexArmPlant(Slave):
             raise ValueError(f"h_int = {h_int!r} s is too large for the fastest mode "
                              f"({omega / (2 * math.pi):.4g} Hz): RK4 needs h_int <= "
                              f"{RK4_LIMIT / omega:.3g} s")
-        self.plant = Plant(arm, tables.contact_params(values))
+        self.plant = Plant(arm, convert.contact_params(values))
         self._h_int = h_int
         if values["zeta_unmodelled"] and values["modes_per_link"] <= 2:
             self.log(f"zeta_unmodelled = {values['zeta_unmodelled']!r} has no effect: it "
@@ -62,7 +62,7 @@ class FlexArmPlant(Slave):
                      f"{values['modes_per_link']}", WARNING)
         self._substeps = {}                   # communication step -> RK4 substeps
         m = arm.params.link1.n_modes
-        self._out_x = tables.output_indices(m)
+        self._out_x = convert.output_indices(m)
         first2 = [0, 1, m, m + 1]                     # the first two modes of each link
         freq = np.concatenate([mo.freq_hz for mo in arm.modes])[first2]
         self.real[self._calc] = np.concatenate(
@@ -70,7 +70,7 @@ class FlexArmPlant(Slave):
              [lk.d for lk in arm.params.links], freq, [arm.epsilon]])
 
     def initialize(self):
-        self.x = np.ascontiguousarray(tables.plant_initial_state(self.plant, self.values()),
+        self.x = np.ascontiguousarray(convert.plant_initial_state(self.plant, self.values()),
                                       dtype=float)
         self._use_buffer()
         why = self.plant.invalid_state(self.x)
