@@ -108,15 +108,14 @@ def _gains_file(path) -> dict:
     return out
 
 
-def _case(args, fast_control=True, controller=False):
-    """(plant parameters, controller parameters, in-process build) of the case with
-    the --set overrides; building the in-process models validates every value.  When a
+def _case(args, fast_control=True):
+    """(plant parameters, controller parameters, plant values, controller values) of
+    the case with the --set overrides, every value checked as the FMUs check it
+    (:func:`~orchestrator.scenarios.checked_values`; no model is built).  When a
     controller or arm parameter moves the controller off the conditions its preset fast
     gains were designed for, and no fast_gains was chosen, the controller designs its
-    gains for the new parameters (fast_gains = 4), as a note says.  ``controller``: also
-    build the in-process controller law."""
-    from .reference import build_inprocess
-    from .scenarios import model_mismatch, parse_overrides, scenario
+    gains for the new parameters (fast_gains = 4), as a note says."""
+    from .scenarios import checked_values, model_mismatch, parse_overrides, scenario
 
     plant_set, ctrl_set = scenario(args.case, fast_control)
     over_p, over_c = parse_overrides(args.set)
@@ -129,7 +128,7 @@ def _case(args, fast_control=True, controller=False):
     elif fast_control and "fast_gains" not in over_c and \
             [k for k in over_c if k not in _NOT_DESIGN]:
         ctrl_set["fast_gains"] = 4
-    built = build_inprocess(plant_set, ctrl_set, controller)       # validates first
+    pv, cv = checked_values(plant_set, ctrl_set)                   # validates first
     differ = model_mismatch(plant_set, ctrl_set)
     if differ:
         print(f"note: {', '.join(differ)} set on one FMU only: the controller's model of "
@@ -139,32 +138,37 @@ def _case(args, fast_control=True, controller=False):
         print("note: the preset fast gains are designed for the case's parameters: the "
               "controller designs K1, K2 for these (fast_gains = 4, a few seconds); "
               "--set controller.fast_gains=1 keeps the presets", file=sys.stderr)
-    return plant_set, ctrl_set, built
+    return plant_set, ctrl_set, pv, cv
 
 
-def _cosim(args, fast_control=True, controller=False):
-    """Run the case through the FMUs; returns (result, plant set, controller set,
-    in-process build (plant, controller or None, x0, plant values, controller values))."""
+#: the controller FMU's fast gains, published at initialization
+_GAINS = tuple(f"{K}[{i},{j}]" for K in ("K1", "K2") for i in (1, 2) for j in (1, 2, 3, 4))
+
+
+def _cosim(args, fast_control=True):
+    """Run the case through the FMUs; returns (result, plant values, controller values
+    with the fast gains the controller FMU used as K1[i,j], K2[i,j], fast_gains = 0)."""
     from .master import CoSimulation
 
-    plant_set, ctrl_set, inproc = _case(args, fast_control, controller)
+    plant_set, ctrl_set, pv, cv = _case(args, fast_control)
     plant_fmu, ctrl_fmu = ensure_fmus(Path(args.fmu_dir))
     sim = CoSimulation(str(plant_fmu), str(ctrl_fmu), plant_set, ctrl_set,
                        h_plant=args.h_plant)
     try:
+        used = dict(cv, **sim.controller.get(_GAINS), fast_gains=0)
         res = sim.run(args.t_end, output_interval=getattr(args, "output_interval", None),
                       progress=_Progress(args.case) if getattr(args, "progress", False)
                       else None)
     finally:
         sim.free()
-    return res, plant_set, ctrl_set, inproc
+    return res, pv, cv, used
 
 
 def cmd_run(args) -> int:
     from .results import plot_case, summarize, write_csv, write_summary
 
     args.progress = True
-    res, _, _, (_, _, _, pv, cv) = _cosim(args, not args.no_fast_control)
+    res, pv, cv, _ = _cosim(args, not args.no_fast_control)
     for m in dict.fromkeys(m for m in res.log if "[WARNING]" in m):     # e.g. rho_goal > 1
         name, _, text = m.partition(" [WARNING] ")
         print(f"warning: {name}: {text}", file=sys.stderr)
@@ -198,9 +202,10 @@ def cmd_run(args) -> int:
 
 
 def cmd_compare(args) -> int:
-    from .reference import run_high_accuracy, run_inprocess
+    from .reference import inprocess_models, run_high_accuracy, run_inprocess
 
-    res, _, _, (plant, ctrl, x0, pv, _) = _cosim(args, controller=True)
+    res, pv, _, used = _cosim(args)
+    plant, ctrl, x0 = inprocess_models(pv, used)        # the FMU's gains: no new design
     h_int = float(pv["h_int"])
     if abs(h_int - args.h_plant) > 1e-15:
         print("note: the in-process loop uses the plant's h_int; the co-simulation "
@@ -228,13 +233,14 @@ def cmd_compare(args) -> int:
 def cmd_bench(args) -> int:
     """Wall time of case 1 three ways, each the best of --repeat runs (timing noise on a
     shared machine only ever adds time)."""
-    from .reference import run_high_accuracy, run_inprocess
+    from .reference import inprocess_models, run_high_accuracy, run_inprocess
 
     args.case = "case1"
     t_co, t_in, t_acc = [], [], []
     for _ in range(args.repeat):
-        res, _, _, (plant, ctrl, x0, pv, _) = _cosim(args, controller=True)
+        res, pv, _, used = _cosim(args)
         t_co.append(res.wall_time)
+        plant, ctrl, x0 = inprocess_models(pv, used)
         t0 = time.perf_counter()
         run_inprocess(plant, ctrl, x0, args.t_end, float(pv["h_int"]))
         t_in.append(time.perf_counter() - t0)
@@ -254,7 +260,7 @@ def cmd_bench(args) -> int:
 def cmd_export_ssp(args) -> int:
     from .ssp import export_ssp
 
-    plant_set, ctrl_set, (_, _, _, _, cv) = _case(args, not args.no_fast_control)
+    plant_set, ctrl_set, _, cv = _case(args, not args.no_fast_control)
     plant_fmu, ctrl_fmu = ensure_fmus(Path(args.fmu_dir))
     out = Path(args.out or Path(args.fmu_dir) / f"flexarm_{args.case}.ssp")
     export_ssp(out, plant_fmu, ctrl_fmu, plant_set, ctrl_set, name=f"flexarm_{args.case}",

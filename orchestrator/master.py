@@ -1,4 +1,6 @@
-"""An fmpy master for the flexarm closed loop.
+"""An fmpy master for the flexarm closed loop, in the shape of fmpy.simulation: the
+wiring (:class:`Connection`, outputs to inputs by name), a :class:`Recorder` and the
+loop (:meth:`CoSimulation.run`).
 
 At every controller sample t_k = k T_s (controller first):
 
@@ -19,7 +21,8 @@ import shutil
 import time
 from ctypes import byref
 from dataclasses import dataclass, field
-from typing import Callable, Dict, List, Optional, Tuple
+from functools import partial
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 from fmpy import extract, read_model_description
@@ -27,8 +30,10 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2ValueReference)
 
-__all__ = ["FmuInstance", "CoSimulation", "CoSimResult", "connections", "SimulationError",
-           "parse_value"]
+from flexarm.plant import substeps
+
+__all__ = ["FmuInstance", "CoSimulation", "CoSimResult", "connections", "Connection",
+           "RealBlock", "Recorder", "SimulationError", "parse_value"]
 
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 
@@ -103,6 +108,17 @@ class FmuInstance:
                       "Boolean": self.slave.setBoolean}[v.type]
             setter([v.valueReference], [x])
 
+    def get(self, names: Sequence[str]) -> Dict[str, object]:
+        """Values by name, each with the getter of its type (e.g. the parameters an FMU
+        published at initialization)."""
+        out = {}
+        for name in names:
+            v = self.vars[name]
+            getter = {"Real": self.slave.getReal, "Integer": self.slave.getInteger,
+                      "Boolean": self.slave.getBoolean}[v.type]
+            out[name] = getter([v.valueReference])[0]
+        return out
+
     def free(self) -> None:
         """Terminate (where the FMU's state allows it) and free the instance."""
         if self.alive:
@@ -119,10 +135,82 @@ def _vr_array(vrs):
     return (fmi2ValueReference * len(vrs))(*vrs)
 
 
+class RealBlock:
+    """Real variables of one instance read or written in one FMI call, with the ctypes
+    arrays made once (fmpy's getReal/setReal build new ones on every call): ``values``
+    (n,) is a numpy view of the buffer, ``read()`` fills it from the FMU (fmi2GetReal),
+    ``write()`` sends it (fmi2SetReal)."""
+
+    def __init__(self, fmu: FmuInstance, names: Sequence[str]):
+        self.fmu, self.names = fmu, list(names)
+        n = len(self.names)
+        vr, buf = _vr_array([fmu.vr[x] for x in self.names]), (ctypes.c_double * n)()
+        self.values = np.ctypeslib.as_array(buf)
+        self.read = partial(fmu.slave.fmi2GetReal, fmu.slave.component, vr, n, buf)
+        self.write = partial(fmu.slave.fmi2SetReal, fmu.slave.component, vr, n, buf)
+
+
 def connections(source: FmuInstance, target: FmuInstance) -> List[Tuple[str, str]]:
     """(output of source, input of target) pairs with the same name."""
     outs = set(source.names("output"))
     return [(n, n) for n in target.names("input") if n in outs]
+
+
+class Connection:
+    """The wiring from the outputs of one instance (a :class:`RealBlock`, read by the
+    loop) to the inputs of another with the same names: ``pairs`` are (output, input)
+    names, ``transfer()`` copies the values last read and sets them."""
+
+    def __init__(self, outputs: RealBlock, target: FmuInstance):
+        self.pairs = connections(outputs.fmu, target)
+        self.inputs = RealBlock(target, [b for _, b in self.pairs])
+        self._source, self._target = outputs.values, self.inputs.values
+        self._index = np.array([outputs.names.index(a) for a, _ in self.pairs],
+                               dtype=np.intp)
+        self._write = self.inputs.write
+
+    def transfer(self) -> None:
+        self._target[:] = self._source[self._index]
+        self._write()
+
+
+class Recorder:
+    """The outputs of the plant and the controller (two :class:`RealBlock`) on the grid
+    t_r = r every h, r = 0 .. n_steps // every (fmpy.simulation's Recorder on the
+    plant's fixed step): :meth:`plant`, :meth:`controller` and :meth:`sample` (both)
+    copy the values last read into row r; a row's controller outputs are those computed
+    at t_r, or held over it.  Rows never reached stay NaN."""
+
+    def __init__(self, plant: RealBlock, controller: RealBlock, n_steps: int, every: int,
+                 h: float):
+        self._p, self._c = plant, controller
+        self.every, self.h = every, h
+        n_rows = n_steps // every + 1
+        self.P = np.full((n_rows, len(plant.names)), np.nan)
+        self.C = np.full((n_rows, len(controller.names)), np.nan)
+        self._y_p, self._y_c = plant.values, controller.values
+
+    def plant(self, r: int) -> None:
+        self.P[r] = self._y_p
+
+    def controller(self, r: int) -> None:
+        self.C[r] = self._y_c
+
+    def sample(self, r: int) -> None:
+        self.P[r] = self._y_p
+        self.C[r] = self._y_c
+
+    def result(self, last: int):
+        """(time (N,) [s], columns {'plant.x' / 'controller.x': (N,)}, units) of the
+        rows up to plant step ``last``."""
+        cut = slice(0, last // self.every + 1)
+        cols = {f"plant.{n}": self.P[cut, j] for j, n in enumerate(self._p.names)}
+        cols.update({f"controller.{n}": self.C[cut, j]
+                     for j, n in enumerate(self._c.names)})
+        units = {f"{prefix}.{n}": block.fmu.vars[n].unit or "1"
+                 for prefix, block in (("plant", self._p), ("controller", self._c))
+                 for n in block.names}
+        return np.arange(cut.stop) * (self.every * self.h), cols, units
 
 
 @dataclass
@@ -182,8 +270,8 @@ class CoSimulation:
             self.controller.set(controller_params or {})
             # getReal is not allowed before initialization: the value set, else the start
             T_s = float((controller_params or {}).get("T_s", self.controller.vars["T_s"].start))
-            self.n_sub = int(round(T_s / self.h_plant))
-            if self.n_sub < 1 or abs(self.n_sub * self.h_plant - T_s) > 1e-9 * T_s:
+            self.n_sub = substeps(T_s, self.h_plant)
+            if abs(self.n_sub * self.h_plant - T_s) > 1e-9 * T_s:
                 raise SimulationError(f"h_plant = {self.h_plant} s must divide the "
                                       f"controller's T_s = {T_s} s")
             for fmu in (self.plant, self.controller):
@@ -216,85 +304,56 @@ class CoSimulation:
             progress: Optional[Callable[[float], None]] = None) -> CoSimResult:
         """Simulate [0, t_end]; record every ``output_interval`` s (a multiple of
         h_plant; default the controller's T_s)."""
-        p, c = self.plant, self.controller
-        p_out, c_out = p.names("output"), c.names("output")
-        p_vr, c_vr = [p.vr[n] for n in p_out], [c.vr[n] for n in c_out]
-        in_c = [c.vr[b] for _, b in self.to_controller]
-        from_p = [p_out.index(a) for a, _ in self.to_controller]
-        in_p = [p.vr[b] for _, b in self.to_plant]
-        from_c = [c_out.index(a) for a, _ in self.to_plant]
         h, n_sub = self.h_plant, self.n_sub
         oi = n_sub * h if output_interval is None else float(output_interval)
-        every = int(round(oi / h))
-        if every < 1 or abs(every * h - oi) > 1e-9 * oi:
+        every = substeps(oi, h)
+        if abs(every * h - oi) > 1e-9 * oi:
             raise SimulationError(f"output interval {oi} s must be a multiple of the plant "
                                   f"step {h} s")
-
         n_samples = int(round(t_end / (n_sub * h)))
-        n_steps = n_samples * n_sub
-        n_rows = n_steps // every + 1
-        P = np.full((n_rows, len(p_out)), np.nan)
-        C = np.full((n_rows, len(c_out)), np.nan)
-        # the loop calls fmpy's bound FMI functions with arrays made once (fmpy's
-        # getReal/setReal build new ctypes arrays on every call)
-        pc, cc = p.slave.component, c.slave.component
-        p_do, c_do = p.slave.fmi2DoStep, c.slave.fmi2DoStep
-        p_get, c_get = p.slave.fmi2GetReal, c.slave.fmi2GetReal
-        p_set, c_set = p.slave.fmi2SetReal, c.slave.fmi2SetReal
-        vr_p, y_p = _vr_array(p_vr), (ctypes.c_double * len(p_vr))()
-        vr_c, y_c = _vr_array(c_vr), (ctypes.c_double * len(c_vr))()
-        vr_in_c, u_c = _vr_array(in_c), (ctypes.c_double * len(in_c))()
-        vr_in_p, u_p = _vr_array(in_p), (ctypes.c_double * len(in_p))()
-        y_p_np, y_c_np = np.ctypeslib.as_array(y_p), np.ctypeslib.as_array(y_c)
-        u_c_np, u_p_np = np.ctypeslib.as_array(u_c), np.ctypeslib.as_array(u_p)
-        from_p, from_c = np.array(from_p, dtype=np.intp), np.array(from_c, dtype=np.intp)
-        n_pv, n_cv, n_uc, n_up = len(p_vr), len(c_vr), len(in_c), len(in_p)
-        error, last, who, t_call, diverged = None, 0, "plant", 0.0, False
+        # the wiring: both instances' outputs, read in one call each, to the other's inputs
+        p_out = RealBlock(self.plant, self.plant.names("output"))
+        c_out = RealBlock(self.controller, self.controller.names("output"))
+        to_controller, to_plant = Connection(p_out, self.controller), Connection(c_out,
+                                                                                 self.plant)
+        rec = Recorder(p_out, c_out, n_samples * n_sub, every, h)
+        p_step = partial(self.plant.slave.fmi2DoStep, self.plant.slave.component)
+        c_step = partial(self.controller.slave.fmi2DoStep, self.controller.slave.component)
+
+        error, diverged, last, failing, t = None, False, 0, "plant", 0.0
         wall = time.perf_counter()
         try:
-            p_get(pc, vr_p, n_pv, y_p)                # plant outputs at t_0
-            P[0] = y_p_np
+            p_out.read()                              # the plant at t_0
+            rec.plant(0)
             for k in range(n_samples):
                 i0 = k * n_sub                        # t_k = i0 h (integer counting)
-                # 1-3: controller first: sample the plant at t_k, hold tau over T_s
-                u_c_np[:] = y_p_np[from_p]
-                who, t_call = "controller", i0 * h
-                c_set(cc, vr_in_c, n_uc, u_c)
-                c_do(cc, i0 * h, n_sub * h, 1)
-                c_get(cc, vr_c, n_cv, y_c)
-                u_p_np[:] = y_c_np[from_c]
-                who = "plant"
-                p_set(pc, vr_in_p, n_up, u_p)
+                failing, t = "controller", i0 * h
+                to_controller.transfer()              # 1. the plant outputs at t_k
+                c_step(t, n_sub * h, 1)               # 2. the controller samples at t_k
+                c_out.read()
+                failing = "plant"
+                to_plant.transfer()                   # 3. tau, held over the sample
                 if i0 % every == 0:
-                    C[i0 // every] = y_c_np
-                # 4-5: the plant in n_sub steps of h; read it where it is recorded and
-                # at the next sample
-                for j in range(n_sub):
-                    i = i0 + j + 1
-                    t_call = (i - 1) * h
-                    p_do(pc, t_call, h, 1)
-                    if i % every == 0 or j == n_sub - 1:
-                        p_get(pc, vr_p, n_pv, y_p)
-                        if i % every == 0:
-                            P[i // every] = y_p_np
-                            C[i // every] = y_c_np    # held until the next sample
+                    rec.controller(i0 // every)
+                for i in range(i0 + 1, i0 + n_sub + 1):    # 4. the plant in steps of h
+                    t = (i - 1) * h
+                    p_step(t, h, 1)
+                    if i % every == 0:                # 5. record (tau held)
+                        p_out.read()
+                        rec.sample(i // every)
+                if (i0 + n_sub) % every:
+                    p_out.read()                      # the plant at t_k+1, for step 1
                 last = i0 + n_sub
                 if progress is not None:
                     progress((k + 1) / n_samples)
         except FMICallException as exc:
             diverged = getattr(exc, "status", None) == 2
-            text = self._message(exc, who)
-            error = text + ("" if "t = " in text else f" (in the step from t = {t_call:.6g} s)")
+            text = self._message(exc, failing)
+            error = text + ("" if "t = " in text else f" (in the step from t = {t:.6g} s)")
         wall = time.perf_counter() - wall
-        cut = slice(0, last // every + 1)
-        cols = {f"plant.{n}": P[cut, j] for j, n in enumerate(p_out)}
-        cols.update({f"controller.{n}": C[cut, j] for j, n in enumerate(c_out)})
-        units = {f"{prefix}.{n}": fmu.vars[n].unit or "1"
-                 for prefix, fmu, names in (("plant", p, p_out), ("controller", c, c_out))
-                 for n in names}
-        return CoSimResult(np.arange(cut.stop) * (every * h), cols, error, wall,
-                           list(self.log), units, t_call if error else None,
-                           bool(error) and diverged)
+        times, cols, units = rec.result(last)
+        return CoSimResult(times, cols, error, wall, list(self.log), units,
+                           t if error else None, bool(error) and diverged)
 
     def free(self) -> None:
         """Terminate and free both FMUs (together, also after a failure)."""
