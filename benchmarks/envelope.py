@@ -7,8 +7,8 @@ extremes of the others.  Changes told to the controller (payload, EI, goal, forc
 gains) run with fast_gains = 4: the controller designs its gains for them at
 initialization.  k_e is the plant's alone (the controller assumes k_e_nominal = 50 N/m).
 A run settles when over its last second |f - f_d| < 1 % of |f_d| and the tip is within
-1 mm of eqn 25 (flexarm.closedloop.steady_state, the criterion of the orchestrator's
-summary).  Combinations whose task has static equilibria (eqn 25, along the path)
+1 mm of eqn 25 (flexarm.closedloop.settled, the ``settled`` of the orchestrator's
+summary and sweep).  Combinations whose task has static equilibria (eqn 25, along the path)
 beyond the arm's reach, or with a link deflected beyond the plant model's validity
 (0.3 of its length), are left out and listed with the reason.  Rows that tell the
 controller nothing are also linearized at the goal (goal_radius): a 10-s run can hide a

@@ -293,12 +293,14 @@ def cmd_sweep(args) -> int:
     table = write_table(rows, out / "sweep.csv")
     fig = plot_sweep(rows, grid, out / "sweep.png",
                      f"{args.case}{' without u_f' if args.no_fast_control else ''}: "
-                     "stable (o) / unstable (x)")
-    n_ok = sum(bool(r["stable"]) for r in rows)
+                     "within 5 % / 2 mm over the last second (o) / not (x)")
+    n_ok = sum(bool(r["within_5pct_2mm"]) for r in rows)
+    n_settled = sum(bool(r["settled"]) for r in rows)
     n_err = sum(bool(r["error"]) for r in rows)
     how = "serial" if args.serial else f"dask, cluster ready in {timing['startup']:.1f} s"
-    print(f"{len(rows)} runs in {timing['runs']:.2f} s ({how}): {n_ok} stable, "
-          f"{len(rows) - n_ok} not ({n_err} stopped with an error)")
+    print(f"{len(rows)} runs in {timing['runs']:.2f} s ({how}): {n_settled} settled, "
+          f"{n_ok} within 5 % / 2 mm, {len(rows) - n_ok} not ({n_err} stopped with an "
+          "error)")
     print(f"outputs: {table}, {fig}")
     return 0
 

@@ -39,7 +39,8 @@ def expected_equilibrium(plant_vals: Dict, ctrl_vals: Dict):
 
 
 def _last_outside(t, err, band):
-    """Time after which err stays within band (0 if always; None if never settles)."""
+    """Time from which err stays within band (0 if always; None if it does not by the
+    end)."""
     out = np.nonzero(err > band)[0]
     if out.size == 0:
         return 0.0
@@ -55,8 +56,8 @@ SUMMARY_UNITS = {
     "steady_state_last_1s.max_force_error": "N",
     "steady_state_last_1s.max_position_error": "m", "steady_state_last_1s.settled": "1",
     "force_error_during_motion": "N",
-    "max_tracking_error_y_during_motion": "m", "settling_time_force_2pct": "s",
-    "settling_time_force_0.1pct": "s", "settling_time_position_2mm": "s",
+    "max_tracking_error_y_during_motion": "m", "force_within_2pct_from": "s",
+    "force_within_0.1pct_from": "s", "position_within_2mm_from": "s",
     "peak_abs_u_f": "N.m", "t_peak_u_f": "s", "u_f_below_1pct_of_peak_from": "s",
     "wall_time_s": "s", "real_time_factor": "1",
 }
@@ -130,12 +131,13 @@ def summarize(result, plant_vals: Dict, ctrl_vals: Dict, case: str) -> Dict:
         if motion.any() else None,
         "max_tracking_error_y_during_motion": float(np.abs(p[t <= t_move, 1]
                                                            - p_d[t <= t_move, 1]).max()),
-        "settling_time_force_2pct": whole(_last_outside(
+        # bands, not the settling criterion (steady_state_last_1s.settled)
+        "force_within_2pct_from": whole(_last_outside(
             t, np.linalg.norm(f - f_inf, axis=1), 0.02 * fnorm)),
-        "settling_time_force_0.1pct": whole(_last_outside(
+        "force_within_0.1pct_from": whole(_last_outside(
             t, np.linalg.norm(f - f_inf, axis=1), 0.001 * fnorm)),
-        "settling_time_position_2mm": whole(_last_outside(t, np.abs(p - p_inf).max(axis=1),
-                                                          2e-3)),
+        "position_within_2mm_from": whole(_last_outside(t, np.abs(p - p_inf).max(axis=1),
+                                                        2e-3)),
         "peak_abs_u_f": peak,
         "t_peak_u_f": float(t[ufn.argmax()]) if ufn.size else None,
         "u_f_below_1pct_of_peak_from": whole(_last_outside(t, ufn, 0.01 * peak)

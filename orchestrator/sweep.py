@@ -8,7 +8,8 @@ interpreter shares the GIL and the module cache): a local cluster by default, or
 existing dask.distributed scheduler.  Each worker keeps one pair of FMU instances and
 resets them between runs.  A run that fails is recorded with its error and the sweep
 goes on.  Output: sweep.csv (parameters and figures of merit, one row per run) and
-sweep.png.
+sweep.png.  A row is ``settled`` by the one criterion (flexarm.closedloop.settled, as
+the summary's); the maps mark the looser band ``within_5pct_2mm``.
 """
 from __future__ import annotations
 
@@ -26,8 +27,11 @@ import numpy as np
 
 __all__ = ["parse_grid", "run_sweep", "run_one", "write_table", "plot_sweep"]
 
-STABLE_FORCE = 0.05          # a run is "stable" when, over its last second, |f - f_inf|
-STABLE_POSITION = 2e-3       # stays below 5 % of |f_d| and |p - p_inf| below 2 mm
+#: the band of the sweep maps, ``within_5pct_2mm``: a completed run whose |f - f_inf|
+#: stays below BAND_FORCE |f_inf| and |p - p_inf| below BAND_POSITION [m] over its last
+#: second (looser than ``settled``, 1 % and 1 mm)
+BAND_FORCE = 0.05
+BAND_POSITION = 2e-3
 
 
 def parse_grid(items: Sequence[str]) -> Dict[str, List[str]]:
@@ -100,17 +104,17 @@ def run_one(case: str, combo: Dict[str, str], plant_fmu: str, controller_fmu: st
         failed = ss is None
         fnorm = 1.0 if failed else max(float(np.linalg.norm(
             s["equilibrium_eqn25"]["f_inf"])), 1e-12)
-        stable = (not failed and np.isfinite(ss["max_force_error"])
-                  and ss["max_force_error"] < STABLE_FORCE * fnorm
-                  and ss["max_position_error"] < STABLE_POSITION)
+        band = (not failed and np.isfinite(ss["max_force_error"])
+                and ss["max_force_error"] < BAND_FORCE * fnorm
+                and ss["max_position_error"] < BAND_POSITION)
         row.update(steady_force_error=None if failed else ss["max_force_error"],
                    steady_position_error=None if failed else ss["max_position_error"],
                    settled=not failed and ss["settled"],
-                   settling_time_force=None if failed else s["settling_time_force_2pct"],
-                   stable=bool(stable), error=res.error or "")
+                   force_within_2pct_from=None if failed else s["force_within_2pct_from"],
+                   within_5pct_2mm=bool(band), error=res.error or "")
     except Exception as exc:                              # recorded, the sweep goes on
         row.update(steady_force_error=None, steady_position_error=None, settled=False,
-                   settling_time_force=None, stable=False, error=f"{exc}")
+                   force_within_2pct_from=None, within_5pct_2mm=False, error=f"{exc}")
     row["wall_time"] = time.perf_counter() - t0
     return row
 
@@ -231,9 +235,10 @@ def plot_sweep(rows: List[Dict[str, object]], grid: Dict[str, List[str]], path: 
 
 
 def sweep_figure(rows: List[Dict[str, object]], grid: Dict[str, List[str]], title: str):
-    """Two parameters: a stability map (first grid axis horizontal, second vertical)
-    coloured by the steady-state force error.  One parameter: the steady-state force
-    error against it.  Crosses mark unstable or failed runs; axes carry units."""
+    """Two parameters: a map (first grid axis horizontal, second vertical) of the runs
+    ``within_5pct_2mm``, coloured by the steady-state force error.  One parameter: the
+    steady-state force error against it.  Crosses mark the runs outside that band or
+    failed; axes carry units."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -250,14 +255,14 @@ def sweep_figure(rows: List[Dict[str, object]], grid: Dict[str, List[str]], titl
         axis.set_ticks(sorted(set(values)), [f"{v:g}" for v in sorted(set(values))])
 
     if len(keys) == 1:
-        ok = [r for r in rows if r["stable"]]
+        ok = [r for r in rows if r["within_5pct_2mm"]]
         ax.plot([float(r[keys[0]]) for r in ok],
                 [max(float(r["steady_force_error"]), 1e-12) for r in ok], "o", ms=8,
-                label="stable")
-        bad = [float(r[keys[0]]) for r in rows if not r["stable"]]
+                label="within 5 % / 2 mm")
+        bad = [float(r[keys[0]]) for r in rows if not r["within_5pct_2mm"]]
         if bad:
             top = max([float(r["steady_force_error"]) for r in ok] or [1.0]) * 10
-            ax.plot(bad, [top] * len(bad), "x", color="red", ms=10, label="unstable / failed")
+            ax.plot(bad, [top] * len(bad), "x", color="red", ms=10, label="outside / failed")
         ax.set_yscale("log")
         ax.set_ylabel("steady-state force error, last second [N]")
         ax.legend()
@@ -266,7 +271,7 @@ def sweep_figure(rows: List[Dict[str, object]], grid: Dict[str, List[str]], titl
         sc = None
         for r in rows:
             x, y = float(r[keys[0]]), float(r[keys[1]])
-            if r["stable"]:
+            if r["within_5pct_2mm"]:
                 err = max(float(r["steady_force_error"]), 1e-12)
                 sc = ax.scatter(x, y, c=[np.log10(err)], cmap="viridis", vmin=-9, vmax=-1,
                                 s=140, marker="o")

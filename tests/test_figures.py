@@ -49,14 +49,15 @@ def test_completed_run_is_not_marked_failed():
 def test_sweep_figure_one_and_two_parameters(grid):
     import itertools
     keys = list(grid)
-    rows = [dict(zip(keys, vals), stable=i != 1, steady_force_error=1e-4 * (i + 1))
+    rows = [dict(zip(keys, vals), within_5pct_2mm=i != 1,
+                 steady_force_error=1e-4 * (i + 1))
             for i, vals in enumerate(itertools.product(*grid.values()))]
     fig = sweep_figure(rows, grid, "title")
     ax = fig.axes[0]
     assert ax.get_xlabel() == "plant.k_e [N/m]"
     if len(keys) == 1:
         assert ax.get_ylabel() == "steady-state force error, last second [N]"
-        assert [len(ln.get_xdata()) for ln in ax.lines] == [2, 1]   # stable, unstable
+        assert [len(ln.get_xdata()) for ln in ax.lines] == [2, 1]   # within the band, outside
     else:
         assert ax.get_ylabel() == "controller.k_P"
     import matplotlib.pyplot as plt

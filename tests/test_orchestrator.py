@@ -66,8 +66,9 @@ def test_cli_case1_outputs_and_physics(tmp_path, fmu_dir):
     s = json.loads((out / "summary.json").read_text())
     np.testing.assert_allclose(s["equilibrium_eqn25"]["p_inf"], [0.65, -0.35], atol=1e-12)
     np.testing.assert_allclose(s["equilibrium_eqn25"]["f_inf"], [5.0, 0.0], atol=1e-12)
-    assert s["steady_state_last_1s"]["max_force_error"] < 0.05
-    assert s["steady_state_last_1s"]["max_position_error"] < 2e-3
+    # measured: 8.6e-8 N and 1.7e-9 m over the last second
+    ss = s["steady_state_last_1s"]
+    assert ss["settled"] and ss["max_force_error"] < 1e-6 and ss["max_position_error"] < 2e-8
     assert s["completed"] and s["real_time_factor"] > 1
     header = (out / "results.csv").read_text().splitlines()[0]
     assert header.startswith('"time","plant.theta[1]"') and '"controller.tau[1]"' in header
@@ -89,8 +90,8 @@ def test_cli_case2_reaches_the_force_sooner(tmp_path, fmu_dir):
     # Paper: case 2 reaches the set-point "after about 3 s, before the completion of the
     # tip motion".  Within 0.1 % of f_d it does (2.06 s vs 5.65 s for case 1; within
     # 2 %: 1.25 s vs 2.92 s).
-    assert s2["settling_time_force_0.1pct"] < s1["settling_time_force_0.1pct"]
-    assert s2["settling_time_force_0.1pct"] < 5.0
+    assert s2["force_within_0.1pct_from"] < s1["force_within_0.1pct_from"]
+    assert s2["force_within_0.1pct_from"] < 5.0
     assert s2["max_tracking_error_y_during_motion"] < s1["max_tracking_error_y_during_motion"]
     assert s2["steady_state_last_1s"]["max_position_error"] < 2e-3
 
@@ -192,8 +193,7 @@ def test_cli_designs_gains_when_the_arm_changes(tmp_path, fmu_dir):
     assert res.returncode == 0, res.stderr
     assert "designs K1, K2 for these (fast_gains = 4" in res.stderr
     s = json.loads((tmp_path / "heavy" / "summary.json").read_text())
-    assert s["steady_state_last_1s"]["max_force_error"] < 0.01 * 5.0
-    assert s["steady_state_last_1s"]["max_position_error"] < 1e-3
+    assert s["steady_state_last_1s"]["settled"]
     assert s["parameters"]["controller"]["fast_gains"] == 4
     gains = tmp_path / "g.json"
     res = subprocess.run([sys.executable, "-m", "flexarm.design", "--scheme", "1", "--arm",

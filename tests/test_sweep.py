@@ -20,15 +20,17 @@ def test_sweep_on_two_local_workers_records_failures_and_goes_on(plant_fmu, cont
                      timing=timing)
     assert [r["plant.k_e"] for r in rows] == ["50", "-1"]
     ok, bad = rows
-    assert ok["stable"] and ok["error"] == "" and ok["steady_force_error"] < 0.05
-    assert not bad["stable"] and "k_e = -1.0 is outside the valid range" in bad["error"]
+    assert ok["within_5pct_2mm"] and ok["error"] == "" and ok["steady_force_error"] < 0.05
+    assert not bad["within_5pct_2mm"] and not bad["settled"]
+    assert "k_e = -1.0 is outside the valid range" in bad["error"]
     assert timing["runs"] > 0 and timing["startup"] > 0
 
 
 def test_serial_sweep_reuses_one_fmu_pair_and_matches(plant_fmu, controller_fmu):
     grid = {"controller.k_I": ["15", "500", "15"]}
     rows = run_sweep("case1", grid, plant_fmu, controller_fmu, t_end=6.0, serial=True)
-    assert rows[0]["stable"] and not rows[1]["stable"] and rows[1]["error"]
+    assert rows[0]["within_5pct_2mm"] and not rows[1]["within_5pct_2mm"]
+    assert not rows[1]["settled"] and rows[1]["error"]
     # after a diverged run the reset pair gives the same result as the first run
     assert rows[2]["steady_force_error"] == rows[0]["steady_force_error"]
 
@@ -96,7 +98,7 @@ def test_sweep_on_a_separate_cluster_needs_no_fmu_files(tmp_path, plant_fmu, con
         rows = run_sweep("case2", {"plant.k_e": ["50", "100"]}, *blobs, t_end=6.0,
                          scheduler=address)
         assert [r["error"] for r in rows] == ["", ""]
-        assert all(r["stable"] for r in rows), rows
+        assert all(r["within_5pct_2mm"] for r in rows), rows
     finally:
         for p in reversed(procs):
             p.terminate()

@@ -19,12 +19,14 @@ from .statics import static_equilibrium
 
 __all__ = ["ClosedLoopResult", "simulate_closed_loop", "initial_plant_state",
            "SampledLoop", "contact_equilibrium", "sample_advance", "equilibrium_eqn25",
-           "SteadyState", "steady_state", "SETTLE_WINDOW", "SETTLE_FORCE", "SETTLE_POSITION",
+           "SteadyState", "steady_state", "settled", "SETTLE_WINDOW", "SETTLE_FORCE",
+           "SETTLE_POSITION",
            "measured_modes", "above"]
 
-#: The settling criterion of the operating envelope: over the last SETTLE_WINDOW [s] of
-#: a run, every component of f - f_inf below SETTLE_FORCE times |f_inf| and every
-#: tip coordinate within SETTLE_POSITION [m] of p_inf (eqns 25-26).
+#: The settling criterion, "settled" (:func:`settled`; the orchestrator's summary and
+#: sweep, the envelope and the tests): over the last SETTLE_WINDOW [s] of a run, every
+#: component of f - f_inf below SETTLE_FORCE times |f_inf| and every tip coordinate
+#: within SETTLE_POSITION [m] of p_inf (eqns 25-26).
 SETTLE_WINDOW = 1.0
 SETTLE_FORCE = 0.01
 SETTLE_POSITION = 1e-3
@@ -45,23 +47,30 @@ def equilibrium_eqn25(contact, p_d, f_d):
     return p_inf, contact.k_e * N @ (p_inf - p_o)
 
 
+def settled(force_error: float, position_error: float, f_inf) -> bool:
+    """The settling criterion: the largest component of |f - f_inf| [N] over the last
+    SETTLE_WINDOW of a run below SETTLE_FORCE |f_inf| (f_inf (2,) [N], eqn 26), and
+    that of |p - p_inf| [m] below SETTLE_POSITION."""
+    return bool(force_error < SETTLE_FORCE * float(np.linalg.norm(f_inf))
+                and position_error < SETTLE_POSITION)
+
+
 class SteadyState(NamedTuple):
     """Largest |f - f_inf| [N] and |p - p_inf| [m] (over components) in the window, and
-    whether they meet the settling criterion (SETTLE_FORCE, SETTLE_POSITION)."""
+    whether the run is :func:`settled`."""
     force_error: float
     position_error: float
     settled: bool
 
 
 def steady_state(t, f, p, p_inf, f_inf, window: float = SETTLE_WINDOW) -> SteadyState:
-    """The settling criterion on samples t (N,) [s], f, p (N, 2) over the last ``window``
-    s against eqn 25's p_inf, f_inf (2,) (:func:`equilibrium_eqn25`)."""
+    """The errors of samples t (N,) [s], f, p (N, 2) over the last ``window`` s against
+    eqn 25's p_inf, f_inf (2,) (:func:`equilibrium_eqn25`), and :func:`settled`."""
     t = np.asarray(t, float)
     last = t >= t[-1] - window - 1e-9
     ef = float(np.abs(np.asarray(f)[last] - f_inf).max())
     ep = float(np.abs(np.asarray(p)[last] - p_inf).max())
-    ok = ef < SETTLE_FORCE * float(np.linalg.norm(f_inf)) and ep < SETTLE_POSITION
-    return SteadyState(ef, ep, bool(ok))
+    return SteadyState(ef, ep, settled(ef, ep, f_inf))
 
 
 def above(u, T_s: float, f_c: float = 1.0) -> np.ndarray:
