@@ -270,11 +270,14 @@ def cmd_export_ssp(args) -> int:
 
 
 def cmd_sweep(args) -> int:
+    from .scenarios import parse_overrides
     from .sweep import parse_grid, plot_sweep, run_sweep, write_table
 
     grid = parse_grid(args.grid)
     if not grid:
         raise ValueError("give at least one --grid FMU.NAME=v1,v2,...")
+    parse_overrides(args.set)                                # names and values, checked
+    fixed = dict(item.split("=", 1) for item in args.set)
     plant_fmu, ctrl_fmu = ensure_fmus(Path(args.fmu_dir))
     timing: dict = {}
     bar = _Progress(f"sweep {args.case}")
@@ -287,7 +290,7 @@ def cmd_sweep(args) -> int:
 
     rows = run_sweep(args.case, grid, str(plant_fmu), str(ctrl_fmu), args.t_end,
                      not args.no_fast_control, args.scheduler, args.workers, args.serial,
-                     timing, progress)
+                     timing, progress, fixed)
     out = Path(args.out or f"out/sweep_{args.case}")
     out.mkdir(parents=True, exist_ok=True)
     table = write_table(rows, out / "sweep.csv")

@@ -17,6 +17,8 @@ from xml.etree import ElementTree as ET
 
 from fmpy import read_model_description
 
+from .master import parse_value
+
 __all__ = ["export_ssp"]
 
 NS = {
@@ -52,8 +54,8 @@ def _component(parent, name, source, md, params: Dict[str, object], step_hint=No
         plist = ET.SubElement(ps, _q("ssv:Parameters"))
         for pname, value in params.items():
             t = types[pname]
-            text = (str(bool(value)).lower() if t == "Boolean"
-                    else str(int(value)) if t == "Integer" else repr(float(value)))
+            x = parse_value(t, pname, value)             # e.g. the CLI's "false": False
+            text = str(x).lower() if t == "Boolean" else repr(x)
             ET.SubElement(ET.SubElement(plist, _q("ssv:Parameter"), name=pname),
                           _q(f"ssv:{t}"), value=text)
     if step_hint is not None:

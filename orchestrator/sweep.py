@@ -82,9 +82,11 @@ def _path(fmu) -> str:
 
 
 def run_one(case: str, combo: Dict[str, str], plant_fmu: str, controller_fmu: str,
-            t_end: float, fast_control: bool = True, cache: Optional[dict] = None
-            ) -> Dict[str, object]:
+            t_end: float, fast_control: bool = True, cache: Optional[dict] = None,
+            fixed: Optional[Dict[str, str]] = None) -> Dict[str, object]:
     """One co-simulation of the sweep; never raises: errors are part of the record.
+    ``fixed`` ({"FMU.NAME": value}, e.g. the CLI's --set) applies under ``combo``; the
+    record holds ``combo``'s values.
 
     The FMU pair is created once per dask worker (or per ``cache`` dict outside dask)
     and reset between runs."""
@@ -94,7 +96,7 @@ def run_one(case: str, combo: Dict[str, str], plant_fmu: str, controller_fmu: st
     row: Dict[str, object] = dict(combo)
     t0 = time.perf_counter()
     try:
-        plant_set, ctrl_set = scenario_with(case, combo, fast_control)
+        plant_set, ctrl_set = scenario_with(case, {**(fixed or {}), **combo}, fast_control)
         pv, cv = checked_values(plant_set, ctrl_set)
         sim = _worker_sim(_path(plant_fmu), _path(controller_fmu), plant_set, ctrl_set,
                           cache)
@@ -149,12 +151,13 @@ def run_sweep(case: str, grid: Dict[str, List[str]], plant_fmu, controller_fmu,
               t_end: float = 10.0, fast_control: bool = True,
               scheduler: Optional[str] = None, workers: int = 2,
               serial: bool = False, timing: Optional[dict] = None,
-              progress: Optional[Callable[[int, int], None]] = None
-              ) -> List[Dict[str, object]]:
-    """Every combination of ``grid``; rows in grid order.  The FMUs (paths or
-    :class:`FmuBlob`) go to dask workers by content, once per worker.  ``timing`` (a
-    dict) receives 'startup' (cluster start and connection) and 'runs' (the runs
-    themselves) [s]; ``progress(done, total)`` is called as runs finish."""
+              progress: Optional[Callable[[int, int], None]] = None,
+              fixed: Optional[Dict[str, str]] = None) -> List[Dict[str, object]]:
+    """Every combination of ``grid`` (over the values ``fixed``, {"FMU.NAME": value});
+    rows in grid order.  The FMUs (paths or :class:`FmuBlob`) go to dask workers by
+    content, once per worker.  ``timing`` (a dict) receives 'startup' (cluster start and
+    connection) and 'runs' (the runs themselves) [s]; ``progress(done, total)`` is
+    called as runs finish."""
     timing = {} if timing is None else timing
     keys = list(grid)
     combos = [dict(zip(keys, vals)) for vals in itertools.product(*grid.values())]
@@ -166,7 +169,7 @@ def run_sweep(case: str, grid: Dict[str, List[str]], plant_fmu, controller_fmu,
         try:
             for c in combos:
                 rows.append(run_one(case, c, plant_fmu, controller_fmu, t_end, fast_control,
-                                    cache))
+                                    cache, fixed))
                 if progress is not None:
                     progress(len(rows), len(combos))
             return rows
@@ -190,7 +193,7 @@ def run_sweep(case: str, grid: Dict[str, List[str]], plant_fmu, controller_fmu,
         t1 = time.perf_counter()
         shipped = client.scatter(blobs, broadcast=True)     # each worker gets them once
         futures = [client.submit(run_one, case, c, *shipped, t_end, fast_control,
-                                 pure=False) for c in combos]
+                                 fixed=fixed, pure=False) for c in combos]
         for done, _ in enumerate(as_completed(futures), 1):
             if progress is not None:
                 progress(done, len(combos))
