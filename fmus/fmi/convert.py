@@ -21,7 +21,7 @@ same everywhere:
 """
 from __future__ import annotations
 
-from typing import Dict, Mapping
+from typing import Mapping
 
 import numpy as np
 
