@@ -8,7 +8,8 @@ interpreter shares the GIL and the module cache): a local cluster by default, or
 existing dask.distributed scheduler.  Each worker keeps one pair of FMU instances and
 resets them between runs.  A run that fails is recorded with its error and the sweep
 goes on.  Output: sweep.csv (parameters and figures of merit, one row per run) and
-sweep.png.
+sweep.png.  A row is ``settled`` by the one criterion (flexarm.closedloop.settled, as
+the summary's); the maps mark the looser band ``within_5pct_2mm``.
 """
 from __future__ import annotations
 
@@ -26,8 +27,11 @@ import numpy as np
 
 __all__ = ["parse_grid", "run_sweep", "run_one", "write_table", "plot_sweep"]
 
-STABLE_FORCE = 0.05          # a run is "stable" when, over its last second, |f - f_inf|
-STABLE_POSITION = 2e-3       # stays below 5 % of |f_d| and |p - p_inf| below 2 mm
+#: the band of the sweep maps, ``within_5pct_2mm``: a completed run whose |f - f_inf|
+#: stays below BAND_FORCE |f_inf| and |p - p_inf| below BAND_POSITION [m] over its last
+#: second (looser than ``settled``, 1 % and 1 mm)
+BAND_FORCE = 0.05
+BAND_POSITION = 2e-3
 
 
 def parse_grid(items: Sequence[str]) -> Dict[str, List[str]]:
@@ -78,21 +82,22 @@ def _path(fmu) -> str:
 
 
 def run_one(case: str, combo: Dict[str, str], plant_fmu: str, controller_fmu: str,
-            t_end: float, fast_control: bool = True, cache: Optional[dict] = None
-            ) -> Dict[str, object]:
+            t_end: float, fast_control: bool = True, cache: Optional[dict] = None,
+            fixed: Optional[Dict[str, str]] = None) -> Dict[str, object]:
     """One co-simulation of the sweep; never raises: errors are part of the record.
+    ``fixed`` ({"FMU.NAME": value}, e.g. the CLI's --set) applies under ``combo``; the
+    record holds ``combo``'s values.
 
     The FMU pair is created once per dask worker (or per ``cache`` dict outside dask)
     and reset between runs."""
-    from .reference import build_inprocess
     from .results import summarize
-    from .scenarios import scenario_with
+    from .scenarios import checked_values, scenario_with
 
     row: Dict[str, object] = dict(combo)
     t0 = time.perf_counter()
     try:
-        plant_set, ctrl_set = scenario_with(case, combo, fast_control)
-        *_, pv, cv = build_inprocess(plant_set, ctrl_set, controller=False)  # validates
+        plant_set, ctrl_set = scenario_with(case, {**(fixed or {}), **combo}, fast_control)
+        pv, cv = checked_values(plant_set, ctrl_set)
         sim = _worker_sim(_path(plant_fmu), _path(controller_fmu), plant_set, ctrl_set,
                           cache)
         res = sim.run(t_end)
@@ -101,17 +106,17 @@ def run_one(case: str, combo: Dict[str, str], plant_fmu: str, controller_fmu: st
         failed = ss is None
         fnorm = 1.0 if failed else max(float(np.linalg.norm(
             s["equilibrium_eqn25"]["f_inf"])), 1e-12)
-        stable = (not failed and np.isfinite(ss["max_force_error"])
-                  and ss["max_force_error"] < STABLE_FORCE * fnorm
-                  and ss["max_position_error"] < STABLE_POSITION)
+        band = (not failed and np.isfinite(ss["max_force_error"])
+                and ss["max_force_error"] < BAND_FORCE * fnorm
+                and ss["max_position_error"] < BAND_POSITION)
         row.update(steady_force_error=None if failed else ss["max_force_error"],
                    steady_position_error=None if failed else ss["max_position_error"],
                    settled=not failed and ss["settled"],
-                   settling_time_force=None if failed else s["settling_time_force_2pct"],
-                   stable=bool(stable), error=res.error or "")
+                   force_within_2pct_from=None if failed else s["force_within_2pct_from"],
+                   within_5pct_2mm=bool(band), error=res.error or "")
     except Exception as exc:                              # recorded, the sweep goes on
         row.update(steady_force_error=None, steady_position_error=None, settled=False,
-                   settling_time_force=None, stable=False, error=f"{exc}")
+                   force_within_2pct_from=None, within_5pct_2mm=False, error=f"{exc}")
     row["wall_time"] = time.perf_counter() - t0
     return row
 
@@ -146,12 +151,13 @@ def run_sweep(case: str, grid: Dict[str, List[str]], plant_fmu, controller_fmu,
               t_end: float = 10.0, fast_control: bool = True,
               scheduler: Optional[str] = None, workers: int = 2,
               serial: bool = False, timing: Optional[dict] = None,
-              progress: Optional[Callable[[int, int], None]] = None
-              ) -> List[Dict[str, object]]:
-    """Every combination of ``grid``; rows in grid order.  The FMUs (paths or
-    :class:`FmuBlob`) go to dask workers by content, once per worker.  ``timing`` (a
-    dict) receives 'startup' (cluster start and connection) and 'runs' (the runs
-    themselves) [s]; ``progress(done, total)`` is called as runs finish."""
+              progress: Optional[Callable[[int, int], None]] = None,
+              fixed: Optional[Dict[str, str]] = None) -> List[Dict[str, object]]:
+    """Every combination of ``grid`` (over the values ``fixed``, {"FMU.NAME": value});
+    rows in grid order.  The FMUs (paths or :class:`FmuBlob`) go to dask workers by
+    content, once per worker.  ``timing`` (a dict) receives 'startup' (cluster start and
+    connection) and 'runs' (the runs themselves) [s]; ``progress(done, total)`` is
+    called as runs finish."""
     timing = {} if timing is None else timing
     keys = list(grid)
     combos = [dict(zip(keys, vals)) for vals in itertools.product(*grid.values())]
@@ -163,7 +169,7 @@ def run_sweep(case: str, grid: Dict[str, List[str]], plant_fmu, controller_fmu,
         try:
             for c in combos:
                 rows.append(run_one(case, c, plant_fmu, controller_fmu, t_end, fast_control,
-                                    cache))
+                                    cache, fixed))
                 if progress is not None:
                     progress(len(rows), len(combos))
             return rows
@@ -187,7 +193,7 @@ def run_sweep(case: str, grid: Dict[str, List[str]], plant_fmu, controller_fmu,
         t1 = time.perf_counter()
         shipped = client.scatter(blobs, broadcast=True)     # each worker gets them once
         futures = [client.submit(run_one, case, c, *shipped, t_end, fast_control,
-                                 pure=False) for c in combos]
+                                 fixed=fixed, pure=False) for c in combos]
         for done, _ in enumerate(as_completed(futures), 1):
             if progress is not None:
                 progress(done, len(combos))
@@ -232,9 +238,10 @@ def plot_sweep(rows: List[Dict[str, object]], grid: Dict[str, List[str]], path: 
 
 
 def sweep_figure(rows: List[Dict[str, object]], grid: Dict[str, List[str]], title: str):
-    """Two parameters: a stability map (first grid axis horizontal, second vertical)
-    coloured by the steady-state force error.  One parameter: the steady-state force
-    error against it.  Crosses mark unstable or failed runs; axes carry units."""
+    """Two parameters: a map (first grid axis horizontal, second vertical) of the runs
+    ``within_5pct_2mm``, coloured by the steady-state force error.  One parameter: the
+    steady-state force error against it.  Crosses mark the runs outside that band or
+    failed; axes carry units."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -251,14 +258,14 @@ def sweep_figure(rows: List[Dict[str, object]], grid: Dict[str, List[str]], titl
         axis.set_ticks(sorted(set(values)), [f"{v:g}" for v in sorted(set(values))])
 
     if len(keys) == 1:
-        ok = [r for r in rows if r["stable"]]
+        ok = [r for r in rows if r["within_5pct_2mm"]]
         ax.plot([float(r[keys[0]]) for r in ok],
                 [max(float(r["steady_force_error"]), 1e-12) for r in ok], "o", ms=8,
-                label="stable")
-        bad = [float(r[keys[0]]) for r in rows if not r["stable"]]
+                label="within 5 % / 2 mm")
+        bad = [float(r[keys[0]]) for r in rows if not r["within_5pct_2mm"]]
         if bad:
             top = max([float(r["steady_force_error"]) for r in ok] or [1.0]) * 10
-            ax.plot(bad, [top] * len(bad), "x", color="red", ms=10, label="unstable / failed")
+            ax.plot(bad, [top] * len(bad), "x", color="red", ms=10, label="outside / failed")
         ax.set_yscale("log")
         ax.set_ylabel("steady-state force error, last second [N]")
         ax.legend()
@@ -267,7 +274,7 @@ def sweep_figure(rows: List[Dict[str, object]], grid: Dict[str, List[str]], titl
         sc = None
         for r in rows:
             x, y = float(r[keys[0]]), float(r[keys[1]])
-            if r["stable"]:
+            if r["within_5pct_2mm"]:
                 err = max(float(r["steady_force_error"]), 1e-12)
                 sc = ax.scatter(x, y, c=[np.log10(err)], cmap="viridis", vmin=-9, vmax=-1,
                                 s=140, marker="o")

@@ -8,7 +8,7 @@ import numpy as np
 
 from flexarm import FlexibleArm, Plant
 from flexarm.plant import substeps
-from flexarm_fmi import tables
+from flexarm_fmi import convert, tables
 from flexarm_fmi.slave import DISCARD, WARNING, FmiError, Slave
 
 #: Most RK4 substeps one doStep may take (bounds the work of a call).
@@ -35,7 +35,7 @@ class FlexArmPlant(Slave):
         off = {v.name: self._info[self.vr[v.name], 2] for v in self.TABLE}
         self._out = np.array([off[n] for n in _OUT], dtype=np.intp)
         self._calc = np.array([off[n] for n in _CALC], dtype=np.intp)
-        self._out_x = tables.output_indices(2)      # which entries of x are outputs
+        self._out_x = convert.output_indices(2)     # which entries of x are outputs
         # p, dp, f, energy: one block, where the kernel's observe writes after a native step
         assert self._out[12:].tolist() == list(range(self._out[12], self._out[12] + 7))
         t1 = off["tau[1]"]
@@ -45,7 +45,7 @@ class FlexArmPlant(Slave):
         self.x = None
 
     def configure(self, values):
-        arm = FlexibleArm(tables.arm_params(values))
+        arm = FlexibleArm(convert.arm_params(values))
         if not (np.all(np.isfinite(arm.K)) and np.all(arm.K > 0)
                 and math.isfinite(arm.epsilon)):
             raise ValueError(f"the link parameters give no valid modes (K = "
@@ -56,14 +56,14 @@ class FlexArmPlant(Slave):
             raise ValueError(f"h_int = {h_int!r} s is too large for the fastest mode "
                              f"({omega / (2 * math.pi):.4g} Hz): RK4 needs h_int <= "
                              f"{RK4_LIMIT / omega:.3g} s")
-        self.plant = Plant(arm, tables.contact_params(values))
+        self.plant = Plant(arm, convert.contact_params(values))
         self._h_int = h_int
         if values["zeta_unmodelled"] and values["modes_per_link"] <= 2:
             self.log(f"zeta_unmodelled = {values['zeta_unmodelled']!r} has no effect: it "
                      "damps the modes beyond the second, and modes_per_link = "
                      f"{values['modes_per_link']}", WARNING)
         m = arm.params.link1.n_modes
-        self._out_x = tables.output_indices(m)
+        self._out_x = convert.output_indices(m)
         first2 = [0, 1, m, m + 1]                     # the first two modes of each link
         freq = np.concatenate([mo.freq_hz for mo in arm.modes])[first2]
         self.real[self._calc] = np.concatenate(
@@ -71,7 +71,7 @@ class FlexArmPlant(Slave):
              [lk.d for lk in arm.params.links], freq, [arm.epsilon]])
 
     def initialize(self):
-        self.x = np.ascontiguousarray(tables.plant_initial_state(self.plant, self.values()),
+        self.x = np.ascontiguousarray(convert.plant_initial_state(self.plant, self.values()),
                                       dtype=float)
         self._use_buffer()
         why = self.plant.invalid_state(self.x)
