@@ -1,5 +1,6 @@
 """Run a script of FMI calls through fmpy: the Python twin of tests/c_host/fmi2_host.c
-(same commands, same output: one line per command with its status and values).
+(same commands, same output: one line per command with its status and values;
+``case NAME`` starts the next case of a batch, see tests/c_host/fmi2_host.c).
 
     python tests/fmi_script.py DIR MODEL GUID < script
 
@@ -31,8 +32,12 @@ def _num(s: str) -> float:
 
 def main(argv) -> int:
     dir_, model, guid = argv[1:4]
-    slave = FMU2Slave(guid=guid, unzipDirectory=dir_, modelIdentifier=model,
-                      instanceName="fmpy_host")
+    def load():
+        return FMU2Slave(guid=guid, unzipDirectory=dir_, modelIdentifier=model,
+                         instanceName="fmpy_host")
+
+    slave = load()
+    loaded = True                           # fmpy's freeInstance also unloads the library
     from fmpy import calloc, free
     cb = fmi2CallbackFunctions()
     cb.logger = fmi2CallbackLoggerTYPE(_log)
@@ -59,6 +64,16 @@ def main(argv) -> int:
                 if comp:
                     slave.component, live = comp, True
                 s = 0 if comp else 3
+            elif cmd == "case":                 # the next case of a batch, in a
+                if live:                            # freshly loaded library as fmpy
+                    _end(slave)                     # loads one per FMU
+                elif loaded:
+                    slave.freeLibrary()
+                slave, loaded, live = load(), True, False
+                state = stale = None
+                buf = b""
+                values = f" {args[0]}" if args else ""
+                print(f"--- case{values}", file=sys.stderr, flush=True)
             elif not live and cmd not in ("mangle", "load"):
                 s = -1
             elif cmd == "setup":
@@ -73,7 +88,7 @@ def main(argv) -> int:
                 slave.reset()
             elif cmd == "free":
                 slave.freeInstance()
-                live = False
+                live = loaded = False
             elif cmd == "step":
                 slave.doStep(_num(args[0]), _num(args[1]))
             elif cmd == "setr":
@@ -139,12 +154,17 @@ def main(argv) -> int:
             s = int(exc.status)
         print(f"{cmd} {s}{values}", flush=True)
     if live:
-        try:
-            slave.terminate()
-        except FMICallException:
-            pass
-        slave.freeInstance()
+        _end(slave)
     return 0
+
+
+def _end(slave):
+    """fmi2Terminate (its status ignored) and fmi2FreeInstance."""
+    try:
+        slave.terminate()
+    except FMICallException:
+        pass
+    slave.freeInstance()
 
 
 def _get_into(slave, state):

@@ -1,13 +1,26 @@
-"""Host mistakes and hostile inputs: every case runs in a fresh process, through the C
-host (tests/c_host/fmi2_host.c: dlopen, clean environment, no LD_PRELOAD) and through
-fmpy (tests/fmi_script.py), with the FMUs extracted into a folder whose name has a
-space, '#', '+' and a non-ASCII letter.  Each case gives the status every call must
-return (0 OK, 2 Discard, 3 Error; -1: no instance) and a text the log must contain.
-The process must end normally (exit status 0) in every case.
+"""Host mistakes and hostile inputs, through the C host (tests/c_host/fmi2_host.c:
+dlopen, clean environment, no LD_PRELOAD) and through fmpy (tests/fmi_script.py), with
+the FMUs extracted into a folder whose name has a space, '#', '+' and a non-ASCII
+letter.  Each case gives the status every call must return (0 OK, 2 Discard, 3 Error;
+-1: no instance) and a text the log must contain.  The process must end normally (exit
+status 0) in every case.
+
+Where isolation is not the point, one process per host and FMU runs every case in turn
+(the hosts' ``case`` command frees the previous instance and splits the log), and each
+case is still its own test reading its part of that batch.  The cases in ISOLATED run
+in a fresh process each: the first instantiation in a process, and how a process ends
+after a normal run, a discarded step, an error with a state left allocated, and a
+resume in another process.
 """
 from __future__ import annotations
 
+import subprocess
+import sys
+from pathlib import Path
+
 import pytest
+
+HERE = Path(__file__).resolve().parent
 
 pytestmark = pytest.mark.integration
 
@@ -134,6 +147,12 @@ CASES = [
 ]
 
 
+#: cases run in a fresh process each (see the module's docstring)
+ISOLATED = {"instantiate_with_a_wrong_GUID", "instantiate_for_model_exchange", "happy_path",
+            "diverging_plant_is_discarded", "state_corrupted",
+            "resume_from_a_saved_state_in_a_new_instance"}
+
+
 @pytest.fixture(scope="module")
 def saved_states(host_binary, extracted, run_fmi, tmp_path_factory):
     """A serialized state of each FMU at t = 0.004 s."""
@@ -148,9 +167,72 @@ def saved_states(host_binary, extracted, run_fmi, tmp_path_factory):
     return out
 
 
+def _applies(which):
+    return ("plant", "controller") if which == "both" else (which,)
+
+
+def _body(script, kind, fmu, saved_states):
+    """The case's script with {name} replaced by the FMU's value reference (or by the
+    value NAMES gives), {foreign}/{saved} by state files, {{ }} by braces."""
+    names = dict(fmu[3])
+    other = "controller" if kind == "plant" else "plant"
+    subst = {**{k: (str(names[v]) if v in names else v) for k, v in NAMES[kind].items()
+                if v is not None}, **{k: str(v) for k, v in names.items()},
+             "foreign": saved_states[other], "saved": saved_states[kind]}
+    body = script.replace("{{", "\x00").replace("}}", "\x01")
+    for key in sorted(subst, key=len, reverse=True):
+        body = body.replace("{" + key + "}", subst[key])
+    return body.replace("\x00", "{").replace("\x01", "}")
+
+
+def _split(stdout: str, stderr: str):
+    """case name -> (statuses, stderr) of a batch's output, split at its ``case`` lines."""
+    out, name = {}, None
+    for ln in stdout.splitlines():
+        tok = ln.split()
+        if tok[0] == "case":
+            name = tok[2] if len(tok) > 2 else ""
+            out[name] = ([], "")
+        elif name is not None:
+            out[name][0].append(int(tok[1]))
+    name = None
+    for ln in stderr.splitlines(keepends=True):
+        if ln.startswith("--- case "):
+            name = ln[len("--- case "):].strip()
+        elif name in out:
+            out[name] = (out[name][0], out[name][1] + ln)
+    return out
+
+
+@pytest.fixture(scope="module")
+def batch(host_binary, extracted, saved_states):
+    """batch(host, kind) -> (case -> (statuses, stderr), exit status, whole stderr): every
+    case not in ISOLATED that applies to the FMU, run in one process of that host (run
+    once, on first use)."""
+    done = {}
+
+    def get(host, kind):
+        if (host, kind) not in done:
+            fmu = extracted[kind]
+            script = "".join(f"case {cid}\n"
+                             + _body(sc, kind, fmu, saved_states)
+                             for cid, which, sc, _, _ in CASES
+                             if cid not in ISOLATED and kind in _applies(which))
+            d, model, guid, _ = fmu
+            cmd = ([sys.executable, str(HERE / "fmi_script.py"), d, model, guid]
+                   if host == "fmpy" else [host_binary, d, model, guid])
+            env = None if host == "fmpy" else {"PATH": "/usr/bin:/bin"}
+            res = subprocess.run(cmd, input=script, capture_output=True, text=True,
+                                 timeout=900, env=env)
+            done[host, kind] = (_split(res.stdout, res.stderr), res.returncode, res.stderr)
+        return done[host, kind]
+
+    return get
+
+
 def _params():
     for cid, which, script, expected, text in CASES:
-        for kind in (("plant", "controller") if which == "both" else (which,)):
+        for kind in _applies(which):
             for host in ("c", "fmpy"):
                 yield pytest.param(cid, kind, host, script, expected, text,
                                    id=f"{cid}-{kind}-{host}")
@@ -158,19 +240,16 @@ def _params():
 
 @pytest.mark.parametrize("cid,kind,host,script,expected,text", list(_params()))
 def test_misuse(cid, kind, host, script, expected, text, host_binary, extracted,
-                saved_states, run_fmi):
+                saved_states, run_fmi, batch):
     fmu = extracted[kind]
-    names = dict(fmu[3])
-    other = "controller" if kind == "plant" else "plant"
-    subst = {**{k: (str(names[v]) if v in names else v) for k, v in NAMES[kind].items()
-                if v is not None}, **{k: str(v) for k, v in names.items()},
-             "foreign": saved_states[other], "saved": saved_states[kind]}
     text = text.format(**NAMES[kind]) if text else None
-    body = script.replace("{{", "\x00").replace("}}", "\x01")
-    for key in sorted(subst, key=len, reverse=True):
-        body = body.replace("{" + key + "}", subst[key])
-    body = body.replace("\x00", "{").replace("\x01", "}")
-    statuses, _, err, rc = run_fmi(host_binary if host == "c" else "fmpy", fmu, body)
+    if cid in ISOLATED:
+        body = _body(script, kind, fmu, saved_states)
+        statuses, _, err, rc = run_fmi(host_binary if host == "c" else "fmpy", fmu, body)
+    else:
+        cases, rc, log = batch(host, kind)
+        assert cid in cases, f"the batch (exit status {rc}) never reached this case:\n{log}"
+        statuses, err = cases[cid]
     assert rc == 0, f"the host process ended with {rc}:\n{err}"
     assert statuses == expected, err
     if text:

@@ -19,6 +19,11 @@
  *   mangle flip|truncate|empty|garbage|grow   damage the buffer
  *   save PATH | load PATH          write the buffer to a file / read it from one
  *   rstatus                        fmi2GetRealStatus(fmi2LastSuccessfulTime)
+ *   case NAME                      start the next case of a batch: terminate and free a
+ *                                  live instance (as at the end of a script), forget the
+ *                                  state slot and the buffer; prints "case 0 NAME" and
+ *                                  marks "--- case NAME" in the log, so that a batch's
+ *                                  output and log split by case
  * Status -1 means "no instance" (fmi2Instantiate returned NULL).
  * Exit status 0 unless the host itself fails; the process returns from main normally.
  */
@@ -98,6 +103,20 @@ int main(int argc, char **argv) {
                                 : fmi2ModelExchange, !strcmp(cmd, "inst_guid") && n > 1
                                 ? argv2[1] : guid, uri, &cb, fmi2False, fmi2True);
             s = c ? 0 : 3;
+        } else if (!strcmp(cmd, "case")) {
+            if (c) {
+                fmi2Terminate(c);
+                fmi2FreeInstance(c);
+                c = NULL;
+            }
+            state = stale = NULL;
+            free(buf);
+            buf = NULL;
+            nbuf = 0;
+            snprintf(values, sizeof values, " %s", n > 1 ? argv2[1] : "");
+            fprintf(stderr, "--- case%s\n", values);
+            fflush(stderr);
+            s = 0;
         } else if (!c && strcmp(cmd, "load") && strcmp(cmd, "mangle")) {
             s = -1;
         } else if (!strcmp(cmd, "setup")) {
