@@ -39,14 +39,40 @@ def test_case1_regulation(runs):
     uf6 = ufn[_at(r, 6.0):].max() / ufn.max()
     print(f"case 1 from 7 s: force error {f_err:.2e} (relative), tip error {p_err:.2e} m; "
           f"max |u_f| after 6 s = {uf6:.2e} of its peak {ufn.max():.3f} N m")
-    assert f_err < 0.01                                   # measured 1.8e-5
-    assert p_err < 2e-3                                   # 1.8e-6 m
+    assert f_err < 1e-4                                   # measured 1.8e-5
+    assert p_err < 1e-5                                   # 1.8e-6 m
     assert uf6 < 0.02                                     # 0.64 % (from rest, no transient)
-    assert np.abs(r.f[:, 1]).max() == 0.0                 # f stays normal to the plane
     # deflections settle: rates die out, deflections reach their static values
     n = 6
-    assert np.abs(r.x[-1, n + 2:]).max() < 1e-4
-    assert np.abs(r.x[-1, 2:n] - r.x[-41, 2:n]).max() < 5e-5     # 1.5e-5 over 0.2 s
+    assert np.abs(r.x[-1, n + 2:]).max() < 5e-8                  # 8.0e-9
+    assert np.abs(r.x[-1, 2:n] - r.x[-41, 2:n]).max() < 2e-9     # 2.2e-10 m over 0.2 s
+
+
+@pytest.mark.parametrize("case", [1, 2])
+def test_force_along_a_tilted_planes_normal(plant, case):
+    """A plane tilted by 0.15 rad (n = (cos, sin), through (0.55, -0.45)) and f_goal =
+    5 N along n: from 7 s the force is f_d (both components, f_2 = 0.75 N), and the tip
+    rests at eqn 25's equilibrium of that plane (measured 4.5e-5 N and 9.2e-7 m in case
+    1, 3.2e-6 N and 7.5e-8 m in case 2).  The parallel law needs no knowledge of the
+    plane: a controller that regulated only f[1], or the tip along x, would miss."""
+    from flexarm import ContactParams, Plant
+    from flexarm.closedloop import equilibrium_eqn25
+
+    a = 0.15
+    n = np.array([np.cos(a), np.sin(a)])
+    tilted = Plant(plant.arm, ContactParams(n=tuple(n), p_o=(0.55, -0.45)))
+    prm = case_params(case)
+    prm = replace(prm, trajectory=replace(prm.trajectory, f_goal=tuple(5.0 * n)))
+    r = simulate_closed_loop(tilted, CompositeController(plant.arm, prm), 10.0)
+    assert r.error is None
+    p_inf, f_inf = equilibrium_eqn25(tilted.contact, prm.trajectory.p_goal, prm.trajectory.f_goal)
+    np.testing.assert_allclose(f_inf, 5.0 * n, rtol=1e-12)
+    k7 = _at(r, 7.0)
+    f_err, p_err = np.abs(r.f[k7:] - f_inf).max(), np.abs(r.p[k7:] - p_inf).max()
+    print(f"case {case} on the tilted plane from 7 s: force error {f_err:.2e} N, "
+          f"tip error {p_err:.2e} m")
+    assert f_err < (3e-4 if case == 1 else 3e-5)
+    assert p_err < (5e-6 if case == 1 else 5e-7)
 
 
 def test_case2_tracking_reaches_force_sooner_and_tracks_better(runs):
@@ -61,8 +87,8 @@ def test_case2_tracking_reaches_force_sooner_and_tracks_better(runs):
     print(f"case 2: force error from 3.5 s {f_err:.2e}; tip error from 7 s {p_err:.2e} m; "
           f"max y tracking error during the motion: case 1 {y1 * 1e3:.2f} mm, case 2 "
           f"{y2 * 1e3:.2f} mm; y error at 5 s: case 1 {e1 * 1e3:.3f} mm, case 2 {e2 * 1e3:.3f} mm")
-    assert f_err < 0.02
-    assert p_err < 2e-3
+    assert f_err < 5e-4                                   # 6.8e-5
+    assert p_err < 5e-7                                   # 8.7e-8 m
     # the paper's claim (Figs 11-12) is about the motion: 1.0 mm against 5.3 mm.  At 5 s,
     # the end of the motion, scheme 1's stiffer preset (k_P = 300) is nearer its goal
     # (0.011 mm against 0.040 mm; with k_P = 150 it was the other way round)
@@ -111,8 +137,9 @@ def test_from_papers_printed_state(paper_state_runs, case):
     uf1 = ufn[_at(r, 1.0):].max() / ufn.max()
     print(f"case {case} from the paper's state: |u_f| peak {ufn.max():.3f} N m at "
           f"t = {r.t[ufn.argmax()]:.3f} s; after 1 s at most {uf1:.1%} of it")
-    assert np.abs(r.f[_at(r, 7.0):, 0] - 5.0).max() < 0.05
-    assert np.abs(r.p[_at(r, 7.0):] - P_EQ).max() < 2e-3
+    # measured 8.9e-5 N, 1.8e-6 m (case 1); 1.8e-6 N, 8.7e-8 m (case 2)
+    assert np.abs(r.f[_at(r, 7.0):, 0] - 5.0).max() < (5e-4 if case == 1 else 1e-5)
+    assert np.abs(r.p[_at(r, 7.0):] - P_EQ).max() < (1e-5 if case == 1 else 5e-7)
 
 
 @pytest.mark.parametrize("case", [1, 2])
@@ -163,8 +190,10 @@ def test_delayed_torque_is_tolerated(plant, case, delay):
     ctrl = CompositeController(plant.arm, case_params(case))
     r = simulate_closed_loop(plant, ctrl, 10.0, delay=delay)
     assert r.error is None
-    assert np.abs(r.f[_at(r, 7.0):, 0] - 5.0).max() < 0.05
-    assert np.abs(r.p[_at(r, 7.0):] - P_EQ).max() < 2e-3
+    # measured, 1 and 5 steps late: 9.0e-5 and 9.1e-5 N, 1.8e-6 m (case 1); 1.8e-6 N,
+    # 8.4e-8 and 7.3e-8 m (case 2)
+    assert np.abs(r.f[_at(r, 7.0):, 0] - 5.0).max() < (5e-4 if case == 1 else 1e-5)
+    assert np.abs(r.p[_at(r, 7.0):] - P_EQ).max() < (1e-5 if case == 1 else 5e-7)
 
 
 def _zero_first_sample(plant, prm, t_end=10.0):
@@ -187,7 +216,7 @@ def test_recovers_from_a_zero_first_sample(plant, tau_max):
     tau0, p, f = _zero_first_sample(plant, case_params(1, tau_max=tau_max))
     np.testing.assert_array_equal(tau0, -np.array(tau_max))
     assert p is not None
-    np.testing.assert_allclose(p, [0.65, -0.35], atol=1e-3)
-    assert abs(f[0] - 5.0) < 0.05
+    np.testing.assert_allclose(p, [0.65, -0.35], atol=5e-8)     # 5.2e-9 m at most
+    assert abs(f[0] - 5.0) < 2.5e-7                              # 2.5e-8 N at most
 
 
