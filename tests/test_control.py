@@ -86,20 +86,62 @@ def test_rigid_overbar_z_s_leaves_a_standing_fast_torque(plant):
     assert np.abs(out.u_f).max() > 0.05
 
 
-def test_controller_is_a_pure_function(plant):
+@pytest.mark.parametrize("scheme", [1, 2])
+def test_controller_step_is_eqns_7_19_20_and_27_31(plant, scheme):
+    """One sample of ``step`` against the laws written out here from the arm's terms:
+    u_s of eqn 20 (scheme 1: J_theta^T k_P (p_r - p) - k_D dtheta, p_r = p_d + (k_F e_f
+    + k_I xi) / k_P) or eqns 27-31 (scheme 2: inverse dynamics B (J_theta^-1 (a - h)) + c
+    with a = ddp_r + k_D (dp_r - dp) + k_P (p_r - p), p_r = p_d + p_c), u_f of eqn 19 with
+    the washout, tau of eqn 7 (g_theta + J_theta^T f + u_s + u_f), and the next state
+    (xi + T_s e_f; p_c, dp_c by the exact discretization of k_A p_c'' + k_V p_c' = e_f).
+    The given state is left as it was (the law is a pure function)."""
     arm = plant.arm
-    ctrl = CompositeController(arm, ControllerParams(K1=PAPER_K1, K2=PAPER_K2))
-    x = contact_equilibrium(plant, (0.6, -0.5), (2.5, 0.0))
-    x[6:] = 0.01
-    cs = ControllerState(100, np.array([0.01, 0.0]), np.zeros(2), np.zeros(2), np.zeros(4),
-                         np.zeros(4))
-    o1, s1 = ctrl.step(cs, *_meas(arm, x, plant))
-    o2, s2 = ctrl.step(cs, *_meas(arm, x, plant))
-    for a, b in zip(o1, o2):
+    prm = ControllerParams(scheme=scheme, k_D=22.0 if scheme == 2 else 6.0)
+    ctrl = CompositeController(arm, prm)
+    t = 100 * prm.T_s                                        # 0.5 s: both ramps moving
+    p_d, dp_d, ddp_d = prm.trajectory.p_d(t)
+    f_d = prm.trajectory.f_d(t)[0]                           # 2.5 N
+    x = contact_equilibrium(plant, (0.6, p_d[1] + 0.002), (2.5, 0.0))   # near the task
+    x[6:] = [0.001, -0.002, 0.003, 0.0, -0.001, 0.002]
+    f = plant.outputs(x)[2] + [0.3, -0.1]                   # e_f = (-0.3, 0.1) N
+    hold = np.array([0.6, p_d[1] + 0.002]) - p_d             # the states that hold it,
+    cs = ControllerState(100, prm.k_P * hold / prm.k_I + [0.01, 0.002],      # perturbed
+                         hold + [3e-4, -1e-4], np.array([2e-3, 1e-3]), np.full(4, 1e-4),
+                         np.full(4, -2e-4))
+    before = [a.copy() for a in cs[1:]]
+    out, nxt = ctrl.step(cs, *_meas(arm, x, plant)[:4], f)
+    for a, b in zip(cs[1:], before):
         np.testing.assert_array_equal(a, b)
-    assert s1.k == 101 and np.all(s1.xi == s2.xi) and np.all(cs.xi == [0.01, 0.0])
-    # scheme 1 integral: xi_{k+1} = xi_k + T_s (f_d - f)
-    np.testing.assert_allclose(s1.xi, cs.xi + 0.005 * (o1.f_d - plant.outputs(x)[2]))
+    theta, dtheta, delta, ddelta = _meas(arm, x, plant)[:4]
+    full = arm.terms(x[:6], x[6:])
+    rig = arm.overbar_terms(theta, dtheta)
+    e_f = f_d - f
+    p, dp = full.p, full.J @ x[6:]
+    Jt = rig.J[:, :2]
+    if scheme == 1:
+        u_s = Jt.T @ (prm.k_P * (p_d + (prm.k_F * e_f + prm.k_I * cs.xi) / prm.k_P - p)) \
+            - prm.k_D * dtheta
+        np.testing.assert_allclose(nxt.xi, cs.xi + prm.T_s * e_f, rtol=1e-14)
+    else:
+        ddp_c = (e_f - prm.k_V * cs.dp_c) / prm.k_A
+        a = (ddp_d + ddp_c + prm.k_D * (dp_d + cs.dp_c - dp)
+             + prm.k_P * (p_d + cs.p_c - p))
+        u_s = rig.B[:2, :2] @ np.linalg.solve(Jt, a - rig.h) + rig.c[:2]
+        A = np.array([[0.0, 1.0, 0.0], [0.0, -prm.k_V / prm.k_A, 1.0 / prm.k_A],
+                      [0.0, 0.0, 0.0]])
+        for j in range(2):
+            nx_j = expm(A * prm.T_s) @ [cs.p_c[j], cs.dp_c[j], e_f[j]]
+            np.testing.assert_allclose([nxt.p_c[j], nxt.dp_c[j]], nx_j[:2], rtol=1e-10,
+                                       atol=1e-15)
+    np.testing.assert_allclose(out.u_s, u_s, rtol=1e-12, atol=1e-12)
+    dz, z = ctrl.fast_variables(cs, theta, dtheta, delta, ddelta, f)
+    u_f = ctrl.K1 @ dz + ctrl.K2 @ z                            # the designed gains
+    np.testing.assert_allclose(out.u_f, u_f, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(out.tau, full.g[:2] + full.J[:, :2].T @ f + u_s + u_f,
+                               rtol=1e-12, atol=1e-12)
+    assert nxt.k == 101 and np.abs(out.tau).max() < 20.0           # not clipped
+    np.testing.assert_allclose(out.p_d, p_d, rtol=1e-15)
+    np.testing.assert_allclose(out.f_d, f_d, rtol=1e-15)
 
 
 def test_lq_design_stabilizes_sampled_fast_system(arm):
