@@ -277,11 +277,14 @@ def test_slow_system_closed_forms():
 def test_unmodelled_matrices_are_the_spillover_points():
     """flexarm.design.unmodelled_matrices (the design command's --unmodelled): a plant
     with one undamped mode more per link, the task's nine points with the torque at
-    once and 1 ms late, the same loop as loop_matrices with ctrl_arm on that plant."""
+    once and 1 ms late.  At the goal, A0 + B_u [K1 K2] C with the presets has the
+    eigenvalues of the sampled loop itself (SampledLoop, linearized by differences with
+    the gains in) of the 3-mode plant under the 2-mode controller (radius 0.99915 at
+    once, 0.99931 1 ms late, the same to 1e-8; every modulus to 1.5e-6)."""
     from dataclasses import replace as _replace
 
-    from flexarm import ArmParams, FlexibleArm, LinkParams
-    from flexarm.design import nominal_plant, unmodelled_matrices
+    from flexarm import ArmParams, ContactParams, FlexibleArm, LinkParams, Plant
+    from flexarm.design import unmodelled_matrices
 
     arm2 = FlexibleArm(ArmParams())
     prm = case_params(1)
@@ -290,9 +293,18 @@ def test_unmodelled_matrices_are_the_spillover_points():
     assert all(t[2] == "unmodelled mode" for t in tags)
     arm3 = FlexibleArm(_replace(ArmParams(), link1=LinkParams(n_modes=3),
                                 link2=LinkParams(n_modes=3)))
-    direct = loop_matrices(nominal_plant(arm3, prm), prm, tags[4][1], ctrl_arm=arm2)
-    np.testing.assert_allclose(spectral_radius([mats[4]], *DESIGNED_GAINS[1]),
-                               spectral_radius([direct], *DESIGNED_GAINS[1]), rtol=1e-12)
+    K = np.hstack([np.array(k) for k in DESIGNED_GAINS[1]])
+    for delay in (0, 1):
+        m = mats[4 + 9 * delay]
+        assert tags[4 + 9 * delay][1][:2] == ((0.65, -0.35), (5.0, 0.0))      # the goal
+        L = SampledLoop(Plant(arm3, ContactParams(k_e=50.0)),
+                        CompositeController(arm2, prm), delay=delay)
+        lam = L.eigenvalues(L.case_fixed_point((0.65, -0.35), (5.0, 0.0)))
+        affine = np.linalg.eigvals(m.A0 + m.B_u @ K @ m.C)
+        assert affine.size == lam.size == 25 + 2 * delay
+        assert np.abs(affine).max() == pytest.approx(np.abs(lam).max(), abs=1e-6)
+        # every modulus, to the differences' error (1.5e-6 at most)
+        np.testing.assert_allclose(np.sort(np.abs(affine)), np.sort(np.abs(lam)), atol=1e-5)
 
 
 def test_nominal_lead_picks_the_nominal_plane():
