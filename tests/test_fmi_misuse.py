@@ -273,3 +273,65 @@ def test_outputs_in_initialization_mode_follow_the_parameters(host_binary, extra
                                    f"inst\nsetr {vr['p_start[2]']} -0.6\nsetup 0\nenter\n"
                                    f"getr {vr['p_d[2]']}\n")
     assert rc == 0 and st == [0] * 5 and float(vals[4][0]) == -0.6, err
+
+
+@pytest.mark.parametrize("kind", ["plant", "controller"])
+def test_declared_bounds_are_the_ones_enforced(kind, host_binary, extracted, plant_fmu,
+                                               controller_fmu):
+    """Every parameter with a min or max in the FMU's modelDescription.xml: the FMU
+    accepts the value just inside each bound and refuses the value just outside it
+    (fmi2Error), and at the bound itself accepts it unless its message names the range
+    open there, "(min, ..."; the Python model (the dataclasses behind the adapters)
+    refuses the same outside Real values.  One C-host process per FMU."""
+    import math
+    from xml.etree import ElementTree as ET
+    import zipfile
+
+    from flexarm_fmi import tables
+
+    path = plant_fmu if kind == "plant" else controller_fmu
+    root = ET.fromstring(zipfile.ZipFile(path).read("modelDescription.xml"))
+    fmu = extracted[kind]
+    probes, script = [], []
+    for vr, sv in enumerate(root.iter("ScalarVariable")):
+        typ = sv[0]
+        if sv.get("causality") != "parameter" or typ.tag not in ("Real", "Integer"):
+            continue
+        name, cmd = sv.get("name"), "setr" if typ.tag == "Real" else "seti"
+        for side, key in ((-1, "min"), (1, "max")):
+            if typ.get(key) is None or typ.get(key) in ("inf", "-inf"):
+                continue
+            bound = float(typ.get(key)) if typ.tag == "Real" else int(typ.get(key))
+            step = (lambda b, d: math.nextafter(b, d * math.inf)) if typ.tag == "Real" \
+                else (lambda b, d: b + d)
+            for what, value in (("inside", step(bound, -side)), ("bound", bound),
+                                ("outside", step(bound, side))):
+                probes.append((name, key, what, value))
+                script.append(f"case {len(probes) - 1}\ninst\n{cmd} {vr} {value!r}\n")
+    assert len(probes) >= 3 * 25 if kind == "plant" else len(probes) >= 3 * 20
+    res = subprocess.run([host_binary, fmu[0], fmu[1], fmu[2]], input="".join(script),
+                         capture_output=True, text=True, timeout=600,
+                         env={"PATH": "/usr/bin:/bin"})
+    assert res.returncode == 0, res.stderr
+    cases = _split(res.stdout, res.stderr)
+    table = tables.PLANT_TABLE if kind == "plant" else tables.CONTROLLER_TABLE
+    base = {v.name: v.start for v in table}
+    convert = (lambda v: (tables.arm_params(v), tables.contact_params(v))) \
+        if kind == "plant" else (lambda v: (tables.arm_params(v), tables.controller_params(v)))
+    wrong = []
+    for i, (name, key, what, value) in enumerate(probes):
+        st, err = cases[str(i)]
+        open_here = key == "min" and f"{name} = {value!r} is outside the valid range (" in err
+        expect = 3 if what == "outside" or (what == "bound" and open_here) else 0
+        if st[1] != expect:
+            wrong.append(f"{name} = {value!r} ({what} {key}): status {st[1]}\n{err}")
+        # h_int and zeta_unmodelled are the adapter's alone; Integers are mapped by the
+        # tables (fast_gains = 5 there is a KeyError, not a ValueError)
+        if what == "outside" and isinstance(value, float) \
+                and name not in ("h_int", "zeta_unmodelled"):
+            try:
+                convert(dict(base, **{name: value}))
+                wrong.append(f"{name} = {value!r}: accepted by the Python model")
+            except ValueError:
+                pass
+    assert not wrong, "\n".join(wrong)

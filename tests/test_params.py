@@ -38,33 +38,3 @@ def test_computed_modal_tip_inertia():
     p = replace(ArmParams(), J_modes_1=None)
     # J_h2 + m_2 l^2 / 3 + J_p + m_p l^2 with the present m_2 = 0.5 kg
     assert p.modal_tip_loads[0][1] == pytest.approx(0.1 + 0.5 * 0.25 / 3 + 0.0005 + 0.025)
-
-
-def test_fmi_ranges_are_the_dataclass_ranges():
-    """Each bounded FMU parameter backed by a dataclass field: a value just outside the
-    range the FMU declares (and the native layer checks) is refused by the dataclass
-    itself, and the boundary value is accepted by both."""
-    import math
-
-    import pytest as _pytest
-
-    from flexarm_fmi import tables
-    from flexarm_fmi.variables import check_range
-
-    convert = {id(tables.PLANT_TABLE): lambda v: (tables.arm_params(v), tables.contact_params(v)),
-               id(tables.CONTROLLER_TABLE): lambda v: (tables.arm_params(v),
-                                                       tables.controller_params(v))}
-    checked = 0
-    for table in (tables.PLANT_TABLE, tables.CONTROLLER_TABLE):
-        base = {v.name: v.start for v in table}
-        for v in table:
-            if v.causality != "parameter" or v.type != "Real" or v.min is None \
-                    or v.name in ("h_int",):
-                continue
-            outside = v.min if v.lo_open else math.nextafter(v.min, -math.inf)
-            assert check_range(v, outside) is not None, v.name
-            with _pytest.raises(ValueError, match=v.name.split("[")[0].replace("D", "damping")
-                                if v.name.startswith("D[") else None):
-                convert[id(table)](dict(base, **{v.name: outside}))
-            checked += 1
-    assert checked >= 25
