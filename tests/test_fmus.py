@@ -433,3 +433,124 @@ def test_plant_damps_its_unmodelled_modes(plant_fmu):
     with pytest.raises(FMICallException):
         fmu.slave.setReal([fmu.vr["zeta_unmodelled"]], [-0.1])
     fmu.free()
+
+
+@pytest.mark.parametrize("name", [
+    pytest.param("plant_fmu", marks=pytest.mark.xfail(
+        strict=True, reason="issue 24: getters after fmi2Terminate return the values before "
+        "the last step (the plant's stale outputs are not refreshed after terminate)")),
+    "controller_fmu"])
+def test_getters_after_terminate_give_the_last_step(request, name):
+    """docs/fmi.md: in state Terminated get* is allowed; the values are those after the
+    last doStep (what a master reads to record the end of the run).  Two instances take
+    the same 12 steps (the controller's 5 ms, one sample each); one is read at once, the
+    other only after fmi2Terminate: the same outputs."""
+    path = request.getfixturevalue(name)
+    h = 1e-3 if name == "plant_fmu" else 5e-3
+    inputs = ({"tau[1]": 2.7, "tau[2]": 1.6} if name == "plant_fmu" else
+              {"theta[1]": -1.39, "theta[2]": 1.45, "f[1]": 1.0, "delta[1]": -0.089})
+    got = {}
+    for label in ("read_at_once", "read_after_terminate"):
+        fmu, _ = _open(path, label)
+        outs = fmu.names("output")
+        fmu.slave.setReal([fmu.vr[n] for n in inputs], list(inputs.values()))
+        for i in range(11):
+            fmu.slave.doStep(i * h, h)
+        eleven = _get(fmu, outs)
+        fmu.slave.doStep(11 * h, h)
+        if label == "read_at_once":
+            got[label] = _get(fmu, outs)
+            assert not np.array_equal(got[label], eleven)       # the last step counts
+        fmu.slave.terminate()
+        got.setdefault(label, _get(fmu, outs))
+        fmu.free()
+    np.testing.assert_array_equal(got["read_after_terminate"], got["read_at_once"])
+
+
+@pytest.mark.parametrize("name", ["plant_fmu", "controller_fmu"])
+def test_resume_in_a_new_instance_is_bit_identical(request, name):
+    """README: a restored FMU continues bit-identically, also in a new instance.  One
+    instance runs 37 steps, serializes its state and runs 100 more; a second instance,
+    freshly instantiated (no initialization), deserializes and sets that state and runs
+    the same 100 steps with the same inputs: every output of every step is equal."""
+    path = request.getfixturevalue(name)
+    params = {} if name == "plant_fmu" else {"scheme": 2, "k_D": 22.0}
+    inputs = ({"tau[1]": 2.7, "tau[2]": 1.6} if name == "plant_fmu" else
+              {"theta[1]": -1.39, "theta[2]": 1.45, "f[1]": 1.0, "delta[1]": -0.089})
+    a, _ = _open(path, "a", params)
+    outs = a.names("output")
+    a.slave.setReal([a.vr[n] for n in inputs], list(inputs.values()))
+    for i in range(37):
+        a.slave.doStep(i * 1e-3, 1e-3)
+    state = a.slave.getFMUstate()
+    blob = a.slave.serializeFMUstate(state)
+    a.slave.freeFMUstate(state)
+    run = []
+    for i in range(37, 137):
+        a.slave.doStep(i * 1e-3, 1e-3)
+        run.append(_get(a, outs))
+    a.free()
+    log = []
+    b = FmuInstance(path, "b", log)                   # a new instance, Instantiated
+    b.slave.setFMUstate(b.slave.deSerializeFMUstate(blob))
+    b.slave.setReal([b.vr[n] for n in inputs], list(inputs.values()))
+    again = []
+    for i in range(37, 137):
+        b.slave.doStep(i * 1e-3, 1e-3)
+        again.append(_get(b, outs))
+    b.free()
+    assert np.abs(np.diff(np.array(run), axis=0)).max() > 0     # it moved
+    np.testing.assert_array_equal(again, run)
+
+
+def test_plant_ten_1_ms_steps_equal_one_10_ms_step(plant_fmu):
+    """README: a communication step h is split into ceil(h / h_int) equal RK4 steps, so
+    10 x 1 ms and 1 x 10 ms agree to 1e-9 (the same ten substeps; measured: equal to
+    the last bit, over 0.2 s); 1 x 10 ms with h_int = 2 ms (5 substeps) is a different
+    computation (1.2e-5 off)."""
+    tau = [3.0, 1.5]
+    runs = {}
+    for label, params, steps in (("10x1", {}, [1e-3] * 10), ("1x10", {}, [1e-2]),
+                                 ("coarse", {"h_int": 2e-3}, [1e-2])):
+        fmu, _ = _open(plant_fmu, label, params)
+        fmu.slave.setReal([fmu.vr["tau[1]"], fmu.vr["tau[2]"]], tau)
+        t = 0.0
+        for _ in range(20):                            # 0.2 s
+            for h in steps:
+                fmu.slave.doStep(t, h)
+                t += h
+        runs[label] = _get(fmu, PLANT_OUT)
+        fmu.free()
+    print(f"1 x 10 ms vs 10 x 1 ms: {np.abs(runs['1x10'] - runs['10x1']).max():.1e}; "
+          f"h_int = 2 ms: {np.abs(runs['coarse'] - runs['10x1']).max():.1e}")
+    np.testing.assert_array_equal(runs["1x10"], runs["10x1"])       # 1e-9 claimed, 0 measured
+    assert np.abs(runs["coarse"] - runs["10x1"]).max() > 1e-6          # 1.2e-5
+
+
+def test_python_kernel_gives_the_c_kernels_results(host_binary, extracted, run_fmi):
+    """README: FLEXARM_KERNEL=python forces numpy, the reference the C kernel equals to
+    round-off.  The plant FMU in the C host, 300 steps of 1 ms with a torque that moves
+    the arm, with and without FLEXARM_KERNEL=python: the outputs agree to round-off
+    (measured 5.6e-15 at most) and are not the same bits (numpy did the work)."""
+    import time
+
+    fmu = extracted["plant"]
+    vr = fmu[3]
+    outs = PLANT_OUT
+    script = ("inst\nsetup 0\nenter\nexit\n"
+              f"setr {vr['tau[1]']} 3.0\nsetr {vr['tau[2]']} 1.5\n"
+              + "".join(f"step {k * 1e-3!r} 0.001\n" for k in range(300))
+              + "getr " + " ".join(str(vr[o]) for o in outs) + "\n")
+    vals, secs = {}, {}
+    for kernel in ("c", "python"):
+        env = {"PATH": "/usr/bin:/bin", **({"FLEXARM_KERNEL": "python"}
+                                           if kernel == "python" else {})}
+        t0 = time.perf_counter()
+        st, v, err, rc = run_fmi(host_binary, fmu, script, env=env)
+        secs[kernel] = time.perf_counter() - t0
+        assert rc == 0 and set(st) == {0}, err
+        vals[kernel] = np.array([float(x) for x in v[-1]])
+    np.testing.assert_allclose(vals["python"], vals["c"], rtol=0, atol=5e-14)   # 5.6e-15
+    assert not np.array_equal(vals["python"], vals["c"])     # numpy did run: not the C bits
+    print(f"FLEXARM_KERNEL=python: {secs['python']:.2f} s, C kernel {secs['c']:.2f} s; "
+          f"largest difference {np.abs(vals['python'] - vals['c']).max():.1e}")
