@@ -11,6 +11,11 @@ import pytest
 pytestmark = pytest.mark.integration
 
 ROOT = Path(__file__).resolve().parents[1]
+#: the Python heap's growth per instantiate/free cycle [B] the short run must stay
+#: below: 60 cycles, measured over the last 30, give 707 B (plant) and 364 B
+#: (controller) here, so this is within 1.5x of the measurement; the README's +18 B,
+#: +32 B are for 500 cycles, which this run does not repeat
+HEAP_PER_CYCLE_B = 1024.0
 
 
 @pytest.mark.skipif(shutil.which("cc") is None, reason="needs a C compiler")
@@ -23,6 +28,11 @@ def test_short_stress_run(fmu_dir):
     rows = [ln.split() for ln in res.stdout.splitlines() if ln.startswith(("FlexArm", "Composite"))]
     assert len(rows) == 6                      # 2 FMUs x 2 hosts, then 2 cycle rows
     assert all(r[-1] == "0" for r in rows[:4])  # no non-zero exit
+    # the cycle rows: name, cycles, RSS before KB, after KB, per cycle KB, heap B, sys.path
+    heap = {r[0]: float(r[8]) for r in rows[4:]}
+    print("Python heap per cycle [B]:", heap)
+    assert all(r[9] == "B" and r[10] == "0" for r in rows[4:]), rows[4:]
+    assert max(heap.values()) < HEAP_PER_CYCLE_B, heap
 
 
 def test_stress_script_refuses_bad_numbers():
