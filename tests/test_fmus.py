@@ -258,13 +258,13 @@ def test_plant_step_size_independence(plant_fmu):
     ref = solve_ivp(lambda t, x: plant.derivative(x, np.array(tau)), (0.0, 0.2), x0,
                     method="DOP853", rtol=1e-12, atol=1e-12).y[:, -1]
     assert np.abs(a - b).max() > 1e-12                   # two different computations
-    # RK4 at 1 ms is within 5e-7 of the reference here (the 32 Hz mode); a wrong split
-    # (a step ending early or late) would be off by about 1e-2
-    np.testing.assert_allclose(a, ref, atol=2e-5)
-    np.testing.assert_allclose(b, ref, atol=2e-5)
+    # RK4 at 1 ms is within 7.7e-7 of the reference here (the 32 Hz mode), at 0.833 ms
+    # within 3.6e-7; a wrong split (a step ending early or late) would be off by 1e-2
+    np.testing.assert_allclose(a, ref, atol=5e-6)
+    np.testing.assert_allclose(b, ref, atol=5e-6)
     late = solve_ivp(lambda t, x: plant.derivative(x, np.array(tau)), (0.0, 0.2025), x0,
                      method="DOP853", rtol=1e-12, atol=1e-12).y[:, -1]
-    assert np.abs(late - ref).max() > 100 * 2e-5
+    assert np.abs(late - ref).max() > 100 * 5e-6
     fine.free()
     odd.free()
 
