@@ -135,6 +135,17 @@ def _vr_array(vrs):
     return (fmi2ValueReference * len(vrs))(*vrs)
 
 
+def _checked(name: str, call):
+    """``call`` (a function of the FMU's binary, fmpy's argument types) that raises
+    FMICallException above fmi2Warning, as fmpy's wrappers do, without their per-call
+    layer (the loop's calls go straight to the binary)."""
+    def checked(*args):
+        status = call(*args)
+        if status > 1:
+            raise FMICallException(function=name, status=status)
+    return checked
+
+
 class RealBlock:
     """Real variables of one instance read or written in one FMI call, with the ctypes
     arrays made once (fmpy's getReal/setReal build new ones on every call): ``values``
@@ -146,8 +157,10 @@ class RealBlock:
         n = len(self.names)
         vr, buf = _vr_array([fmu.vr[x] for x in self.names]), (ctypes.c_double * n)()
         self.values = np.ctypeslib.as_array(buf)
-        self.read = partial(fmu.slave.fmi2GetReal, fmu.slave.component, vr, n, buf)
-        self.write = partial(fmu.slave.fmi2SetReal, fmu.slave.component, vr, n, buf)
+        self.read = _checked("fmi2GetReal", partial(fmu.slave.dll.fmi2GetReal,
+                                                    fmu.slave.component, vr, n, buf))
+        self.write = _checked("fmi2SetReal", partial(fmu.slave.dll.fmi2SetReal,
+                                                     fmu.slave.component, vr, n, buf))
 
 
 def connections(source: FmuInstance, target: FmuInstance) -> List[Tuple[str, str]]:
@@ -317,8 +330,10 @@ class CoSimulation:
         to_controller, to_plant = Connection(p_out, self.controller), Connection(c_out,
                                                                                  self.plant)
         rec = Recorder(p_out, c_out, n_samples * n_sub, every, h)
-        p_step = partial(self.plant.slave.fmi2DoStep, self.plant.slave.component)
-        c_step = partial(self.controller.slave.fmi2DoStep, self.controller.slave.component)
+        p_step = _checked("fmi2DoStep", partial(self.plant.slave.dll.fmi2DoStep,
+                                                self.plant.slave.component))
+        c_step = _checked("fmi2DoStep", partial(self.controller.slave.dll.fmi2DoStep,
+                                                self.controller.slave.component))
 
         error, diverged, last, failing, t = None, False, 0, "plant", 0.0
         wall = time.perf_counter()

@@ -369,3 +369,25 @@ def test_slow_system_designs_no_fast_gains(arm, monkeypatch):
     object.__setattr__(quick, "params", replace(prm, fast_gains="quick"))
     rho, _ = design.slow_goal_radius(quick)
     np.testing.assert_allclose(rho, design.slow_goal_radius(ctrl)[0], rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("scheme", [1, 2])
+def test_stored_preset_self_checks_are_the_computed_ones(arm, scheme):
+    """flexarm.presets.PRESET_CHECKS (what the controller FMU publishes at a preset point
+    without computing it) against the checks computed: equal to 1e-12; off the preset
+    point (one gain changed) nothing stored is used."""
+    from dataclasses import replace as _replace
+
+    from flexarm.cases import case_params as _case
+    from flexarm.design import self_checks, task_check
+    from flexarm.gains import controller_for
+    from flexarm.presets import PRESET_CHECKS
+
+    ctrl = controller_for(arm, _case(scheme))
+    stored, computed = self_checks(ctrl), self_checks(ctrl, stored=False)
+    for a, b, name in zip(stored, computed, stored._fields):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=0, err_msg=f"{name}: {b.tolist()!r}")
+    assert task_check(arm, ctrl.params) is None
+    assert task_check(arm, ctrl.params, stored=False) == PRESET_CHECKS[scheme]["validity"]
+    off = controller_for(arm, _replace(_case(scheme), k_D=_case(scheme).k_D * 1.01))
+    assert self_checks(off).rho_goal[0] != stored.rho_goal[0]

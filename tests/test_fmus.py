@@ -1,6 +1,7 @@
 """The two FMUs on their own: modelDescription, standalone runs through fmpy, state,
 bad input, several instances, step-size independence, self-containment.  (Host
 mistakes, status by status, are in test_fmi_misuse.py.)"""
+import re
 import subprocess
 import sys
 import zipfile
@@ -57,8 +58,12 @@ def test_validate_and_model_description(request, name):
     with zipfile.ZipFile(path) as z:
         doc = z.read("documentation/index.html").decode()
         assert "FLEXARM_LIBPYTHON" in doc and "numpy" in doc and "LD_PRELOAD" in doc
-        assert any(n.startswith("resources/flexarm/_lib/") for n in z.namelist())
-        assert "resources/flexarm_fmi/slave.py" in z.namelist()
+        names = z.namelist()
+        tag = re.fullmatch(r"resources/flexarm_([0-9a-f]{12})/__init__\.py",
+                           next(n for n in names if n.endswith("/__init__.py")
+                                and n.count("/") == 2 and "flexarm_fmi" not in n)).group(1)
+        assert any(n.startswith(f"resources/flexarm_{tag}/_lib/") for n in names)
+        assert f"resources/flexarm_fmi_{tag}/slave.py" in names
         root = ET.fromstring(z.read("modelDescription.xml"))
     # physical bounds reach the XML, Integers included
     bounds = {sv.get("name"): sv[0].attrib for sv in root.iter("ScalarVariable")}
@@ -290,20 +295,34 @@ def test_controller_samples_at_T_s_whatever_the_master_step(controller_fmu):
 
 
 def test_fmu_runs_its_own_bundled_package(plant_fmu):
-    """In a fresh interpreter, the FMU imports flexarm from its own resources/."""
+    """In a fresh interpreter that has imported the host's flexarm (as the orchestrator
+    does), the FMU runs the packages it carries, under names of their own, and leaves
+    the host's modules, sys.path, environment and signal handlers as they were."""
     code = (
-        "import sys\n"
+        "import os, signal, sys\n"
+        "import flexarm, flexarm_fmi\n"
         "from orchestrator.master import FmuInstance\n"
+        "before = (dict(sys.modules), list(sys.path), dict(os.environ),\n"
+        "          [signal.getsignal(s) for s in signal.valid_signals() if s < 32])\n"
         f"fmu = FmuInstance({plant_fmu!r}, 'p', [])\n"
-        "mod = sys.modules['flexarm']\n"
-        "print(mod.__file__)\n"
-        "print(fmu.unzip_dir)\n"
-        "fmu.free()\n")
+        "fmu.slave.setupExperiment(startTime=0.0)\n"
+        "fmu.slave.enterInitializationMode(); fmu.slave.exitInitializationMode()\n"
+        "fmu.slave.doStep(0.0, 1e-3)\n"
+        "mods = [m for n, m in sys.modules.items() if n.startswith('flexarm_')\n"
+        "        and not n.startswith('flexarm_fmi') and '.' not in n]\n"
+        "print(len(mods), mods[0].__file__, fmu.unzip_dir)\n"
+        "fmu.free()\n"
+        "after = (dict(sys.modules), list(sys.path), dict(os.environ),\n"
+        "         [signal.getsignal(s) for s in signal.valid_signals() if s < 32])\n"
+        "print(all(after[0].get(n) is m for n, m in before[0].items()), after[1] == before[1],\n"
+        "      after[2] == before[2], after[3] == before[3],\n"
+        "      sys.modules['flexarm'] is flexarm, flexarm.__file__.startswith(str(fmu.unzip_dir)))\n")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=120)
     assert res.returncode == 0, res.stderr
-    path, unzip = res.stdout.split()[:2]
-    assert path.startswith(unzip), (path, unzip)
+    (n, path, unzip), checks = (ln.split() for ln in res.stdout.splitlines()[-2:])
+    assert n == "1" and path.startswith(unzip), (path, unzip)
+    assert checks == ["True", "True", "True", "True", "True", "False"], checks
 
 
 def test_controller_knows_when_it_is_unstable(controller_fmu):

@@ -9,8 +9,8 @@ import numpy as np
 from flexarm import FlexibleArm
 from flexarm.cases import scheme_defaults
 from flexarm.control import ControllerState
-from flexarm.design import (goal_spectral_radius, instability_cause, nominal_plant,
-                            slow_goal_radius, task_validity, BEYOND_REACH)
+from flexarm.design import (BEYOND_REACH, instability_cause, nominal_plant, self_checks,
+                            task_check)
 from flexarm.gains import controller_for
 from flexarm_fmi import convert, tables
 from flexarm_fmi.slave import DISCARD, WARNING, FmiError, Slave
@@ -73,7 +73,7 @@ class CompositeController(Slave):
         prm = convert.controller_params(values)
         convert.check_reach(arm, prm.trajectory)
         plane = nominal_plant(arm, prm)
-        why = task_validity(plane, prm.trajectory)
+        why = task_check(arm, prm)
         where = (f"on the plane this controller assumes (k_e_nominal = {plane.contact.k_e:g} "
                  "N/m)" if plane.contact.k_e else "in free space")
         if why is not None and why.endswith(BEYOND_REACH):   # nothing to design or check
@@ -88,7 +88,7 @@ class CompositeController(Slave):
         if why is not None:          # no controller can hold it: say so before the run
             self.log(f"{where}, {why}; the plant stops with fmi2Discard when it gets there",
                      WARNING)
-        rho_s, kes = slow_goal_radius(self.law)
+        rho, rho_s, kes = self_checks(self.law)
         self["rho_slow"] = float(rho_s.max())
         if rho_s.max() > 1.0:        # Tikhonov's premise: the slow law alone must be stable
             bad = ", ".join(f"k_e = {k:g} N/m ({r:.4f})" for k, r in zip(kes, rho_s) if r > 1)
@@ -97,7 +97,6 @@ class CompositeController(Slave):
                      f"design's premise fails there, and u_f has to stabilize the slow loop "
                      f"(it will not die out); the presets' slow gains hold k_e = 20-500 "
                      f"(docs/controller.md, \"The slow system alone\")", WARNING)
-        rho = goal_spectral_radius(self.law)
         self["rho_goal"] = float(rho.max())
         if rho.max() > 1.0:
             self.log(f"the sampled closed loop is unstable at the goal equilibrium: spectral "

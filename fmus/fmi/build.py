@@ -5,7 +5,9 @@ Each FMU holds
   with the system C compiler; it records this build's GUID, the slave's module and class
   and where this Python lives (libpython, home, site-packages);
 - ``resources/``: the slave script, the ``flexarm`` package (with its C kernel compiled
-  into ``flexarm/_lib``) and the Python half of the FMI layer (``flexarm_fmi``);
+  into ``_lib``) and the Python half of the FMI layer (``flexarm_fmi``), each under a
+  name of its own (``<name>_<tag>``, :func:`source_tag`) so that an FMU imports only
+  what it carries;
 - ``modelDescription.xml`` and ``documentation/index.html``, generated from the slave's
   variable table.
 
@@ -15,6 +17,7 @@ from __future__ import annotations
 
 import hashlib
 import html
+import re
 import importlib.util
 import os
 import shutil
@@ -34,7 +37,8 @@ import flexarm
 from . import tables
 from .variables import UNITS
 
-__all__ = ["build_fmus", "build_fmu", "FMUS", "python_environment", "BuildError"]
+__all__ = ["build_fmus", "build_fmu", "FMUS", "python_environment", "BuildError",
+           "vendored", "source_tag"]
 
 HERE = Path(__file__).resolve().parent
 PKG_FLEXARM = Path(flexarm.__file__).resolve().parent
@@ -95,8 +99,9 @@ def _fmi_headers() -> Path:
     return inc
 
 
-def compile_native(dest: Path, model: str, cls: str, guid: str) -> Path:
-    """Compile fmi2native.c into dest (the FMU's shared library); returns its path."""
+def compile_native(dest: Path, model: str, module: str, cls: str, guid: str) -> Path:
+    """Compile fmi2native.c into dest (the FMU's shared library ``<model>.so``, whose
+    slave is class ``cls`` of module ``module`` in resources/); returns its path."""
     cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
     if not cc:
         raise BuildError("no C compiler found (cc or $CC): the FMUs' native FMI layer is "
@@ -104,7 +109,7 @@ def compile_native(dest: Path, model: str, cls: str, guid: str) -> Path:
     env = python_environment()
     dest.mkdir(parents=True, exist_ok=True)
     out = dest / (model + (".dylib" if sys.platform == "darwin" else ".so"))
-    defs = {"FLEXARM_GUID": guid, "FLEXARM_MODULE": model, "FLEXARM_CLASS": cls,
+    defs = {"FLEXARM_GUID": guid, "FLEXARM_MODULE": module, "FLEXARM_CLASS": cls,
             "FLEXARM_LIBPYTHON": env["libpython"], "FLEXARM_PYTHONHOME": env["home"],
             "FLEXARM_PYTHONPATH": env["pythonpath"]}
     cmd = [cc, "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-std=c99",
@@ -119,22 +124,54 @@ def compile_native(dest: Path, model: str, cls: str, guid: str) -> Path:
     return out
 
 
-def _stage_resources(res: Path, script: Path) -> None:
-    """The slave script and both packages (sources, flexarm's compiled kernel)."""
+_IMPORT = re.compile(r"^(\s*from\s+|\s*import\s+)(flexarm_fmi|flexarm)(?=[\s.,]|$)", re.M)
+
+
+def vendored(source: str, tag: str) -> str:
+    """``source`` with its imports of flexarm and flexarm_fmi renamed to the FMU's own
+    copies flexarm_<tag> and flexarm_fmi_<tag> (``import flexarm`` binds the copy to the
+    name flexarm), so that an FMU never runs, nor replaces, another copy of the
+    packages in the process: the host's, or another build's."""
+    def sub(m):
+        head, name = m.group(1), m.group(2)
+        rest = source[m.end():m.end() + 6]
+        if head.lstrip().startswith("import") and not rest.startswith(".") \
+                and not re.match(r"\s+as\s", rest):
+            return f"{head}{name}_{tag} as {name}"            # import flexarm
+        return f"{head}{name}_{tag}"
+    return _IMPORT.sub(sub, source)
+
+
+def source_tag() -> str:
+    """The name suffix of an FMU's own copies of the packages: 12 hex digits of
+    :func:`source_digest`, the same for FMUs built from the same sources."""
+    return source_digest()[:12]
+
+
+def _stage_resources(res: Path, script: Path, tag: str) -> str:
+    """The slave script as module ``<script>_<tag>`` and both packages as
+    ``flexarm_<tag>`` and ``flexarm_fmi_<tag>`` (sources with their imports renamed,
+    :func:`vendored`; flexarm's compiled kernel).  Returns the slave's module name."""
     from flexarm import _ckernel
 
     res.mkdir(parents=True)
-    shutil.copy2(script, res / script.name)
+    module = f"{script.stem}_{tag}"
+    (res / f"{module}.py").write_text(vendored(script.read_text(), tag))
     for src, name in ((PKG_FLEXARM, "flexarm"), (HERE, "flexarm_fmi")):
-        out = res / name
+        out = res / f"{name}_{tag}"
         out.mkdir()
         for f in _package_files(src, name):
-            (out / f.relative_to(src)).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(f, out / f.relative_to(src))
+            dest = out / f.relative_to(src)
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            if f.suffix == ".py":
+                dest.write_text(vendored(f.read_text(), tag))
+            else:
+                shutil.copy2(f, dest)
     try:
-        _ckernel.compile_kernel(res / "flexarm" / "_lib")
+        _ckernel.compile_kernel(res / f"flexarm_{tag}" / "_lib")
     except RuntimeError as exc:
         print(f"warning: {exc}; the FMUs will run the numpy path", file=sys.stderr)
+    return module
 
 
 def _guid(model: str, res: Path) -> str:
@@ -264,7 +301,7 @@ def _documentation(model: str, cls, table, doc: Path) -> None:
 <p>{html.escape(cls.DESCRIPTION)}</p>
 <p>Reference: B. Siciliano, L. Villani, Parallel force and position control of flexible
 manipulators, IEE Proc. Control Theory Appl. 147(6), 2000. Model and control laws:
-the flexarm package in <code>resources/flexarm</code>.</p>
+the flexarm package in <code>resources/flexarm_&lt;tag&gt;</code>.</p>
 <h2>Variables</h2>
 <table border="1" cellspacing="0" cellpadding="3">
 <tr><th>name</th><th>causality</th><th>unit</th><th>min</th><th>max</th><th>start</th>
@@ -291,10 +328,10 @@ def build_fmu(model: str, script: Path, out: Path) -> Path:
     with tempfile.TemporaryDirectory(prefix="flexarm_build_") as td:
         root = Path(td) / model
         res = root / "resources"
-        _stage_resources(res, script)
+        module = _stage_resources(res, script, source_tag())
         guid = _guid(model, res)
         cls = _load_slave_class(script, model, res)
-        compile_native(root / "binaries" / _platform_dir(), model, model, guid)
+        compile_native(root / "binaries" / _platform_dir(), model, module, model, guid)
         (root / "modelDescription.xml").write_bytes(model_description(model, cls, table, guid))
         _documentation(model, cls, table, root / "documentation")
         fmu = out / f"{model}.fmu"

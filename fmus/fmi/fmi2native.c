@@ -78,11 +78,16 @@ static struct {
 
 static pthread_mutex_t py_lock = PTHREAD_MUTEX_INITIALIZER;
 static int py_ready = 0;            /* API resolved and interpreter initialized */
+static int py_started = 0;          /* the interpreter was started here (a C host) */
 static char py_error[1024];         /* why it could not be made ready */
 static PyObject *boot = NULL;       /* the bootstrap module (borrowed from sys.modules) */
 
 /* The bootstrap: imports the slave's module from the FMU's resources folder, with that
- * folder on sys.path only while importing (no sys.path growth), and creates a slave. */
+ * folder on sys.path only while importing (no sys.path growth), and creates a slave.
+ * The module and the packages it imports carry the build's source tag in their names
+ * (flexarm_fmi.build.vendored): never the host's flexarm, nor another build's.
+ * extra_path (the build's site-packages) is appended only to an interpreter started
+ * here: a Python host's sys.path is left as it is. */
 static const char BOOT_SRC[] =
     "import importlib, sys\n"
     "def create(resources, module, cls, name, extra_path, log_address, component):\n"
@@ -101,7 +106,8 @@ static const char BOOT_SRC[] =
     "                pass\n"
     "    return getattr(mod, cls)(name, resources, log_address, component)\n";
 
-#define BOOT_NAME "_flexarm_fmi_boot"
+/* one bootstrap per build (FLEXARM_MODULE carries the build's source tag) */
+#define BOOT_NAME "_flexarm_fmi_boot_" FLEXARM_MODULE
 
 static int resolve(void *lib) {
 #define SYM(field, name) \
@@ -193,6 +199,7 @@ static int python_ready(void) {
         if (utf8) *utf8 = 1;
         else setenv("PYTHONUTF8", "1", 0);
         py.InitializeEx(0);                            /* no signal handlers */
+        py_started = 1;
         py.EvalSaveThread();                           /* release the GIL; never finalized */
     }
     PyGILState g = py.GILEnsure();
@@ -256,7 +263,8 @@ static const char *state_name(int s) {
 /* A slave's native stepper (flexarm_fmi.slave.NativeStepper): fmi2DoStep advances the
  * state buffer x with the inputs u held by advance(model, x, u, h / n, n), n =
  * substeps(h, h_int) <= max_substeps; advance returns 0, or non-zero with x unchanged.
- * The outputs are then written natively (observe) or marked stale. */
+ * The outputs are then marked stale: computed natively (observe) on the next read, or
+ * by the slave. */
 typedef struct {
     uint64_t advance, model, x, u;
     double h_int, max_substeps;
@@ -311,7 +319,8 @@ typedef struct {
     const char **names;
     double *real;
     int32_t *integer;
-    int32_t *flags;               /* [0]: computed values stale */
+    int32_t *flags;               /* [0]: computed values stale (the slave computes them),
+                                     [1]: outputs stale after native steps (observe) */
     const NativeStepper *native;  /* doStep's fast path (advance 0: none) */
     const NativeSampler *sampler; /* or this one (sample 0: none) */
     uint8_t *was_set;             /* [vr]: set by the host since instantiation or reset */
@@ -574,7 +583,8 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     PyGILState g = py.GILEnsure();
     I->slave = py.CallMethod(boot, "create", "sssssKK", resources, FLEXARM_MODULE,
                              FLEXARM_CLASS, I->name,
-                             env_or("FLEXARM_PYTHONPATH", FLEXARM_PYTHONPATH),
+                             py_started ? env_or("FLEXARM_PYTHONPATH", FLEXARM_PYTHONPATH)
+                                        : "",
                              (unsigned long long)(uintptr_t)&flexarm_fmi_log,
                              (unsigned long long)(uintptr_t)I);
     int ok = I->slave != NULL;
@@ -660,9 +670,12 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     return s;
 }
 
+static void native_outputs(Instance *I);
+
 fmi2Status fmi2Terminate(fmi2Component c) {
     Instance *I = (Instance *)c;
     ALLOWED("fmi2Terminate", StepComplete | StepFailed | Error);
+    if (I->state != Error && I->flags[1]) native_outputs(I);
     if (I->state != Error && I->flags[0]) {
         /* the getters of Terminated give the final values: compute them now */
         fmi2Status s = call_slave(I, "fmi_refresh", "");
@@ -705,8 +718,22 @@ static fmi2Status check_vrs(Instance *I, const char *call, const fmi2ValueRefere
     return fmi2OK;
 }
 
+/* The outputs after native steps, from the state buffer by the stepper's observe
+ * (NativeStepper): no Python. */
+static void native_outputs(Instance *I) {
+    const NativeStepper *N = I->native;
+    I->flags[1] = 0;
+    if (!N || !N->advance || !N->observe) return;
+    void (*observe)(const void *, const double *, double *) =
+        (void (*)(const void *, const double *, double *))(uintptr_t)N->observe;
+    const double *x = (const double *)(uintptr_t)N->x;
+    const int32_t *map = (const int32_t *)(uintptr_t)N->map;
+    for (int32_t i = 0; i < N->n_map; i++) I->real[map[2 * i]] = x[map[2 * i + 1]];
+    observe((const void *)(uintptr_t)N->model, x, I->real + N->obs_offset);
+}
+
 static int needs_refresh(Instance *I, const fmi2ValueReference vr[], size_t nvr) {
-    if (!I->flags[0] || I->state == Instantiated) return 0;
+    if (!(I->flags[0] || I->flags[1]) || I->state == Instantiated) return 0;
     for (size_t i = 0; i < nvr; i++)
         if (I->info[3 * vr[i] + 1] & F_COMPUTED) return 1;
     return 0;
@@ -716,6 +743,8 @@ static fmi2Status refresh(Instance *I, const char *call, const fmi2ValueReferenc
                           size_t nvr) {
     if (!needs_refresh(I, vr, nvr)) return fmi2OK;
     if (I->state == Error || I->state == Terminated) return fmi2OK;   /* as they are */
+    if (I->flags[1]) native_outputs(I);
+    if (!I->flags[0]) return fmi2OK;
     fmi2Status s = call_slave(I, "fmi_refresh", "");
     if (s >= fmi2Error)
         return fail(I, "%s: the values could not be computed (see the message above)", call);
@@ -889,16 +918,8 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
         if (n <= N->max_substeps
             && advance((const void *)(uintptr_t)N->model, (double *)(uintptr_t)N->x,
                        (const double *)(uintptr_t)N->u, h / n, (int)n) == 0) {
-            const double *x = (const double *)(uintptr_t)N->x;
-            if (N->observe) {
-                void (*observe)(const void *, const double *, double *) =
-                    (void (*)(const void *, const double *, double *))(uintptr_t)N->observe;
-                const int32_t *map = (const int32_t *)(uintptr_t)N->map;
-                for (int32_t i = 0; i < N->n_map; i++) I->real[map[2 * i]] = x[map[2 * i + 1]];
-                observe((const void *)(uintptr_t)N->model, x, I->real + N->obs_offset);
-            } else {
-                I->flags[0] = 1;
-            }
+            if (N->observe) I->flags[1] = 1;      /* computed natively on the next read */
+            else I->flags[0] = 1;                 /* by the slave on the next read */
             I->time = I->time + h;
             return fmi2OK;
         }

@@ -48,7 +48,7 @@ class NativeStepper(ctypes.Structure):
     equal substeps (at most ``max_substeps``), marks the computed values stale and
     returns fmi2OK; when advance returns non-zero (x unchanged) it calls
     :meth:`Slave.fmi_do_step`, which repeats the step and reports.  advance = 0: none.
-    Optionally the outputs are written natively after the step: ``real[map[2 i]] =
+    Optionally the outputs are computed natively: ``real[map[2 i]] =
     x[map[2 i + 1]]`` (int32 pairs, ``n_map`` of them) and ``void observe(const void
     *model, const double *x, double *obs)`` into ``real[obs_offset:]``; observe = 0: they
     are marked stale, for :meth:`Slave.publish` on the next read."""
@@ -124,7 +124,9 @@ class Slave:
         self._info, self._range = info, rng
         self.real = np.zeros(n["Real"])
         self.integer = np.zeros(n["Integer"], dtype=np.int32)
-        self.flags = np.zeros(2, dtype=np.int32)          # [0]: computed values stale
+        #: [0]: computed values stale (publish them); [1]: outputs stale after native
+        #: steps, computed by the native stepper's observe on the next read
+        self.flags = np.zeros(2, dtype=np.int32)
         #: optional native fast path of doStep (see set_native_stepper)
         self._native = NativeStepper()
         self._native_keep = None
@@ -217,7 +219,7 @@ class Slave:
         self.mode = "instantiated"
         self.start_time = 0.0
         self._built_from = None
-        self.flags[0] = 1
+        self.flags[:] = (1, 0)
 
     def __getitem__(self, name: str):
         buf, i = self._where[name]
@@ -319,7 +321,7 @@ class Slave:
                 self.initialize()
         else:
             self.publish()
-        self.flags[0] = 0
+        self.flags[:] = 0
 
     def fmi_refresh(self) -> int:
         return self._guard("values", self._refresh)

@@ -12,7 +12,7 @@ these by :mod:`flexarm.cases`.
 """
 
 __all__ = ["PAPER_K1", "PAPER_K2", "PAPER_SLOW", "SLOW", "U_F_SHARE", "TAU_W",
-           "DESIGNED_GAINS"]
+           "DESIGNED_GAINS", "PRESET_CHECKS"]
 
 #: Fast gains printed in section 6 (the paper's LQ design on eqn 15, weights unknown).
 PAPER_K1 = ((-0.0372, -0.0204, -0.0375, 0.1495), (0.0573, 0.0903, 0.0080, -0.7856))
@@ -65,4 +65,20 @@ DESIGNED_GAINS = {
     # started from the quick design for these slow gains)
     2: (((0.562011, 0.168674, 0.525943, -0.026798), (0.149996, -0.00920184, 0.147245, -0.00326796)),
         ((3.88365, 0.956875, 2.43674, 0.0483487), (-0.0257673, -0.0855866, 1.14839, -0.0444166))),
+}
+
+
+#: The controller's self-checks at each scheme's preset point (default arm, the case's
+#: parameters, DESIGNED_GAINS, h_int = 1 ms): rho_goal with the torque at once, 1 ms and
+#: one sample late (flexarm.design.goal_spectral_radius), rho_slow on k_e = 50, 20, 500
+#: N/m (flexarm.design.slow_goal_radius), and the task inside the model on the nominal
+#: plane (flexarm.design.task_validity: None).  flexarm.design.self_checks returns these
+#: instead of computing them (170 ms) at that point; tests/test_design.py recomputes them.
+PRESET_CHECKS = {
+    1: dict(rho_goal=(0.9925946005231006, 0.992109723926357, 0.989943547601773),
+            rho_slow=(0.9854944768160898, 0.9933427625945871, 0.992874689143151),
+            k_e=(50.0, 20.0, 500.0), validity=None),
+    2: dict(rho_goal=(0.9872660645027045, 0.9872647204308773, 0.987258892807758),
+            rho_slow=(0.9828224844275595, 0.9825560649932437, 0.9843387500203868),
+            k_e=(50.0, 20.0, 500.0), validity=None),
 }

@@ -17,7 +17,8 @@ linearized at in-contact equilibria along the task.  One job per module:
 The resolution of a controller's ``fast_gains`` into K1, K2 (including the quick
 design) is one layer above, in :mod:`flexarm.gains`.
 """
-from .checks import goal_spectral_radius, instability_cause, slow_goal_radius
+from .checks import (SelfChecks, at_preset_point, goal_spectral_radius, instability_cause,
+                     self_checks, slow_goal_radius, task_check)
 from .cli import main
 from .linearize import (GAIN_MARGIN, QUICK_PATH_START, LoopMatrices, RigidEquivalent,
                         loop_matrices, robust_matrices, slow_system_eigenvalues,
@@ -33,4 +34,5 @@ __all__ = ["DesignPoint", "LoopMatrices", "loop_matrices", "spectral_radius",
            "slow_system_eigenvalues", "slow_goal_radius", "unmodelled_matrices",
            "goal_point", "BEYOND_REACH", "QUICK_PATH_START", "QUICK_ZERO_FALLBACK",
            "goal_spectral_radius", "instability_cause", "nominal_plant", "quick_design",
-           "RigidEquivalent", "main"]
+           "RigidEquivalent", "main", "SelfChecks", "self_checks", "task_check",
+           "at_preset_point"]

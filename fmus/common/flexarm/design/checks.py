@@ -3,17 +3,68 @@ rho_goal and rho_slow, and the cause it names when a check fails)."""
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import NamedTuple, Optional
 
 import numpy as np
 
+from ..cases import case_params
 from ..control import CompositeController, ControllerParams
+from ..params import ArmParams
 from ..plant import substeps
-from ..presets import SLOW
+from ..presets import DESIGNED_GAINS, PRESET_CHECKS, SLOW
 from .linearize import loop_matrices, slow_system_eigenvalues
 from .optimize import spectral_radius
-from .points import K_E_SET, goal_point, nominal_plant
+from .points import K_E_SET, goal_point, nominal_plant, task_validity
 
-__all__ = ["goal_spectral_radius", "slow_goal_radius", "instability_cause"]
+__all__ = ["goal_spectral_radius", "slow_goal_radius", "instability_cause", "SelfChecks",
+           "self_checks", "task_check", "at_preset_point"]
+
+
+class SelfChecks(NamedTuple):
+    """What the controller checks about its loop at initialization: ``rho_goal`` (3,)
+    (:func:`goal_spectral_radius`), ``rho_slow`` (n,) on the planes ``k_e`` (n,) [N/m]
+    (:func:`slow_goal_radius`)."""
+    rho_goal: np.ndarray
+    rho_slow: np.ndarray
+    k_e: np.ndarray
+
+
+def at_preset_point(arm_params: ArmParams, prm: ControllerParams) -> Optional[int]:
+    """The scheme whose preset point this is (the default arm and the case study's
+    parameters, hence the designed gains of :data:`flexarm.presets.DESIGNED_GAINS`), or
+    None."""
+    if prm.scheme in PRESET_CHECKS and arm_params == ArmParams() \
+            and prm == case_params(prm.scheme):
+        return prm.scheme
+    return None
+
+
+def task_check(arm, prm: ControllerParams, stored: bool = True) -> Optional[str]:
+    """:func:`task_validity` of the task on the plane the controller assumes
+    (:func:`nominal_plant`); at a preset point the stored result unless ``stored`` is
+    false."""
+    scheme = at_preset_point(arm.params, prm) if stored else None
+    if scheme is not None:
+        return PRESET_CHECKS[scheme]["validity"]
+    return task_validity(nominal_plant(arm, prm), prm.trajectory)
+
+
+def self_checks(ctrl: CompositeController, h_int: float = 1e-3,
+                stored: bool = True) -> SelfChecks:
+    """rho_goal and rho_slow of ``ctrl``; at a preset point (:func:`at_preset_point`,
+    the preset gains, h_int = 1 ms) the values stored in
+    :data:`flexarm.presets.PRESET_CHECKS` (about 170 ms saved) unless ``stored`` is
+    false; tests/test_design.py holds the two equal."""
+    scheme = at_preset_point(ctrl.arm.params, ctrl.params) \
+        if stored and h_int == 1e-3 else None
+    if scheme is not None:
+        K1, K2 = DESIGNED_GAINS[scheme]
+        if np.array_equal(ctrl.K1, K1) and np.array_equal(ctrl.K2, K2):
+            c = PRESET_CHECKS[scheme]
+            return SelfChecks(np.array(c["rho_goal"]), np.array(c["rho_slow"]),
+                              np.array(c["k_e"]))
+    rho_s, kes = slow_goal_radius(ctrl, h_int=h_int)
+    return SelfChecks(goal_spectral_radius(ctrl, h_int), rho_s, kes)
 
 
 def goal_spectral_radius(ctrl: CompositeController, h_int: float = 1e-3) -> np.ndarray:
