@@ -78,9 +78,20 @@ def test_a_process_with_python_built_in_uses_its_interpreter(tmp_path, extracted
         "maps = open('/proc/self/maps').read()\n"
         "print('libpython' in maps, 'numpy' in sys.modules)\n"
         "lib.fmi2FreeInstance(c)\n")
-    # numpy and scipy of this environment (same Python version, same ABI)
+    # without numpy in that Python: NULL and a message naming numpy and what to do (the
+    # FMU does not reach into the build's environment behind a Python host's back)
     env = {"PATH": "/usr/bin:/bin"}
-    res = subprocess.run([exe, "-c", code], capture_output=True, text=True, env=env,
-                         timeout=120, cwd=tmp_path)
+    bare = subprocess.run([exe, "-c", "import numpy"], capture_output=True, env=env)
+    if bare.returncode != 0:
+        res = subprocess.run([exe, "-c", code], capture_output=True, text=True, env=env,
+                             timeout=120, cwd=tmp_path)
+        assert res.returncode != 0 and "instantiate failed" in res.stderr
+        assert "numpy is not importable in this Python (/usr/bin/python3" in res.stderr
+        assert "PYTHONPATH" in res.stderr, res.stderr
+    # numpy and scipy of this environment (same Python version, same ABI) on PYTHONPATH
+    import numpy
+    site = str(Path(numpy.__file__).resolve().parents[1])
+    res = subprocess.run([exe, "-c", code], capture_output=True, text=True,
+                         env=dict(env, PYTHONPATH=site), timeout=120, cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     assert res.stdout.split() == ["False", "True"], res.stdout + res.stderr

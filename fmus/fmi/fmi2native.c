@@ -90,8 +90,9 @@ static PyObject *boot = NULL;       /* the bootstrap module (borrowed from sys.m
  * here: a Python host's sys.path is left as it is. */
 static const char BOOT_SRC[] =
     "import importlib, sys\n"
-    "def create(resources, module, cls, name, extra_path, log_address, component):\n"
-    "    for p in extra_path.split(':') if extra_path else ():\n"
+    "def create(resources, module, cls, name, extra_path, started, log_address,\n"
+    "           component):\n"
+    "    for p in extra_path.split(':') if extra_path and started else ():\n"
     "        if p and p not in sys.path:\n"
     "            sys.path.append(p)\n"
     "    mod = sys.modules.get(module)\n"
@@ -99,6 +100,15 @@ static const char BOOT_SRC[] =
     "        sys.path.insert(0, resources)\n"
     "        try:\n"
     "            mod = importlib.import_module(module)\n"
+    "        except ModuleNotFoundError as exc:\n"
+    "            top = (exc.name or '').split('.')[0]\n"
+    "            if top not in ('numpy', 'scipy'):\n"
+    "                raise\n"
+    "            raise ImportError(f'{top} is not importable in this Python '\n"
+    "                              f'({sys.executable}, {sys.version.split()[0]}): install '\n"
+    "                              f'{top} into its environment, or put a site-packages that '\n"
+    "                              f'has it on PYTHONPATH (the build used {extra_path})'\n"
+    "                              ) from None\n"
     "        finally:\n"
     "            try:\n"
     "                sys.path.remove(resources)\n"
@@ -581,10 +591,9 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         goto fail;
     }
     PyGILState g = py.GILEnsure();
-    I->slave = py.CallMethod(boot, "create", "sssssKK", resources, FLEXARM_MODULE,
+    I->slave = py.CallMethod(boot, "create", "sssssiKK", resources, FLEXARM_MODULE,
                              FLEXARM_CLASS, I->name,
-                             py_started ? env_or("FLEXARM_PYTHONPATH", FLEXARM_PYTHONPATH)
-                                        : "",
+                             env_or("FLEXARM_PYTHONPATH", FLEXARM_PYTHONPATH), py_started,
                              (unsigned long long)(uintptr_t)&flexarm_fmi_log,
                              (unsigned long long)(uintptr_t)I);
     int ok = I->slave != NULL;
