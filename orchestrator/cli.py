@@ -439,7 +439,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     ap = build_parser()
     args = ap.parse_args(argv or ["run", "case1"])
-    from .master import SimulationError
+    from .values import SimulationError
     if hasattr(args, "fmu_dir") and args.fmu_dir is None:
         args.fmu_dir = str(default_fmu_dir())
     try:

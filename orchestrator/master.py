@@ -32,33 +32,12 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
 
 from flexarm.plant import substeps
 
+from .values import SimulationError, parse_value
+
 __all__ = ["FmuInstance", "CoSimulation", "CoSimResult", "connections", "Connection",
            "RealBlock", "Recorder", "SimulationError", "parse_value"]
 
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
-
-
-class SimulationError(RuntimeError):
-    """A co-simulation that could not be set up (bad parameter name or value)."""
-
-
-def parse_value(type_name: str, name: str, raw):
-    """A value for an FMI variable of type 'Real', 'Integer' or 'Boolean' (Boolean:
-    true/false/1/0); ValueError naming the variable when ``raw`` does not fit."""
-    if type_name == "Boolean":
-        s = str(raw).strip().lower()
-        if s not in ("1", "0", "true", "false"):
-            raise ValueError(f"{name} = {raw!r} is not a Boolean (true/false/1/0)")
-        return s in ("1", "true")
-    try:
-        x = float(raw)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} = {raw!r} is not a number") from None
-    if type_name == "Integer":
-        if x != int(x):
-            raise ValueError(f"{name} = {raw!r} is not an integer")
-        return int(x)
-    return x
 
 
 class FmuInstance:
@@ -330,10 +309,9 @@ class CoSimulation:
         to_controller, to_plant = Connection(p_out, self.controller), Connection(c_out,
                                                                                  self.plant)
         rec = Recorder(p_out, c_out, n_samples * n_sub, every, h)
-        p_step = _checked("fmi2DoStep", partial(self.plant.slave.dll.fmi2DoStep,
-                                                self.plant.slave.component))
-        c_step = _checked("fmi2DoStep", partial(self.controller.slave.dll.fmi2DoStep,
-                                                self.controller.slave.component))
+        # doStep straight into the binaries (fmpy's argument types), statuses checked here
+        p_step = partial(self.plant.slave.dll.fmi2DoStep, self.plant.slave.component)
+        c_step = partial(self.controller.slave.dll.fmi2DoStep, self.controller.slave.component)
 
         error, diverged, last, failing, t = None, False, 0, "plant", 0.0
         wall = time.perf_counter()
@@ -344,7 +322,9 @@ class CoSimulation:
                 i0 = k * n_sub                        # t_k = i0 h (integer counting)
                 failing, t = "controller", i0 * h
                 to_controller.transfer()              # 1. the plant outputs at t_k
-                c_step(t, n_sub * h, 1)               # 2. the controller samples at t_k
+                status = c_step(t, n_sub * h, 1)      # 2. the controller samples at t_k
+                if status > 1:
+                    raise FMICallException(function="fmi2DoStep", status=status)
                 c_out.read()
                 failing = "plant"
                 to_plant.transfer()                   # 3. tau, held over the sample
@@ -352,7 +332,9 @@ class CoSimulation:
                     rec.controller(i0 // every)
                 for i in range(i0 + 1, i0 + n_sub + 1):    # 4. the plant in steps of h
                     t = (i - 1) * h
-                    p_step(t, h, 1)
+                    status = p_step(t, h, 1)
+                    if status > 1:
+                        raise FMICallException(function="fmi2DoStep", status=status)
                     if i % every == 0:                # 5. record (tau held)
                         p_out.read()
                         rec.sample(i // every)

@@ -69,7 +69,7 @@ def parse_overrides(items: Iterable[str], flag: str = "--set"
     from flexarm_fmi.tables import ARM_VARS
     from flexarm_fmi.variables import check_range
 
-    from .master import parse_value
+    from .values import parse_value
 
     out = {"plant": {}, "controller": {}}
     tables = {"plant": PLANT_TABLE, "controller": CONTROLLER_TABLE, "arm": ARM_VARS}
@@ -109,7 +109,7 @@ def model_mismatch(plant: Dict[str, object], controller: Dict[str, object]) -> l
 def table_values(table, overrides: Dict[str, object]) -> Dict[str, object]:
     """Every variable's value: the table's start values with ``overrides`` applied
     (converted to the variable's type), as the FMU would hold them."""
-    from .master import parse_value
+    from .values import parse_value
 
     vals = {v.name: v.start for v in table}
     for v in table:

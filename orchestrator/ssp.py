@@ -17,7 +17,7 @@ from xml.etree import ElementTree as ET
 
 from fmpy import read_model_description
 
-from .master import parse_value
+from .values import parse_value
 
 __all__ = ["export_ssp"]
 

@@ -13,6 +13,7 @@ the gain size); :func:`quick_design` is its few-seconds variant for one controll
 """
 from __future__ import annotations
 
+import functools
 from typing import Sequence
 
 import numpy as np
@@ -34,6 +35,22 @@ __all__ = ["spectral_radius", "design_structured_gains", "nominal_lead", "quick_
 #: to 0.9915 (9.0 s in all; the present presets hold there from the warm start, 0.988);
 #: scheme 2 from 1.057 to 1.014, still unstable, in 15.5 s instead of 7.7, so it has none
 QUICK_ZERO_FALLBACK = {1: True, 2: False}
+
+
+def one_blas_thread(fn):
+    """Run ``fn`` with BLAS limited to one thread (threadpoolctl, when installed): the
+    design's matrices are small, and on a loaded machine BLAS threads waiting on each
+    other made a quick design two to three times slower.  The host's setting is back
+    when ``fn`` returns."""
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            from threadpoolctl import threadpool_limits
+        except ImportError:                     # optional: as configured then
+            return fn(*args, **kwargs)
+        with threadpool_limits(limits=1, user_api="blas"):
+            return fn(*args, **kwargs)
+    return wrapper
 
 
 def spectral_radius(mats: Sequence[LoopMatrices], K1, K2) -> np.ndarray:
@@ -116,6 +133,7 @@ def nominal_lead(prm: ControllerParams, tags, lead: float) -> np.ndarray:
                      else 0.0 for t in tags])
 
 
+@one_blas_thread
 def design_for(prm: ControllerParams, arm=None, k_e_set=K_E_SET, gains=None,
                n_starts: int = 8, seed: int = 0, mu: float = 1e-5, K0=None, progress=None,
                unmodelled=(), lead: float = 0.0):
@@ -142,6 +160,7 @@ def design_for(prm: ControllerParams, arm=None, k_e_set=K_E_SET, gains=None,
     return K1, K2, rho, tags
 
 
+@one_blas_thread
 def quick_design(arm, prm: ControllerParams, K0=None, progress=None,
                  k_e_set=K_E_SET, lead: float = 0.0):
     """Fast gains for the controller parameters ``prm`` on ``arm`` in a few seconds:
