@@ -184,3 +184,42 @@ def test_control_law_on_a_three_mode_arm_and_at_a_singularity():
     meas = (np.array([-1.0, 0.0]), np.zeros(2), np.zeros(4), np.zeros(4), np.zeros(2))
     with pytest.raises(np.linalg.LinAlgError):
         ctrl2.step(ctrl2.initial_state(), *meas)
+
+
+@pytest.mark.parametrize("label, prm", list(_law_variants())[:6], ids=lambda v: str(v)[:30])
+def test_fast_variables_match_reference(label, prm):
+    """The compiled fast variables (flexarm_fast_variables, what the design's
+    linearization reads) against the numpy reference, u_f on or off."""
+    from flexarm.control import CompositeController, ControllerState
+    arm = FlexibleArm(ArmParams())
+    ctrl = CompositeController(arm, prm)
+    rng = np.random.default_rng(12)
+    m = arm.n_delta
+    for _ in range(50):
+        st = ControllerState(int(rng.integers(0, 2000)), rng.normal(0, 0.1, 2),
+                             rng.normal(0, 0.01, 2), rng.normal(0, 0.01, 2),
+                             rng.normal(0, 1, m), rng.normal(0, 1, m))
+        meas = (np.array([-1.4, 1.45]) + rng.normal(0, 0.1, 2), rng.normal(0, 0.3, 2),
+                rng.normal(0, 0.02, m), rng.normal(0, 0.05, m), rng.uniform(0, 6, 2))
+        for a, b in zip(ctrl.fast_variables(st, *meas),
+                        ctrl.fast_variables_reference(st, *meas)):
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+
+
+def test_rigid_equivalent_step_matches_reference():
+    """flexarm_rigid_step (eqn 13 on a plane, what rho_slow integrates) against the numpy
+    RK4 of RigidEquivalent, in contact and in free space."""
+    from flexarm.design import RigidEquivalent
+    arm = FlexibleArm(ArmParams())
+    for contact in (ContactParams(k_e=500.0), ContactParams(k_e=0.0),
+                    ContactParams(k_e=50.0, n=(0.6, 0.8), p_o=(0.3, -0.2))):
+        rig = RigidEquivalent(arm, contact)
+        rng = np.random.default_rng(4)
+        for _ in range(20):
+            y = np.r_[np.array([-1.2, 1.5]) + rng.normal(0, 0.2, 2), rng.normal(0, 1, 2)]
+            tau = rng.uniform(-3, 3, 2)
+            ref = y.copy()
+            for _ in range(5):
+                ref = rig.rk4_step(ref, tau, 1e-3)
+            np.testing.assert_allclose(rig.advance(y, tau, 1e-3, 5), ref, rtol=1e-12,
+                                       atol=1e-13)

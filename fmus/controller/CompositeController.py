@@ -44,6 +44,7 @@ class CompositeController(Slave):
         self._outs = tuple(y[2 * k:2 * k + 2] for k in range(len(_OUT_NAMES)))
         self.law = None
         self._cs = None           # the law's state, packed (ControlLaw.pack_state)
+        self._made = {}           # (arm, controller params) -> what configure made
 
     @property
     def state(self) -> ControllerState:
@@ -69,17 +70,13 @@ class CompositeController(Slave):
                 self[name] = value
 
     def configure(self, values):
-        arm = FlexibleArm(convert.arm_params(values))
-        prm = convert.controller_params(values)
-        convert.check_reach(arm, prm.trajectory)
-        plane = nominal_plant(arm, prm)
-        why = task_check(arm, prm)
-        where = (f"on the plane this controller assumes (k_e_nominal = {plane.contact.k_e:g} "
-                 "N/m)" if plane.contact.k_e else "in free space")
-        if why is not None and why.endswith(BEYOND_REACH):   # nothing to design or check
-            raise ValueError(f"{where}, {why}: no controller can hold this task (a smaller "
-                             "f_goal, a stiffer k_e_nominal or a path further inside)")
-        self.law = controller_for(arm, prm)
+        key = (convert.arm_params(values), convert.controller_params(values))
+        made = self._made.pop(key, None) or self._make(*key)
+        self._made[key] = made            # the latest last; a few kept (fmi2Reset keeps
+        while len(self._made) > 4:        # them: a sweep's next run with the same
+            self._made.pop(next(iter(self._made)))   # controller designs nothing again)
+        self.law, why, where, (rho, rho_s, kes) = made
+        prm = self.law.params
         if int(values["fast_gains"]) != 0:      # publish the gains in use
             for name, K in (("K1", self.law.K1), ("K2", self.law.K2)):
                 for i in (1, 2):
@@ -88,7 +85,6 @@ class CompositeController(Slave):
         if why is not None:          # no controller can hold it: say so before the run
             self.log(f"{where}, {why}; the plant stops with fmi2Discard when it gets there",
                      WARNING)
-        rho, rho_s, kes = self_checks(self.law)
         self["rho_slow"] = float(rho_s.max())
         if rho_s.max() > 1.0:        # Tikhonov's premise: the slow law alone must be stable
             bad = ", ".join(f"k_e = {k:g} N/m ({r:.4f})" for k, r in zip(kes, rho_s) if r > 1)
@@ -103,6 +99,21 @@ class CompositeController(Slave):
                      f"radius {rho.max():.4f} (torque at once {rho[0]:.4f}, 1 ms late "
                      f"{rho[1]:.4f}, one sample late {rho[2]:.4f}); cause: "
                      f"{instability_cause(prm)}", WARNING)
+
+    def _make(self, arm_params, prm):
+        """(law, task check, where, self-checks) for these parameters: the gains (the
+        quick design for fast_gains = 4) and the checks, the costly part of configure."""
+        arm = FlexibleArm(arm_params)
+        convert.check_reach(arm, prm.trajectory)
+        plane = nominal_plant(arm, prm)
+        why = task_check(arm, prm)
+        where = (f"on the plane this controller assumes (k_e_nominal = {plane.contact.k_e:g} "
+                 "N/m)" if plane.contact.k_e else "in free space")
+        if why is not None and why.endswith(BEYOND_REACH):   # nothing to design or check
+            raise ValueError(f"{where}, {why}: no controller can hold this task (a smaller "
+                             "f_goal, a stiffer k_e_nominal or a path further inside)")
+        law = controller_for(arm, prm)
+        return law, why, where, self_checks(law)
 
     def _inputs(self):
         """theta, dtheta, delta, ddelta, f as copies (the host may set new inputs)."""

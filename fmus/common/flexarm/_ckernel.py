@@ -178,6 +178,10 @@ def _bind(path: Path):
     lib.flexarm_observe.restype = None
     lib.flexarm_control_step.argtypes = [ctypes.POINTER(LawStruct), vp, vp, vp]
     lib.flexarm_control_step.restype = ctypes.c_int
+    lib.flexarm_rigid_step.argtypes = [vp, vp, vp, ctypes.c_double, ctypes.c_int]
+    lib.flexarm_rigid_step.restype = ctypes.c_int
+    lib.flexarm_fast_variables.argtypes = [ctypes.POINTER(LawStruct), vp, vp, vp]
+    lib.flexarm_fast_variables.restype = ctypes.c_int
     lib.flexarm_step_valid.argtypes = [vp, vp, vp, ctypes.c_double, ctypes.c_int]
     lib.flexarm_step_valid.restype = ctypes.c_int
     return lib

@@ -283,11 +283,9 @@ static int solve2(const double *A, int lda, const double *b, double *x) {
 
 static double clip(double x, double lo, double hi) { return x < lo ? lo : (x > hi ? hi : x); }
 
-/* Public: one sample at t_k = state[0] T_s.  state = [k, xi (2), p_c (2), dp_c (2), w (m),
- * v (m)] is advanced in place; meas = [theta (2), dtheta (2), delta (m), ddelta (m), f (2)];
- * out = [tau, u_s, u_f, p_d, f_d, p] (2 each).  Returns 0, or 1 (a non-finite torque) /
- * 2 (a singular 2 x 2 system: B_tt, or J_theta in scheme 2) with state and out unchanged. */
-int flexarm_control_step(const law_t *L, double *state, const double *meas, double *out) {
+/* One sample (out, the state advanced) or, with fast != NULL, the fast variables only. */
+static int control_sample(const law_t *L, double *state, const double *meas, double *out,
+                          double *fast) {
     const model_t *M = &L->arm;
     const int n = M->n, m = n - 2;
     const double *theta = meas, *dtheta = meas + 2, *delta = meas + 4, *ddelta = meas + 4 + m;
@@ -346,7 +344,7 @@ int flexarm_control_step(const law_t *L, double *state, const double *meas, doub
         }
     }
     double u_f[2] = {0.0, 0.0};
-    if (L->fast_control) {                               /* eqns 8, 12, 19 */
+    if (L->fast_control || fast) {                       /* eqns 8, 12, 19 */
         const double *sB = L->z_s_at_state ? B : rB, *sc = L->z_s_at_state ? c : rc,
                      *sg = L->z_s_at_state ? g : rg, *sJ = L->z_s_at_state ? J : rJ;
         double r[2], y[2], dz[MAXN], zf[MAXN];
@@ -358,6 +356,10 @@ int flexarm_control_step(const law_t *L, double *state, const double *meas, doub
                                - (sJ[2 + i] * f[0] + sJ[n + 2 + i] * f[1]);
             zf[i] = M->K[i] * delta[i] - z_s;
             dz[i] = L->epsilon * M->K[i] * ddelta[i];
+        }
+        if (fast) {                                      /* the fast variables only */
+            for (int i = 0; i < m; i++) { fast[i] = dz[i] - v[i]; fast[m + i] = zf[i] - w[i]; }
+            return 0;
         }
         for (int j = 0; j < 2; j++) {
             double a = 0.0, b = 0.0;
@@ -393,5 +395,63 @@ int flexarm_control_step(const law_t *L, double *state, const double *meas, doub
     ns[0] = state[0] + 1.0;
     memcpy(state, ns, sizeof(double) * (7 + 2 * m));
     memcpy(out, o, sizeof o);
+    return 0;
+}
+
+/* Public: one sample at t_k = state[0] T_s.  state = [k, xi (2), p_c (2), dp_c (2), w (m),
+ * v (m)] is advanced in place; meas = [theta (2), dtheta (2), delta (m), ddelta (m), f (2)];
+ * out = [tau, u_s, u_f, p_d, f_d, p] (2 each).  Returns 0, or 1 (a non-finite torque) /
+ * 2 (a singular 2 x 2 system: B_tt, or J_theta in scheme 2) with state and out unchanged. */
+int flexarm_control_step(const law_t *L, double *state, const double *meas, double *out) {
+    return control_sample(L, state, meas, out, NULL);
+}
+
+/* Public: the fast variables (dz_f/dt_f - v, z_f - w) (2m) that the sample at state,
+ * meas feeds to eqn 19 (CompositeController.fast_variables), whether or not u_f acts;
+ * state is not changed.  Returns 0, or 2 as flexarm_control_step. */
+int flexarm_fast_variables(const law_t *L, const double *state, const double *meas,
+                           double *fast) {
+    return control_sample(L, (double *)state, meas, NULL, fast);
+}
+
+/* ------------------------------------------------------------------ rigid equivalent
+ * Eqn 13 on the plane (design.linearize.RigidEquivalent, the reference): y = [theta (2),
+ * dtheta (2)], theta'' = B_bar_tt^-1 (tau - c_bar - g_bar - J_bar^T f), the overbar terms
+ * at delta = 0 and f of eqn 23 at the rigid tip. */
+static int rigid_derivative(const model_t *M, const double *y, const double *tau,
+                            double *dy) {
+    const int n = M->n;
+    double q[MAXN] = {0}, dq[MAXN] = {0}, B[MAXN * MAXN], c[MAXN], g[MAXN], J[2 * MAXN];
+    double p[2], h[2], Ug, r[2];
+    q[0] = y[0]; q[1] = y[1]; dq[0] = y[2]; dq[1] = y[3];
+    terms(M, q, dq, B, c, g, p, J, h, &Ug);
+    const double pen = M->nx * (p[0] - M->pox) + M->ny * (p[1] - M->poy);
+    double f0 = 0.0, f1 = 0.0;
+    if (pen > 0.0) { f0 = M->k_e * pen * M->nx; f1 = M->k_e * pen * M->ny; }
+    for (int j = 0; j < 2; j++) r[j] = tau[j] - c[j] - g[j] - (J[j] * f0 + J[n + j] * f1);
+    dy[0] = y[2]; dy[1] = y[3];
+    return solve2(B, n, r, dy + 2);
+}
+
+/* Public: nsteps RK4 steps of length h of eqn 13 from y (4) with tau (2) held, in place;
+ * 0, or 1 (a non-finite state) / 2 (B_bar_tt singular) with y unchanged. */
+int flexarm_rigid_step(const void *model, double *y, const double *tau, double h,
+                       int nsteps) {
+    const model_t *M = (const model_t *)model;
+    double z[4], k1[4], k2[4], k3[4], k4[4], w[4];
+    memcpy(z, y, sizeof z);
+    for (int s = 0; s < nsteps; s++) {
+        int err = rigid_derivative(M, z, tau, k1);
+        for (int i = 0; i < 4 && !err; i++) w[i] = z[i] + 0.5 * h * k1[i];
+        if (!err) err = rigid_derivative(M, w, tau, k2);
+        for (int i = 0; i < 4 && !err; i++) w[i] = z[i] + 0.5 * h * k2[i];
+        if (!err) err = rigid_derivative(M, w, tau, k3);
+        for (int i = 0; i < 4 && !err; i++) w[i] = z[i] + h * k3[i];
+        if (!err) err = rigid_derivative(M, w, tau, k4);
+        if (err) return 2;
+        for (int i = 0; i < 4; i++) z[i] += (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+        for (int i = 0; i < 4; i++) if (!isfinite(z[i])) return 1;
+    }
+    memcpy(y, z, sizeof z);
     return 0;
 }

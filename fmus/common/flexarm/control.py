@@ -384,8 +384,30 @@ class CompositeController:
         rig = self.arm.overbar_terms(theta, dtheta)
         return full, rig, f, self._slow(state, full, rig, dtheta, delta, dq, f)
 
+    def _packed(self, state, theta, dtheta, delta, ddelta, f):
+        meas = np.concatenate([np.asarray(a, dtype=float).ravel()
+                               for a in (theta, dtheta, delta, ddelta, f)])
+        if meas.size != 6 + 2 * self.arm.n_delta:
+            raise ValueError(f"the measurements have {meas.size} values; this controller "
+                             f"needs {6 + 2 * self.arm.n_delta}")
+        return self.pack_state(state), meas
+
     def fast_variables(self, state: ControllerState, theta, dtheta, delta, ddelta, f):
-        """(dz_f/dt_f - v, z_f - w) that ``step`` would feed to eqn 19 (for analysis)."""
+        """(dz_f/dt_f - v, z_f - w), each (m,), that ``step`` would feed to eqn 19 (for
+        analysis, whether or not u_f acts): :meth:`fast_variables_reference` in the
+        compiled kernel when it is available (equal to round-off)."""
+        if self._law is not None:
+            S, meas = self._packed(state, theta, dtheta, delta, ddelta, f)
+            fz = np.empty(2 * self.arm.n_delta)
+            if not self._lib.flexarm_fast_variables(self._law_ref, S.ctypes.data,
+                                                    meas.ctypes.data, fz.ctypes.data):
+                m = self.arm.n_delta
+                return fz[:m], fz[m:]
+        return self.fast_variables_reference(state, theta, dtheta, delta, ddelta, f)
+
+    def fast_variables_reference(self, state: ControllerState, theta, dtheta, delta,
+                                 ddelta, f):
+        """:meth:`fast_variables` in numpy (the reference)."""
         full, rig, f, slow = self._evaluate(state, theta, dtheta, delta, ddelta, f)
         dz_f, z_f = self._fast_variables(full, rig, slow[0], delta, ddelta, f)
         return dz_f - state.v, z_f - state.w
@@ -431,12 +453,7 @@ class CompositeController:
         non-finite torque) the reference takes the sample and says why."""
         if self._law is None:
             return self.step_reference(state, theta, dtheta, delta, ddelta, f)
-        S = self.pack_state(state)
-        meas = np.concatenate([np.asarray(a, dtype=float).ravel()
-                               for a in (theta, dtheta, delta, ddelta, f)])
-        if meas.size != 6 + 2 * self.arm.n_delta:
-            raise ValueError(f"the measurements have {meas.size} values; this controller "
-                             f"needs {6 + 2 * self.arm.n_delta}")
+        S, meas = self._packed(state, theta, dtheta, delta, ddelta, f)
         out = np.empty(12)
         if self._lib.flexarm_control_step(self._law_ref, S.ctypes.data, meas.ctypes.data,
                                           out.ctypes.data):

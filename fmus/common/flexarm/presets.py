@@ -73,12 +73,12 @@ DESIGNED_GAINS = {
 #: one sample late (flexarm.design.goal_spectral_radius), rho_slow on k_e = 50, 20, 500
 #: N/m (flexarm.design.slow_goal_radius), and the task inside the model on the nominal
 #: plane (flexarm.design.task_validity: None).  flexarm.design.self_checks returns these
-#: instead of computing them (170 ms) at that point; tests/test_design.py recomputes them.
+#: instead of computing them (about 60 ms) at that point; tests/test_design.py recomputes them.
 PRESET_CHECKS = {
     1: dict(rho_goal=(0.9925946005231006, 0.992109723926357, 0.989943547601773),
-            rho_slow=(0.9854944768160898, 0.9933427625945871, 0.992874689143151),
+            rho_slow=(0.9854944768160888, 0.9933427625945871, 0.9928746891431487),
             k_e=(50.0, 20.0, 500.0), validity=None),
     2: dict(rho_goal=(0.9872660645027045, 0.9872647204308773, 0.987258892807758),
-            rho_slow=(0.9828224844275595, 0.9825560649932437, 0.9843387500203868),
+            rho_slow=(0.9828224844275588, 0.9825560649932445, 0.9843387500203872),
             k_e=(50.0, 20.0, 500.0), validity=None),
 }

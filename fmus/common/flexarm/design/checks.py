@@ -53,7 +53,7 @@ def self_checks(ctrl: CompositeController, h_int: float = 1e-3,
                 stored: bool = True) -> SelfChecks:
     """rho_goal and rho_slow of ``ctrl``; at a preset point (:func:`at_preset_point`,
     the preset gains, h_int = 1 ms) the values stored in
-    :data:`flexarm.presets.PRESET_CHECKS` (about 170 ms saved) unless ``stored`` is
+    :data:`flexarm.presets.PRESET_CHECKS` (about 60 ms saved) unless ``stored`` is
     false; tests/test_design.py holds the two equal."""
     scheme = at_preset_point(ctrl.arm.params, ctrl.params) \
         if stored and h_int == 1e-3 else None

@@ -15,6 +15,7 @@ taken (:meth:`flexarm.closedloop.SampledLoop.reduction`).
 """
 from __future__ import annotations
 
+import ctypes
 from dataclasses import dataclass, replace
 from typing import NamedTuple
 
@@ -180,12 +181,32 @@ class RigidEquivalent:
 
         theta'' = B_bar_tt^-1 (tau - c_bar - g_bar - J_bar^T f),
 
-    the overbar terms at delta = 0 and f by eqn 23 at the rigid tip k(theta, 0).  It
-    integrates with the plant's own RK4 step (:meth:`flexarm.plant.Plant.rk4_step`,
-    which needs only :meth:`derivative`)."""
+    the overbar terms at delta = 0 and f by eqn 23 at the rigid tip k(theta, 0).  Its
+    reference step is the plant's own RK4 step (:meth:`flexarm.plant.Plant.rk4_step`,
+    which needs only :meth:`derivative`); :meth:`advance` takes the kernel's."""
 
     arm: FlexibleArm
     contact: ContactParams
+
+    def __post_init__(self) -> None:
+        # the packed model of the arm on this plane, for the kernel's flexarm_rigid_step
+        object.__setattr__(self, "_plant", Plant(self.arm, self.contact))
+
+    def advance(self, y, tau, h: float, n_steps: int = 1) -> np.ndarray:
+        """n_steps RK4 steps of length h [s] from y (4,) with tau (2,) held: the
+        kernel's ``flexarm_rigid_step`` when it is available (equal to :meth:`rk4_step`,
+        the reference, to round-off; tests/test_kernel.py), else :meth:`rk4_step`."""
+        lib = self._plant._lib
+        z = np.array(y, dtype=float)
+        if lib is not None:
+            t = np.ascontiguousarray(tau, dtype=float)
+            if lib.flexarm_rigid_step(ctypes.addressof(self._plant._struct), z.ctypes.data,
+                                      t.ctypes.data, float(h), int(n_steps)) == 0:
+                return z
+            z = np.array(y, dtype=float)          # the reference says what went wrong
+        for _ in range(n_steps):
+            z = self.rk4_step(z, tau, h)
+        return z
 
     def force(self, theta) -> np.ndarray:
         """f (2,) [N] of eqn 23 at the rigid tip k(theta, 0)."""
@@ -239,9 +260,7 @@ def slow_system_eigenvalues(arm, prm: ControllerParams, point: DesignPoint,
         cs = ControllerState(k_hold, Y[4:6] if s1 else z2, z2 if s1 else Y[4:6],
                              z2 if s1 else Y[6:8], dz, dz)
         out, cs = ctrl.step(cs, Y[:2], Y[2:4], dz, dz, rigid.force(Y[:2]))
-        y = Y[:4].copy()
-        for _ in range(nsub):
-            y = rigid.rk4_step(y, out.tau, h)
+        y = rigid.advance(Y[:4], out.tau, h, nsub)
         return np.concatenate([y, cs.xi] if s1 else [y, cs.p_c, cs.dp_c])
 
     def jac(Y):
