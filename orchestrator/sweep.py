@@ -113,10 +113,12 @@ def run_one(case: str, combo: Dict[str, str], plant_fmu: str, controller_fmu: st
                    steady_position_error=None if failed else ss["max_position_error"],
                    settled=not failed and ss["settled"],
                    force_within_2pct_from=None if failed else s["force_within_2pct_from"],
-                   within_5pct_2mm=bool(band), error=res.error or "")
+                   within_5pct_2mm=bool(band), error=res.error or "",
+                   loop_time=res.wall_time)
     except Exception as exc:                              # recorded, the sweep goes on
         row.update(steady_force_error=None, steady_position_error=None, settled=False,
-                   force_within_2pct_from=None, within_5pct_2mm=False, error=f"{exc}")
+                   force_within_2pct_from=None, within_5pct_2mm=False, error=f"{exc}",
+                   loop_time=None)
     row["wall_time"] = time.perf_counter() - t0
     return row
 

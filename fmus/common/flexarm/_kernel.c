@@ -175,21 +175,30 @@ int flexarm_derivative(const model_t *M, const double *x, const double *tau, dou
     return 0;
 }
 
-/* nsteps classical RK4 steps of length h from x (2n), tau held, into y (2n); x is only
- * read.  Returns 0, 1 (a non-finite state) or 2 (B not positive definite). */
-static int rk4(const model_t *M, const double *x, const double *tau, double h, int nsteps,
-               double *y) {
-    const int N = 2 * M->n;
-    double k1[2 * MAXN], k2[2 * MAXN], k3[2 * MAXN], k4[2 * MAXN], z[2 * MAXN], f[2];
+/* The plant's state derivative in the form rk4 takes: 0, 1 or 2 as derivative(). */
+typedef int (*deriv_t)(const model_t *M, const double *x, const double *tau, double *dx);
+
+static int plant_derivative(const model_t *M, const double *x, const double *tau,
+                            double *dx) {
+    double f[2];
+    return derivative(M, x, tau, dx, f);
+}
+
+/* The kernel's one RK4: nsteps classical steps of length h of dx/dt = deriv(x, tau) from
+ * x (N values), tau held, into y (N); x is only read.  Returns 0, 1 (a non-finite state)
+ * or deriv's error (2: B not positive definite, or singular). */
+static int rk4(const model_t *M, deriv_t deriv, int N, const double *x, const double *tau,
+               double h, int nsteps, double *y) {
+    double k1[2 * MAXN], k2[2 * MAXN], k3[2 * MAXN], k4[2 * MAXN], z[2 * MAXN];
     memcpy(y, x, sizeof(double) * N);
     for (int s = 0; s < nsteps; s++) {
-        int err = derivative(M, y, tau, k1, f);
+        int err = deriv(M, y, tau, k1);
         for (int i = 0; i < N && !err; i++) z[i] = y[i] + 0.5 * h * k1[i];
-        if (!err) err = derivative(M, z, tau, k2, f);
+        if (!err) err = deriv(M, z, tau, k2);
         for (int i = 0; i < N && !err; i++) z[i] = y[i] + 0.5 * h * k2[i];
-        if (!err) err = derivative(M, z, tau, k3, f);
+        if (!err) err = deriv(M, z, tau, k3);
         for (int i = 0; i < N && !err; i++) z[i] = y[i] + h * k3[i];
-        if (!err) err = derivative(M, z, tau, k4, f);
+        if (!err) err = deriv(M, z, tau, k4);
         if (err) return err;
         for (int i = 0; i < N; i++) y[i] += (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
         for (int i = 0; i < N; i++) if (!isfinite(y[i])) return 1;
@@ -205,7 +214,7 @@ static int rk4(const model_t *M, const double *x, const double *tau, double h, i
 int flexarm_step(const model_t *M, double *x, const double *tau, double h, int nsteps,
                  int check) {
     double y[2 * MAXN];
-    int err = rk4(M, x, tau, h, nsteps, y);
+    int err = rk4(M, plant_derivative, 2 * M->n, x, tau, h, nsteps, y);
     if (!err && check) {
         const double w1 = dot(M->phi1e, y + 2, M->m1), w2 = dot(M->phi2e, y + 2 + M->m1, M->m2);
         if (!(fabs(w1) <= M->w_max[0] && fabs(w2) <= M->w_max[1])) err = 3;
@@ -430,28 +439,16 @@ static int rigid_derivative(const model_t *M, const double *y, const double *tau
     if (pen > 0.0) { f0 = M->k_e * pen * M->nx; f1 = M->k_e * pen * M->ny; }
     for (int j = 0; j < 2; j++) r[j] = tau[j] - c[j] - g[j] - (J[j] * f0 + J[n + j] * f1);
     dy[0] = y[2]; dy[1] = y[3];
-    return solve2(B, n, r, dy + 2);
+    return solve2(B, n, r, dy + 2) ? 2 : 0;
 }
 
-/* Public: nsteps RK4 steps of length h of eqn 13 from y (4) with tau (2) held, in place;
- * 0, or 1 (a non-finite state) / 2 (B_bar_tt singular) with y unchanged. */
+/* Public: nsteps RK4 steps (the kernel's rk4) of length h of eqn 13 from y (4) with tau
+ * (2) held, in place; 0, or 1 (a non-finite state) / 2 (B_bar_tt singular) with y
+ * unchanged. */
 int flexarm_rigid_step(const void *model, double *y, const double *tau, double h,
                        int nsteps) {
-    const model_t *M = (const model_t *)model;
-    double z[4], k1[4], k2[4], k3[4], k4[4], w[4];
-    memcpy(z, y, sizeof z);
-    for (int s = 0; s < nsteps; s++) {
-        int err = rigid_derivative(M, z, tau, k1);
-        for (int i = 0; i < 4 && !err; i++) w[i] = z[i] + 0.5 * h * k1[i];
-        if (!err) err = rigid_derivative(M, w, tau, k2);
-        for (int i = 0; i < 4 && !err; i++) w[i] = z[i] + 0.5 * h * k2[i];
-        if (!err) err = rigid_derivative(M, w, tau, k3);
-        for (int i = 0; i < 4 && !err; i++) w[i] = z[i] + h * k3[i];
-        if (!err) err = rigid_derivative(M, w, tau, k4);
-        if (err) return 2;
-        for (int i = 0; i < 4; i++) z[i] += (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
-        for (int i = 0; i < 4; i++) if (!isfinite(z[i])) return 1;
-    }
-    memcpy(y, z, sizeof z);
-    return 0;
+    double z[4];
+    int err = rk4((const model_t *)model, rigid_derivative, 4, y, tau, h, nsteps, z);
+    if (!err) memcpy(y, z, sizeof z);
+    return err;
 }

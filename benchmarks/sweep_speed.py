@@ -1,0 +1,57 @@
+"""How a sweep scales: 16 runs of case 2, serial and on 2 dask workers, in one run.
+
+    python benchmarks/sweep_speed.py [--workers 2] [--t-end 10]
+
+The grid is plant.k_e = 20, 30, 50, 100 x controller.k_P = 50, 100, 150, 200 (the
+controller's self-checks run once per k_P and worker; the FMU pair of a worker is reset
+between runs).  Prints, for serial and parallel: the cluster start, the runs' wall time,
+and per run the median of (run's wall time - its co-simulation loop), the overhead of
+reset, re-initialization, validation and summary, as a fraction of the loop; then the
+ratio parallel / serial of the runs' wall time, without and with the cluster start.
+Not a test: times depend on the machine.
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from orchestrator.cli import default_fmu_dir, ensure_fmus  # noqa: E402
+from orchestrator.sweep import run_sweep  # noqa: E402
+
+GRID = {"plant.k_e": ["20", "30", "50", "100"], "controller.k_P": ["50", "100", "150", "200"]}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--t-end", type=float, default=10.0)
+    args = ap.parse_args(argv)
+    plant, ctrl = (str(p) for p in ensure_fmus(default_fmu_dir(), quiet=True))
+    result = {}
+    for mode in ("serial", "parallel"):
+        timing: dict = {}
+        rows = run_sweep("case2", GRID, plant, ctrl, args.t_end, serial=mode == "serial",
+                         workers=args.workers, timing=timing)
+        bad = [r for r in rows if r["error"]]
+        if bad:
+            raise SystemExit(f"{len(bad)} runs failed: {bad[0]['error']}")
+        over = [(r["wall_time"] - r["loop_time"]) / r["loop_time"] for r in rows]
+        loop = statistics.median(r["loop_time"] for r in rows)
+        result[mode] = timing
+        print(f"{mode:8s}: cluster start {timing['startup']:6.2f} s, {len(rows)} runs "
+              f"{timing['runs']:6.2f} s; per run: loop {loop * 1e3:5.0f} ms, overhead "
+              f"median {statistics.median(over) * 100:4.0f} %, first {over[0] * 100:4.0f} %,"
+              f" largest {max(over) * 100:4.0f} % of the loop")
+    s, p = result["serial"], result["parallel"]
+    print(f"{args.workers} workers / serial: runs {p['runs'] / s['runs']:.2f}, with the "
+          f"cluster start {(p['runs'] + p['startup']) / (s['runs'] + s['startup']):.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
