@@ -73,7 +73,7 @@ def test_ssp_runs_in_libcosim(ssp_case1):
     d = np.abs(got - np.column_stack([ref.f[1:, 0], ref.p[1:]]))
     print(f"libcosim (SSP) vs in-process with one sample of delay: force {d[:, 0].max():.2e} "
           f"N, tip {d[:, 1:].max():.2e} m")
-    np.testing.assert_allclose(got[-1], [5.0, 0.65, -0.35], atol=3e-3)   # 1.1e-5 N off at 10 s
+    np.testing.assert_allclose(got[-1], [5.0, 0.65, -0.35], atol=1e-4)   # 1.1e-5 N off at 10 s
     assert d.max() < 1e-8                  # the same loop, to round-off
 
 
