@@ -125,6 +125,20 @@ def test_terms_match_reference():
                                        err_msg=name)
 
 
+def _law_samples(arm, count, seed):
+    """(controller state, measurements) drawn around the cases' configuration."""
+    from flexarm.control import ControllerState
+    rng = np.random.default_rng(seed)
+    m = arm.n_delta
+    for _ in range(count):
+        st = ControllerState(int(rng.integers(0, 2000)), rng.normal(0, 0.1, 2),
+                             rng.normal(0, 0.01, 2), rng.normal(0, 0.01, 2),
+                             rng.normal(0, 1, m), rng.normal(0, 1, m))
+        meas = (np.array([-1.4, 1.45]) + rng.normal(0, 0.1, 2), rng.normal(0, 0.3, 2),
+                rng.normal(0, 0.02, m), rng.normal(0, 0.05, m), rng.uniform(0, 6, 2))
+        yield st, meas
+
+
 def _law_variants():
     from flexarm.cases import case_params
     yield "case 1", case_params(1)
@@ -144,18 +158,12 @@ def test_control_law_matches_reference(label, prm):
     """The compiled sample (flexarm_control_step) against CompositeController's numpy
     reference on random states, measurements and controller states: outputs and next
     state equal to round-off, in both schemes, with and without the actuator limit."""
-    from flexarm.control import CompositeController, ControllerState
+    from flexarm.control import CompositeController
     arm = FlexibleArm(ArmParams())
     ctrl = CompositeController(arm, prm)
     assert ctrl.backend == "c"
-    rng = np.random.default_rng(11)
-    m, saturated = arm.n_delta, 0
-    for _ in range(100):
-        st = ControllerState(int(rng.integers(0, 2000)), rng.normal(0, 0.1, 2),
-                             rng.normal(0, 0.01, 2), rng.normal(0, 0.01, 2),
-                             rng.normal(0, 1, m), rng.normal(0, 1, m))
-        meas = (np.array([-1.4, 1.45]) + rng.normal(0, 0.1, 2), rng.normal(0, 0.3, 2),
-                rng.normal(0, 0.02, m), rng.normal(0, 0.05, m), rng.uniform(0, 6, 2))
+    saturated = 0
+    for st, meas in _law_samples(arm, 100, seed=11):
         (out, nxt), (ref, nref) = ctrl.step(st, *meas), ctrl.step_reference(st, *meas)
         saturated += bool(np.any(np.abs(ref.tau) >= np.array(prm.tau_max)))
         for a, b, name in zip(out, ref, ref._fields):
@@ -190,17 +198,10 @@ def test_control_law_on_a_three_mode_arm_and_at_a_singularity():
 def test_fast_variables_match_reference(label, prm):
     """The compiled fast variables (flexarm_fast_variables, what the design's
     linearization reads) against the numpy reference, u_f on or off."""
-    from flexarm.control import CompositeController, ControllerState
+    from flexarm.control import CompositeController
     arm = FlexibleArm(ArmParams())
     ctrl = CompositeController(arm, prm)
-    rng = np.random.default_rng(12)
-    m = arm.n_delta
-    for _ in range(50):
-        st = ControllerState(int(rng.integers(0, 2000)), rng.normal(0, 0.1, 2),
-                             rng.normal(0, 0.01, 2), rng.normal(0, 0.01, 2),
-                             rng.normal(0, 1, m), rng.normal(0, 1, m))
-        meas = (np.array([-1.4, 1.45]) + rng.normal(0, 0.1, 2), rng.normal(0, 0.3, 2),
-                rng.normal(0, 0.02, m), rng.normal(0, 0.05, m), rng.uniform(0, 6, 2))
+    for st, meas in _law_samples(arm, 50, seed=12):
         for a, b in zip(ctrl.fast_variables(st, *meas),
                         ctrl.fast_variables_reference(st, *meas)):
             np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
