@@ -56,10 +56,7 @@ def lean_run(sim: CoSimulation, t_end: float) -> np.ndarray:
     get_c = c.dll.fmi2GetReal
     set_p = p.dll.fmi2SetReal
     step_p, step_c = p.dll.fmi2DoStep, c.dll.fmi2DoStep
-    for fn in (get_p, set_c, get_c, set_p):
-        fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p]
-    for fn in (step_p, step_c):
-        fn.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]
+    # fmpy has set these functions' argument types (the binary's own, shared)
     pc, cc = p.component, c.component
     n_samples = int(round(t_end / (n_sub * h)))
     for k in range(n_samples):

@@ -252,8 +252,6 @@ class CoSimulation:
         except BaseException:
             self.free()
             raise
-        self.to_controller = connections(self.plant, self.controller)
-        self.to_plant = connections(self.controller, self.plant)
 
     def _initialize(self, plant_params, controller_params) -> None:
         """Set the parameters, then setupExperiment / enter / exit initialization."""

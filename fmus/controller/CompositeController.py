@@ -143,6 +143,9 @@ class CompositeController(Slave):
         tol = 1e-9 * T_s
         k = max(self.state.k, int(math.ceil((t - tol) / T_s)))
         k_end = int(math.ceil((t + h - tol) / T_s))
+        if k_end > 2 ** 52:
+            raise FmiError(f"t + h = {t + h!r} s is {k_end} samples of T_s = {T_s!r} s: "
+                           "beyond 2^52 samples the sample count is not exact")
         if k_end - k > MAX_SAMPLES:
             raise FmiError(f"a step of {h!r} s holds {k_end - k} samples of T_s = {T_s!r} "
                            f"s, more than {MAX_SAMPLES} per doStep; use a smaller "

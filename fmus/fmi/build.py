@@ -134,18 +134,25 @@ def vendored(source: str, tag: str) -> str:
     packages in the process: the host's, or another build's."""
     def sub(m):
         head, name = m.group(1), m.group(2)
-        rest = source[m.end():m.end() + 6]
+        rest = source[m.end():m.end() + 80]
         if head.lstrip().startswith("import") and not rest.startswith(".") \
                 and not re.match(r"\s+as\s", rest):
             return f"{head}{name}_{tag} as {name}"            # import flexarm
         return f"{head}{name}_{tag}"
-    return _IMPORT.sub(sub, source)
+    out = _IMPORT.sub(sub, source)
+    for line in re.findall(r"^\s*(?:from|import)\s[^\n]*", out, re.M):
+        code = re.sub(r"\sas\s+\w+", "", line.split("#")[0])
+        if re.search(r"\b(?:flexarm_fmi|flexarm)\b(?!_)", code):
+            raise BuildError(f"an import the FMU's renamed packages cannot carry: {line.strip()!r}"
+                             " (write 'from flexarm... import ...')")
+    return out
 
 
-def source_tag() -> str:
+def source_tag(base: Optional[Path] = None) -> str:
     """The name suffix of an FMU's own copies of the packages: 12 hex digits of
-    :func:`source_digest`, the same for FMUs built from the same sources."""
-    return source_digest()[:12]
+    :func:`source_digest` of the sources it is built from (the slave scripts under
+    ``base``), the same for FMUs built from the same sources."""
+    return source_digest(base)[:12]
 
 
 def _stage_resources(res: Path, script: Path, tag: str) -> str:
@@ -156,7 +163,8 @@ def _stage_resources(res: Path, script: Path, tag: str) -> str:
 
     res.mkdir(parents=True)
     module = f"{script.stem}_{tag}"
-    (res / f"{module}.py").write_text(vendored(script.read_text(), tag))
+    (res / f"{module}.py").write_text(vendored(script.read_text(encoding="utf-8"), tag),
+                                      encoding="utf-8")
     for src, name in ((PKG_FLEXARM, "flexarm"), (HERE, "flexarm_fmi")):
         out = res / f"{name}_{tag}"
         out.mkdir()
@@ -164,7 +172,8 @@ def _stage_resources(res: Path, script: Path, tag: str) -> str:
             dest = out / f.relative_to(src)
             dest.parent.mkdir(parents=True, exist_ok=True)
             if f.suffix == ".py":
-                dest.write_text(vendored(f.read_text(), tag))
+                dest.write_text(vendored(f.read_text(encoding="utf-8"), tag),
+                                encoding="utf-8")
             else:
                 shutil.copy2(f, dest)
     try:
@@ -314,21 +323,24 @@ the flexarm package in <code>resources/flexarm_&lt;tag&gt;</code>.</p>
 
 
 def _load_slave_class(script: Path, model: str, res: Path):
-    """The slave class, imported from the staged copy (as the FMU will)."""
+    """The slave class, imported from its script against this process's packages (for
+    the class attributes modelDescription and the documentation need)."""
     spec = importlib.util.spec_from_file_location(f"_flexarm_build_{model}", script)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return getattr(module, model)
 
 
-def build_fmu(model: str, script: Path, out: Path) -> Path:
-    """Build one FMU ``out/<model>.fmu`` from its slave script; returns its path."""
+def build_fmu(model: str, script: Path, out: Path, tag: Optional[str] = None) -> Path:
+    """Build one FMU ``out/<model>.fmu`` from its slave script, its packages named with
+    ``tag`` (default :func:`source_tag` of the script's slave folder); returns its path."""
     table = dict(FMUS)[model][1]
     out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="flexarm_build_") as td:
         root = Path(td) / model
         res = root / "resources"
-        module = _stage_resources(res, script, source_tag())
+        tag = tag or source_tag(script.parent.parent)
+        module = _stage_resources(res, script, tag)
         guid = _guid(model, res)
         cls = _load_slave_class(script, model, res)
         compile_native(root / "binaries" / _platform_dir(), model, module, model, guid)
@@ -348,7 +360,8 @@ def build_fmus(out, fmus_dir: Optional[Path] = None) -> List[Path]:
     """Build both FMUs into ``out``; ``fmus_dir`` holds plant/ and controller/ (default:
     the slave scripts shipped with this package, else the checkout's fmus/)."""
     base = Path(fmus_dir) if fmus_dir else _slave_scripts_dir()
-    return [build_fmu(m, base / rel, Path(out).resolve()) for m, (rel, _) in FMUS.items()]
+    tag = source_tag(base)
+    return [build_fmu(m, base / rel, Path(out).resolve(), tag) for m, (rel, _) in FMUS.items()]
 
 
 def _slave_scripts_dir() -> Path:
@@ -370,9 +383,10 @@ def _package_files(src: Path, name: str) -> List[Path]:
                  or (name == "flexarm" and f.suffix == ".c"))]
 
 
-def source_files() -> List[Path]:
-    """Every file an FMU is built from (physics, FMI layer, slave scripts)."""
-    base = _slave_scripts_dir()
+def source_files(base: Optional[Path] = None) -> List[Path]:
+    """Every file an FMU is built from (physics, FMI layer, the slave scripts under
+    ``base``, default :func:`_slave_scripts_dir`)."""
+    base = _slave_scripts_dir() if base is None else Path(base)
     files = [f for d in (PKG_FLEXARM, HERE) for f in sorted(d.iterdir())
              if f.suffix in (".py", ".c")]
     files += [f for f in sorted(PKG_FLEXARM.rglob("*")) if f.parent != PKG_FLEXARM
@@ -380,10 +394,15 @@ def source_files() -> List[Path]:
     return files + [base / rel for rel, _ in FMUS.values()]
 
 
-def source_digest() -> str:
-    """Digest of :func:`source_files` (names and contents)."""
+def source_digest(base: Optional[Path] = None) -> str:
+    """Digest of :func:`source_files` (each file's path inside its package or the slave
+    folder, and its contents)."""
+    base = _slave_scripts_dir() if base is None else Path(base)
     h = hashlib.sha256()
-    for f in source_files():
-        h.update(f.name.encode())
+    for f in source_files(base):
+        for root in (PKG_FLEXARM, HERE, base):
+            if f.is_relative_to(root):
+                h.update(f"{root.name}/{f.relative_to(root).as_posix()}".encode())
+                break
         h.update(f.read_bytes())
     return h.hexdigest()

@@ -86,13 +86,14 @@ static PyObject *boot = NULL;       /* the bootstrap module (borrowed from sys.m
  * folder on sys.path only while importing (no sys.path growth), and creates a slave.
  * The module and the packages it imports carry the build's source tag in their names
  * (flexarm_fmi.build.vendored): never the host's flexarm, nor another build's.
- * extra_path (the build's site-packages) is appended only to an interpreter started
- * here: a Python host's sys.path is left as it is. */
+ * extra_path is appended to sys.path: $FLEXARM_PYTHONPATH when set, else the build's
+ * site-packages in an interpreter started here only (a Python host's sys.path is left
+ * as it is). */
 static const char BOOT_SRC[] =
     "import importlib, sys\n"
-    "def create(resources, module, cls, name, extra_path, started, log_address,\n"
+    "def create(resources, module, cls, name, extra_path, build_path, log_address,\n"
     "           component):\n"
-    "    for p in extra_path.split(':') if extra_path and started else ():\n"
+    "    for p in extra_path.split(':') if extra_path else ():\n"
     "        if p and p not in sys.path:\n"
     "            sys.path.append(p)\n"
     "    mod = sys.modules.get(module)\n"
@@ -107,7 +108,7 @@ static const char BOOT_SRC[] =
     "            raise ImportError(f'{top} is not importable in this Python '\n"
     "                              f'({sys.executable}, {sys.version.split()[0]}): install '\n"
     "                              f'{top} into its environment, or put a site-packages that '\n"
-    "                              f'has it on PYTHONPATH (the build used {extra_path})'\n"
+    "                              f'has it on PYTHONPATH (the build used {build_path})'\n"
     "                              ) from None\n"
     "        finally:\n"
     "            try:\n"
@@ -484,7 +485,7 @@ static int take_layout(Instance *I, char *err, size_t n) {
             }
         }
     }
-    for (int i = 0; i < 11; i++) if (o[i]) py.DecRef(o[i]);
+    for (int i = 0; i < 12; i++) if (o[i]) py.DecRef(o[i]);
     return ok;
 }
 
@@ -591,9 +592,12 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         goto fail;
     }
     PyGILState g = py.GILEnsure();
-    I->slave = py.CallMethod(boot, "create", "sssssiKK", resources, FLEXARM_MODULE,
-                             FLEXARM_CLASS, I->name,
-                             env_or("FLEXARM_PYTHONPATH", FLEXARM_PYTHONPATH), py_started,
+    /* an explicit FLEXARM_PYTHONPATH is always appended; the recorded build's only to an
+     * interpreter started here (a Python host's sys.path is its own) */
+    const char *extra = getenv("FLEXARM_PYTHONPATH");
+    if (!(extra && *extra)) extra = py_started ? FLEXARM_PYTHONPATH : "";
+    I->slave = py.CallMethod(boot, "create", "ssssssKK", resources, FLEXARM_MODULE,
+                             FLEXARM_CLASS, I->name, extra, FLEXARM_PYTHONPATH,
                              (unsigned long long)(uintptr_t)&flexarm_fmi_log,
                              (unsigned long long)(uintptr_t)I);
     int ok = I->slave != NULL;
@@ -891,7 +895,7 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 
 /* ------------------------------------------------------------------ stepping */
 /* ceil(h / h_int) equal substeps with a relative slack of 1e-9, at least 1: the C twin of
- * flexarm.plant.substeps (tests/test_fmus.py holds the two equal). */
+ * flexarm.plant.substeps (tests/test_native_step.py holds the two equal). */
 static double substeps(double h, double h_int) {
     double n = ceil(h / h_int - 1e-9);
     return n < 1.0 ? 1.0 : n;
@@ -944,7 +948,8 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
         int ok = 1;
         memcpy(copy, state, sizeof(double) * (size_t)S->n_state);
         if (k < copy[0]) k = copy[0];
-        if (k_end - k > S->max_samples) ok = 0;
+        /* beyond 2^52 samples k + 1 is no longer exact: the Python step refuses it */
+        if (k_end - k > S->max_samples || k_end > 4503599627370496.0) ok = 0;
         copy[0] = k;
         while (ok && copy[0] < k_end)
             ok = sample((const void *)(uintptr_t)S->law, copy, (const double *)(uintptr_t)S->u,

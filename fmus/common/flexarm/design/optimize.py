@@ -14,6 +14,7 @@ the gain size); :func:`quick_design` is its few-seconds variant for one controll
 from __future__ import annotations
 
 import functools
+import threading
 from typing import Sequence
 
 import numpy as np
@@ -37,18 +38,24 @@ __all__ = ["spectral_radius", "design_structured_gains", "nominal_lead", "quick_
 QUICK_ZERO_FALLBACK = {1: True, 2: False}
 
 
+#: BLAS's thread count is a setting of the whole process: designs that change it run one
+#: at a time (a lock, not state: nothing is kept in it)
+_BLAS_SETTING = threading.RLock()
+
+
 def one_blas_thread(fn):
     """Run ``fn`` with BLAS limited to one thread (threadpoolctl, when installed): the
     design's matrices are small, and on a loaded machine BLAS threads waiting on each
-    other made a quick design two to three times slower.  The host's setting is back
-    when ``fn`` returns."""
+    other made a quick design 1.5 times slower (benchmarks/design_threads.py).  Designs
+    from several threads run one after the other, and the host's setting is back when
+    the outermost returns."""
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         try:
             from threadpoolctl import threadpool_limits
         except ImportError:                     # optional: as configured then
             return fn(*args, **kwargs)
-        with threadpool_limits(limits=1, user_api="blas"):
+        with _BLAS_SETTING, threadpool_limits(limits=1, user_api="blas"):
             return fn(*args, **kwargs)
     return wrapper
 
