@@ -373,10 +373,21 @@ def _positive(kind):
     return conv
 
 
+def _program() -> str:
+    """How the user called us: ``flexarm`` (the installed command) or ``python -m
+    orchestrator``."""
+    name = os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] else ""
+    return "flexarm" if name.startswith("flexarm") else "python -m orchestrator"
+
+
 def build_parser() -> argparse.ArgumentParser:
-    ap = _Parser(prog="python -m orchestrator",
+    import flexarm
+    ap = _Parser(prog=_program(),
                  description="Co-simulation of the paper's case studies with the flexarm "
                  "FMUs.")
+    ap.add_argument("--version", action="version",
+                    version=f"flexarm {flexarm.__version__} (Python "
+                            f"{sys.version.split()[0]})")
     sub = ap.add_subparsers(dest="command", parser_class=_Parser)
 
     def common(p, case=True):

@@ -1,5 +1,8 @@
 """CLI errors, in-process (cli.main): every bad input ends with exit status 2 and one
 line naming what is wrong, before any FMU or cluster is started."""
+import subprocess
+import sys
+
 import pytest
 
 from orchestrator import cli
@@ -74,3 +77,20 @@ def test_bad_gains_file_is_one_line(tmp_path, capsys, monkeypatch):
         assert cli.main(["run", "case1", "--gains", path]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and text in err[0], err
+
+
+def test_version_and_the_program_name():
+    """--version names the package's version; help names the command as it was called
+    (the installed `flexarm`, or `python -m orchestrator`)."""
+    import flexarm
+    res = subprocess.run([sys.executable, "-m", "orchestrator", "--version"],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0 and res.stdout.startswith(f"flexarm {flexarm.__version__} ")
+    res = subprocess.run([sys.executable, "-m", "orchestrator", "--help"],
+                         capture_output=True, text=True, timeout=60)
+    assert res.stdout.startswith("usage: python -m orchestrator ")
+    code = ("import sys; sys.argv[0] = '/usr/local/bin/flexarm'\n"
+            "from orchestrator.cli import main; main(['--help'])")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=60)
+    assert res.stdout.startswith("usage: flexarm "), res.stdout

@@ -108,6 +108,8 @@ CASES = [
     ("step_size_inf", "both", INIT + "step 0 inf\n", OK4 + [3], "must be finite and > 0"),
     ("step_size_1e300", "both", INIT + "step 0 1e300\n", OK4 + [3], "per doStep"),
     ("step_size_1e7", "both", INIT + "step 0 1e7\n", OK4 + [3], "per doStep"),
+    ("start_beyond_2_52_samples", "controller", "inst\nsetup 3e13\nenter\nexit\n"
+     "step 3e13 0.005\n", OK4 + [3], "beyond 2^52 samples the sample count is not exact"),
     ("communication_point_jumps_forward", "both", INIT + "step 1e7 0.001\n", OK4 + [3],
      "= 10000000.0 is not the FMU's time 0.0"),
     ("communication_point_goes_back", "both",

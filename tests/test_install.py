@@ -4,6 +4,7 @@ with the FMUs built into the user cache, and the flexarm console script works.""
 import json
 import os
 import subprocess
+import zipfile
 import sys
 import sysconfig
 from pathlib import Path
@@ -22,6 +23,10 @@ def test_wheel_installs_and_runs_case1_from_anywhere(tmp_path):
                          timeout=600)
     assert res.returncode == 0, res.stderr
     wheel = next(wheels.glob("flexarm-*.whl"))
+    with zipfile.ZipFile(wheel) as z:                 # the licence travels with it
+        meta = z.read(next(n for n in z.namelist() if n.endswith(".dist-info/METADATA")))
+        assert b"License-Expression: MIT" in meta
+        assert any(n.endswith("licenses/LICENSE") for n in z.namelist())
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
     py = venv / "bin" / "python"

@@ -143,13 +143,13 @@ class CompositeController(Slave):
         tol = 1e-9 * T_s
         k = max(self.state.k, int(math.ceil((t - tol) / T_s)))
         k_end = int(math.ceil((t + h - tol) / T_s))
-        if k_end > 2 ** 52:
-            raise FmiError(f"t + h = {t + h!r} s is {k_end} samples of T_s = {T_s!r} s: "
-                           "beyond 2^52 samples the sample count is not exact")
         if k_end - k > MAX_SAMPLES:
             raise FmiError(f"a step of {h!r} s holds {k_end - k} samples of T_s = {T_s!r} "
                            f"s, more than {MAX_SAMPLES} per doStep; use a smaller "
                            "communication step")
+        if k_end > 2 ** 52:
+            raise FmiError(f"t + h = {t + h!r} s is {float(k_end):.4g} samples of T_s = "
+                           f"{T_s!r} s: beyond 2^52 samples the sample count is not exact")
         state = self.state._replace(k=k)
         meas = self._inputs()
         while state.k < k_end:
