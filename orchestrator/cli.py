@@ -7,6 +7,7 @@
     python -m orchestrator bench                # wall time, real-time factors
     python -m orchestrator export-ssp case1     # dist/flexarm_case1.ssp (SSP 1.0)
     python -m orchestrator fmu-env              # environment for C/C++ FMI hosts
+    python -m orchestrator build --out DIR      # both FMUs into DIR (flexarm build)
     python -m orchestrator params [plant|controller]   # every parameter, unit, range
     python -m orchestrator sweep case1 --grid plant.k_e=20,50,100 --grid controller.k_F=10,30
 
@@ -331,6 +332,30 @@ def cmd_fmu_env(args) -> int:
     return 0
 
 
+def cmd_build(args) -> int:
+    """Both FMUs into --out (a folder: made if missing; refused, before anything is
+    built, when it is a file or cannot be written)."""
+    from flexarm_fmi.build import BuildError, build_fmus
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out}: is a file, not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"--out {out}: cannot be made ({exc.strerror})") from None
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise ValueError(f"--out {out}: cannot be written")
+    try:
+        paths = build_fmus(out)
+    except BuildError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    for f in paths:
+        print(f)
+    return 0
+
+
 def cmd_params(args) -> int:
     """Every FMU parameter with unit, default, range and description."""
     from flexarm_fmi.tables import CONTROLLER_TABLE, PLANT_TABLE
@@ -443,6 +468,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_params, t_end=1.0)
     p = sub.add_parser("fmu-env", help="print the environment a C/C++ host needs")
     p.set_defaults(func=cmd_fmu_env, t_end=1.0)
+    p = sub.add_parser("build", help="build both FMUs into a folder of your choice")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="where FlexArmPlant.fmu and CompositeController.fmu go")
+    p.set_defaults(func=cmd_build)
     return ap
 
 

@@ -94,3 +94,23 @@ def test_version_and_the_program_name():
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=60)
     assert res.stdout.startswith("usage: flexarm "), res.stdout
+
+
+def test_build_refuses_an_out_that_is_no_folder_before_building(tmp_path, capsys):
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    assert cli.main(["build", "--out", str(afile)]) == 2
+    assert capsys.readouterr().err.strip().endswith("is a file, not a folder")
+    assert cli.main(["build", "--out", str(afile / "sub")]) == 2
+    assert "cannot be made" in capsys.readouterr().err
+
+
+@pytest.mark.integration
+def test_build_puts_the_fmus_where_asked_from_any_folder(tmp_path):
+    out = tmp_path / "my fmus"
+    res = subprocess.run([sys.executable, "-m", "orchestrator", "build", "--out", str(out)],
+                         capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.split("\n")[:2] == [str(out / "FlexArmPlant.fmu"),
+                                          str(out / "CompositeController.fmu")]
+    assert (out / "FlexArmPlant.fmu").stat().st_size > 0
