@@ -8,7 +8,6 @@ native FMI layer and the plant kernel are compiled with the system C compiler).
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent
@@ -18,15 +17,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=str(ROOT / "dist"), help="output folder (default dist/)")
     args = ap.parse_args(argv)
-    from flexarm_fmi.build import BuildError, build_fmus
-    try:
-        paths = build_fmus(Path(args.out), ROOT / "fmus")
-    except BuildError as exc:
-        print(f"build_fmus.py: {exc}", file=sys.stderr)
-        return 2
-    for f in paths:
-        print(f)
-    return 0
+    from orchestrator.cli import build_into
+    return build_into(args.out, ROOT / "fmus", prog="build_fmus.py")
 
 
 if __name__ == "__main__":

@@ -332,28 +332,34 @@ def cmd_fmu_env(args) -> int:
     return 0
 
 
-def cmd_build(args) -> int:
-    """Both FMUs into --out (a folder: made if missing; refused, before anything is
-    built, when it is a file or cannot be written)."""
+def build_into(out, fmus_dir=None, prog: str = "error") -> int:
+    """Both FMUs into the folder ``out`` (made if missing; refused, before anything is
+    built, when it is a file or cannot be written), from the slave scripts in
+    ``fmus_dir`` (default: flexarm_fmi.build's); prints their paths.  Exit status 0, or
+    2 with one line on stderr.  ``flexarm build`` and ``build_fmus.py`` both run this."""
     from flexarm_fmi.build import BuildError, build_fmus
 
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {out}: is a file, not a folder")
+    out = Path(out)
     try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ValueError(f"--out {out}: cannot be made ({exc.strerror})") from None
-    if not os.access(out, os.W_OK | os.X_OK):
-        raise ValueError(f"--out {out}: cannot be written")
-    try:
-        paths = build_fmus(out)
+        if out.exists() and not out.is_dir():
+            raise BuildError(f"--out {out}: is a file, not a folder")
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise BuildError(f"--out {out}: cannot be made ({exc.strerror})") from None
+        if not os.access(out, os.W_OK | os.X_OK):
+            raise BuildError(f"--out {out}: cannot be written")
+        paths = build_fmus(out, fmus_dir)
     except BuildError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"{prog}: {exc}", file=sys.stderr)
         return 2
     for f in paths:
         print(f)
     return 0
+
+
+def cmd_build(args) -> int:
+    return build_into(args.out)
 
 
 def cmd_params(args) -> int:

@@ -184,11 +184,9 @@ class Plant:
         return xs
 
     def outputs(self, x):
-        """Tip position p (2,), velocity dp (2,), contact force f (2,) for state x."""
-        n = self.arm.n_q
-        q, dq = x[:n], x[n:]
-        t = self.arm.terms(q, dq)
-        return t.p, t.J @ dq, contact_force(t.p, self.contact)
+        """Tip position p (2,), velocity dp (2,), contact force f (2,) for state x: the
+        first three of :meth:`observe`."""
+        return self.observe(x)[:3]
 
     def observe(self, x):
         """(p, dp, f, energy) of state x from one evaluation of the dynamics terms:
