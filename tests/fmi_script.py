@@ -55,10 +55,13 @@ def main(argv) -> int:
         values = ""
         try:
             s = 0
-            if cmd in ("inst", "inst_me", "inst_guid"):
+            if cmd in ("inst", "inst_me", "inst_guid", "inst_uri"):
                 kind = 0 if cmd == "inst_me" else 1
                 g = args[0] if cmd == "inst_guid" else guid
-                uri = Path(dir_, "resources").resolve().as_uri()
+                uri = args[0] if cmd == "inst_uri" else \
+                    Path(dir_, "resources").resolve().as_uri()
+                if not loaded:                      # freed (and unloaded) before
+                    slave, loaded = load(), True
                 comp = slave.fmi2Instantiate(slave.instanceName.encode(), kind, g.encode(),
                                              uri.encode(), ctypes.byref(cb), 0, 1)
                 if comp:

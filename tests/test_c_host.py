@@ -86,8 +86,10 @@ def test_a_process_with_python_built_in_uses_its_interpreter(tmp_path, extracted
         res = subprocess.run([exe, "-c", code], capture_output=True, text=True, env=env,
                              timeout=120, cwd=tmp_path)
         assert res.returncode != 0 and "instantiate failed" in res.stderr
-        assert "numpy is not importable in this Python (/usr/bin/python3" in res.stderr
-        assert "PYTHONPATH" in res.stderr, res.stderr
+        assert "numpy is not importable in /usr/bin/python3 (Python 3." in res.stderr
+        assert "this FMU needs numpy>=1.26,<3 (built and tested with numpy " in res.stderr
+        assert "install it into the environment of the Python that runs this host" \
+            in res.stderr, res.stderr
     # numpy and scipy of this environment (same Python version, same ABI) on PYTHONPATH
     import numpy
     site = str(Path(numpy.__file__).resolve().parents[1])

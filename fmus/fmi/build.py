@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import hashlib
 import html
+import json
 import re
 import importlib.util
 import os
@@ -48,6 +49,9 @@ FMUS = {
     "FlexArmPlant": ("plant/FlexArmPlant.py", tables.PLANT_TABLE),
     "CompositeController": ("controller/CompositeController.py", tables.CONTROLLER_TABLE),
 }
+
+#: the native layer's C sources (with the headers beside them)
+NATIVE_SOURCES = ("fmi2native.c",)
 
 _NAMESPACE = uuid.UUID("5b1f2d8e-6c4e-4d55-9a7e-2f1e0c3b9a11")
 
@@ -91,6 +95,18 @@ def _c_string(s: str) -> str:
     return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
 
 
+def _c_literal(text: str) -> str:
+    """``text`` as a C string literal, one source line per line of text (UTF-8 bytes
+    outside printable ASCII as octal escapes)."""
+    out = []
+    for line in text.splitlines(keepends=True):
+        lit = "".join(chr(b) if 32 <= b < 127 and chr(b) not in '\\"?' else
+                      {10: "\\n", 92: "\\\\", 34: '\\"', 63: "\\?"}.get(b, f"\\{b:03o}")
+                      for b in line.encode("utf-8"))
+        out.append(f'    "{lit}"')
+    return "\n".join(out) or '    ""'
+
+
 def _fmi_headers() -> Path:
     import fmpy
     inc = Path(fmpy.__file__).resolve().parent / "c-code"
@@ -99,9 +115,12 @@ def _fmi_headers() -> Path:
     return inc
 
 
-def compile_native(dest: Path, model: str, module: str, cls: str, guid: str) -> Path:
-    """Compile fmi2native.c into dest (the FMU's shared library ``<model>.so``, whose
-    slave is class ``cls`` of module ``module`` in resources/); returns its path."""
+def compile_native(dest: Path, model: str, module: str, cls: str, guid: str,
+                   extra_cflags=()) -> Path:
+    """Compile the native layer (:data:`NATIVE_SOURCES`, with the bootstrap boot.py
+    embedded) into dest (the FMU's shared library ``<model>.so``, whose slave is class
+    ``cls`` of module ``module`` in resources/); returns its path.  ``extra_cflags``:
+    more compiler flags (e.g. the tests' sanitizers)."""
     cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
     if not cc:
         raise BuildError("no C compiler found (cc or $CC): the FMUs' native FMI layer is "
@@ -112,13 +131,20 @@ def compile_native(dest: Path, model: str, module: str, cls: str, guid: str) -> 
     defs = {"FLEXARM_GUID": guid, "FLEXARM_MODULE": module, "FLEXARM_CLASS": cls,
             "FLEXARM_LIBPYTHON": env["libpython"], "FLEXARM_PYTHONHOME": env["home"],
             "FLEXARM_PYTHONPATH": env["pythonpath"]}
-    cmd = [cc, "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-std=c99",
-           "-D_GNU_SOURCE", "-Wall", "-Werror=implicit-function-declaration", "-I", str(_fmi_headers()),
-           *(f"-D{k}={_c_string(v)}" for k, v in defs.items()),
-           str(HERE / "fmi2native.c"), "-o", str(out), "-lm", "-ldl", "-pthread"]
-    if sys.platform.startswith("linux"):
-        cmd.append("-Wl,--no-undefined")       # no Python symbol is linked
-    res = subprocess.run(cmd, capture_output=True, text=True)
+    with tempfile.TemporaryDirectory(prefix="flexarm_cc_") as gen:
+        # the bootstrap's source as a C string (fmi2_boot.h)
+        boot = (HERE / "boot.py").read_text(encoding="utf-8")
+        (Path(gen) / "fmi2_boot.h").write_text(
+            f"static const char BOOT_SRC[] =\n{_c_literal(boot)};\n", encoding="utf-8")
+        cmd = [cc, "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-std=c99",
+               "-D_GNU_SOURCE", "-Wall", "-Werror=implicit-function-declaration",
+               "-I", str(_fmi_headers()), "-I", gen, "-I", str(HERE),
+               *(f"-D{k}={_c_string(v)}" for k, v in defs.items()),
+               *extra_cflags, *(str(HERE / f) for f in NATIVE_SOURCES), "-o", str(out),
+               "-lm", "-ldl", "-pthread"]
+        if sys.platform.startswith("linux"):
+            cmd.append("-Wl,--no-undefined")       # no Python symbol is linked
+        res = subprocess.run(cmd, capture_output=True, text=True)
     if res.returncode != 0:
         raise BuildError(f"compiling the native FMI layer failed:\n{res.stderr}")
     return out
@@ -146,6 +172,36 @@ def vendored(source: str, tag: str) -> str:
             raise BuildError(f"an import the FMU's renamed packages cannot carry: {line.strip()!r}"
                              " (write 'from flexarm... import ...')")
     return out
+
+
+def runtime_requirements() -> Dict[str, str]:
+    """What the FMUs' Python code needs at run time: the Python and the numpy and scipy
+    version ranges of the project's dependencies (pyproject.toml in a checkout, else the
+    installed package's metadata)."""
+    lines: List[str] = []
+    pyproject = HERE.parents[1] / "pyproject.toml"
+    import tomllib
+    meta = tomllib.loads(pyproject.read_text(encoding="utf-8")).get("project", {}) \
+        if pyproject.exists() else {}
+    if meta.get("name") == "flexarm":
+        lines, python = meta["dependencies"], meta["requires-python"]
+    else:
+        from importlib import metadata
+        lines = [r for r in metadata.requires("flexarm") or [] if "extra ==" not in r]
+        python = metadata.metadata("flexarm")["Requires-Python"]
+    out = {"python": python}
+    for line in lines:
+        m = re.match(r"\s*(numpy|scipy)\s*([^;]*)", line)
+        if m:
+            out[m.group(1)] = m.group(2).strip()
+    return out
+
+
+def _built_with() -> Dict[str, str]:
+    import numpy
+    import scipy
+    return {"python": sys.version.split()[0], "numpy": numpy.__version__,
+            "scipy": scipy.__version__, "abi": sys.implementation.cache_tag}
 
 
 def source_tag(base: Optional[Path] = None) -> str:
@@ -176,6 +232,10 @@ def _stage_resources(res: Path, script: Path, tag: str) -> str:
                                 encoding="utf-8")
             else:
                 shutil.copy2(f, dest)
+    req = {"load": [f"flexarm_{tag}", f"flexarm_fmi_{tag}", module],
+           "requires": runtime_requirements(), "built_with": _built_with()}
+    (res / "requirements.json").write_text(json.dumps(req, indent=1, sort_keys=True) + "\n",
+                                           encoding="utf-8")
     try:
         _ckernel.compile_kernel(res / f"flexarm_{tag}" / "_lib")
     except RuntimeError as exc:
@@ -269,15 +329,19 @@ def model_description(model: str, cls, table, guid: str) -> bytes:
 
 _HOST_NOTE = """
 <h2>What a host needs</h2>
-<p>The model runs as Python code (numpy, scipy) behind a native FMI 2.0 layer of its
-own (<code>binaries/</code>, compiled from <code>flexarm_fmi/fmi2native.c</code>).
-In a Python host (fmpy, libcosimpy) the FMU uses the host's interpreter.  In any other
-host the FMU loads the Python it was built with, recorded at build time:</p>
+<p>The model runs as Python code behind a native FMI 2.0 layer of its own
+(<code>binaries/</code>, compiled from <code>flexarm_fmi/fmi2native.c</code>). It needs
+(also in <code>resources/requirements.json</code>, checked at fmi2Instantiate):</p>
+<pre>{req}</pre>
+<p>In a Python host (fmpy, libcosimpy) the FMU uses the host's interpreter and its
+environment, and changes nothing of it (sys.path, modules, environment, signal handlers).
+In any other host the FMU loads the Python it was built with, recorded at build time:</p>
 <pre>{env}</pre>
 <p>Override with the environment variables <code>FLEXARM_LIBPYTHON</code> (path of
 libpython3.x.so), <code>FLEXARM_PYTHONHOME</code> and <code>FLEXARM_PYTHONPATH</code>
-(':'-separated folders with numpy and scipy); <code>python -m orchestrator fmu-env</code>
-prints them for the current environment.  No LD_PRELOAD is needed, extraction folders may
+(':'-separated folders with numpy and scipy, appended to the path of a Python the FMU
+started); <code>python -m orchestrator fmu-env</code> prints them for the current
+environment.  No LD_PRELOAD is needed, extraction folders may
 contain any characters, and the interpreter is never finalized, so nothing runs at
 process exit.</p>
 <h2>Status codes</h2>
@@ -303,6 +367,10 @@ def _documentation(model: str, cls, table, doc: Path) -> None:
         f"<td>{html.escape(v.description)}</td></tr>" for v in table)
     env = python_environment()
     env_text = "\n".join(f"{k}: {html.escape(v)}" for k, v in env.items())
+    built = _built_with()
+    req_text = "\n".join(f"{k}{html.escape(v)}" + (f"  (built and tested with {built[k]})"
+                                                   if k in built else "")
+                         for k, v in runtime_requirements().items())
     doc.mkdir(parents=True)
     (doc / "index.html").write_text(f"""<!DOCTYPE html>
 <html><head><meta charset="utf-8"><title>{model}</title></head><body>
@@ -317,7 +385,7 @@ the flexarm package in <code>resources/flexarm_&lt;tag&gt;</code>.</p>
 <th>description</th></tr>
 {rows}
 </table>
-{_HOST_NOTE.format(env=env_text)}
+{_HOST_NOTE.format(env=env_text, req=req_text)}
 </body></html>
 """, encoding="utf-8")
 

@@ -35,6 +35,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/types.h>
+#include <time.h>
 
 #include "fmi2Functions.h"
 
@@ -54,6 +55,7 @@ static struct {
     void (*GILRelease)(PyGILState);
     void (*SetPythonHome)(const wchar_t *);
     wchar_t *(*DecodeLocale)(const char *, size_t *);
+    const char *(*GetVersion)(void);
     PyObject *(*CompileString)(const char *, const char *, int);
     PyObject *(*ExecCodeModule)(const char *, PyObject *);
     PyObject *(*GetModuleDict)(void);
@@ -69,6 +71,8 @@ static struct {
     void (*ErrFetch)(PyObject **, PyObject **, PyObject **);
     void (*ErrNormalize)(PyObject **, PyObject **, PyObject **);
     void (*ErrClear)(void);
+    int (*ErrGivenMatches)(PyObject *, PyObject *);
+    void (*ErrSetInterrupt)(void);
     PyObject *(*ObjectStr)(PyObject *);
     const char *(*UnicodeAsUTF8)(PyObject *);
     void (*DecRef)(PyObject *);
@@ -76,54 +80,26 @@ static struct {
 
 #define Py_file_input 257
 
-static pthread_mutex_t py_lock = PTHREAD_MUTEX_INITIALIZER;
-static int py_ready = 0;            /* API resolved and interpreter initialized */
+static pthread_mutex_t py_lock = PTHREAD_MUTEX_INITIALIZER;  /* loading, initializing */
+static int py_api = 0;              /* API resolved */
 static int py_started = 0;          /* the interpreter was started here (a C host) */
-static char py_error[1024];         /* why it could not be made ready */
-static PyObject *boot = NULL;       /* the bootstrap module (borrowed from sys.modules) */
+static PyObject *boot = NULL;       /* the bootstrap module (borrowed from sys.modules; set
+                                       and read with the GIL held) */
+static int boot_busy = 0;           /* a thread is making the bootstrap (GIL held) */
+static PyObject *exc_interrupt = NULL;   /* PyExc_KeyboardInterrupt */
 
-/* The bootstrap: imports the slave's module from the FMU's resources folder, with that
- * folder on sys.path only while importing (no sys.path growth), and creates a slave.
- * The module and the packages it imports carry the build's source tag in their names
- * (flexarm_fmi.build.vendored): never the host's flexarm, nor another build's.
- * extra_path is appended to sys.path: $FLEXARM_PYTHONPATH when set, else the build's
- * site-packages in an interpreter started here only (a Python host's sys.path is left
- * as it is). */
-static const char BOOT_SRC[] =
-    "import importlib, sys\n"
-    "def create(resources, module, cls, name, extra_path, build_path, log_address,\n"
-    "           component):\n"
-    "    for p in extra_path.split(':') if extra_path else ():\n"
-    "        if p and p not in sys.path:\n"
-    "            sys.path.append(p)\n"
-    "    mod = sys.modules.get(module)\n"
-    "    if mod is None:\n"
-    "        sys.path.insert(0, resources)\n"
-    "        try:\n"
-    "            mod = importlib.import_module(module)\n"
-    "        except ModuleNotFoundError as exc:\n"
-    "            top = (exc.name or '').split('.')[0]\n"
-    "            if top not in ('numpy', 'scipy'):\n"
-    "                raise\n"
-    "            raise ImportError(f'{top} is not importable in this Python '\n"
-    "                              f'({sys.executable}, {sys.version.split()[0]}): install '\n"
-    "                              f'{top} into its environment, or put a site-packages that '\n"
-    "                              f'has it on PYTHONPATH (the build used {build_path})'\n"
-    "                              ) from None\n"
-    "        finally:\n"
-    "            try:\n"
-    "                sys.path.remove(resources)\n"
-    "            except ValueError:\n"
-    "                pass\n"
-    "    return getattr(mod, cls)(name, resources, log_address, component)\n";
+/* The bootstrap (flexarm_fmi/boot.py, embedded by the build as BOOT_SRC): imports the
+ * slave's module and the packages it carries under the build's own names from the
+ * resources folder, without changing sys.path, and creates a slave. */
+#include "fmi2_boot.h"
 
 /* one bootstrap per build (FLEXARM_MODULE carries the build's source tag) */
 #define BOOT_NAME "_flexarm_fmi_boot_" FLEXARM_MODULE
 
-static int resolve(void *lib) {
+static int resolve(void *lib, char *err, size_t n) {
 #define SYM(field, name) \
     if (!(*(void **)&py.field = dlsym(lib, name))) { \
-        snprintf(py_error, sizeof py_error, "symbol %s not found in libpython", name); \
+        snprintf(err, n, "symbol %s not found in libpython", name); \
         return 0; }
     SYM(IsInitialized, "Py_IsInitialized")
     SYM(InitializeEx, "Py_InitializeEx")
@@ -131,6 +107,7 @@ static int resolve(void *lib) {
     SYM(GILEnsure, "PyGILState_Ensure")
     SYM(GILRelease, "PyGILState_Release")
     SYM(DecodeLocale, "Py_DecodeLocale")
+    SYM(GetVersion, "Py_GetVersion")
     SYM(CompileString, "Py_CompileString")
     SYM(ExecCodeModule, "PyImport_ExecCodeModule")
     SYM(GetModuleDict, "PyImport_GetModuleDict")
@@ -146,10 +123,15 @@ static int resolve(void *lib) {
     SYM(ErrFetch, "PyErr_Fetch")
     SYM(ErrNormalize, "PyErr_NormalizeException")
     SYM(ErrClear, "PyErr_Clear")
+    SYM(ErrGivenMatches, "PyErr_GivenExceptionMatches")
+    SYM(ErrSetInterrupt, "PyErr_SetInterrupt")
     SYM(ObjectStr, "PyObject_Str")
     SYM(UnicodeAsUTF8, "PyUnicode_AsUTF8")
     SYM(DecRef, "Py_DecRef")
 #undef SYM
+    PyObject **ki = (PyObject **)dlsym(lib, "PyExc_KeyboardInterrupt");
+    if (!ki) { snprintf(err, n, "symbol PyExc_KeyboardInterrupt not found in libpython"); return 0; }
+    exc_interrupt = *ki;
     *(void **)&py.SetPythonHome = dlsym(lib, "Py_SetPythonHome");   /* optional */
     return 1;
 }
@@ -159,16 +141,20 @@ static const char *env_or(const char *name, const char *fallback) {
     return (v && *v) ? v : fallback;
 }
 
-/* The text of the pending Python exception (cleared), into buf. */
-static void fetch_error(char *buf, size_t n) {
+/* The text of the pending Python exception (cleared), into buf; *interrupt (if given)
+ * says whether it was a KeyboardInterrupt. */
+static void fetch_error_kind(char *buf, size_t n, int *interrupt) {
     PyObject *t = NULL, *v = NULL, *tb = NULL, *s;
     const char *text = NULL;
+    if (interrupt) *interrupt = 0;
     if (!py.ErrOccurred()) { snprintf(buf, n, "unknown Python error"); return; }
     py.ErrFetch(&t, &v, &tb);
     py.ErrNormalize(&t, &v, &tb);
+    if (interrupt && t && py.ErrGivenMatches(t, exc_interrupt)) *interrupt = 1;
     s = v ? py.ObjectStr(v) : NULL;
     if (s) text = py.UnicodeAsUTF8(s);
-    snprintf(buf, n, "%s", text ? text : "unprintable Python exception");
+    snprintf(buf, n, "%s", text && *text ? text
+             : (interrupt && *interrupt) ? "KeyboardInterrupt" : "unprintable Python exception");
     if (!text) py.ErrClear();
     if (s) py.DecRef(s);
     if (t) py.DecRef(t);
@@ -176,63 +162,105 @@ static void fetch_error(char *buf, size_t n) {
     if (tb) py.DecRef(tb);
 }
 
-/* Make the API and an interpreter available; 1 on success, else 0 with py_error. */
-static int python_ready(void) {
+static void fetch_error(char *buf, size_t n) { fetch_error_kind(buf, n, NULL); }
+
+/* Whether `home` (PYTHONHOME syntax: prefix[:exec_prefix]) holds the standard library of
+ * the Python `version` ("3.11.2 ..."): Py_InitializeEx aborts the process without it. */
+static int home_has_stdlib(const char *home, const char *version, char *err, size_t n) {
+    char prefix[2048], path[2300];
+    int major = 0, minor = 0;
+    snprintf(prefix, sizeof prefix, "%s", home);
+    char *colon = strchr(prefix, ':');
+    if (colon) *colon = 0;
+    if (sscanf(version, "%d.%d", &major, &minor) != 2) return 1;   /* cannot tell */
+    snprintf(path, sizeof path, "%s/lib/python%d.%d/encodings/__init__.py", prefix, major,
+             minor);
+    FILE *f = fopen(path, "r");
+    if (f) { fclose(f); return 1; }
+    snprintf(err, n, "the Python home '%s' has no standard library of Python %d.%d (no %s): "
+             "unset PYTHONHOME, or set FLEXARM_PYTHONHOME to the prefix of that Python "
+             "(FLEXARM_LIBPYTHON chooses another libpython)", home, major, minor, path);
+    return 0;
+}
+
+/* Make the API, an interpreter and the bootstrap available: 1, or 0 with a message in
+ * err.  Nothing is cached on failure: a later call retries (a fixed environment works in
+ * the same process).  No C lock is held while waiting for the GIL. */
+static int python_ready(char *err, size_t n) {
     pthread_mutex_lock(&py_lock);
-    if (py_ready) { pthread_mutex_unlock(&py_lock); return 1; }
-    if (py_error[0]) { pthread_mutex_unlock(&py_lock); return 0; }
-    /* a Python already in the process (a Python host, or an executable that contains
-     * Python statically): use it, never load a second libpython */
-    void *lib = RTLD_DEFAULT;
-    if (!dlsym(RTLD_DEFAULT, "Py_IsInitialized")) {
-        const char *path = env_or("FLEXARM_LIBPYTHON", FLEXARM_LIBPYTHON);
-        lib = dlopen(path, RTLD_NOW | RTLD_GLOBAL);
-        if (!lib) {
-            snprintf(py_error, sizeof py_error, "cannot load libpython '%s' (%s); set "
-                     "FLEXARM_LIBPYTHON to the path of a libpython3.x.so", path, dlerror());
-            pthread_mutex_unlock(&py_lock);
-            return 0;
+    if (!py_api) {
+        /* a Python already in the process (a Python host, or an executable that contains
+         * Python statically): use it, never load a second libpython */
+        void *lib = RTLD_DEFAULT;
+        if (!dlsym(RTLD_DEFAULT, "Py_IsInitialized")) {
+            const char *path = env_or("FLEXARM_LIBPYTHON", FLEXARM_LIBPYTHON);
+            lib = dlopen(path, RTLD_NOW | RTLD_GLOBAL);
+            if (!lib) {
+                snprintf(err, n, "cannot load libpython '%s' (%s); set FLEXARM_LIBPYTHON to "
+                         "the path of a libpython3.x.so", path, dlerror());
+                pthread_mutex_unlock(&py_lock);
+                return 0;
+            }
         }
+        if (!resolve(lib, err, n)) { pthread_mutex_unlock(&py_lock); return 0; }
+        py_api = 1;
     }
-    if (!resolve(lib)) { pthread_mutex_unlock(&py_lock); return 0; }
     if (!py.IsInitialized()) {
         /* started here: the home is the one recorded at build time unless overridden */
         const char *home = getenv("FLEXARM_PYTHONHOME");
-        if (!(home && *home) && !getenv("PYTHONHOME")) home = FLEXARM_PYTHONHOME;
+        if (!(home && *home)) home = getenv("PYTHONHOME");
+        if (!(home && *home)) home = FLEXARM_PYTHONHOME;
+        if (home && *home && !home_has_stdlib(home, py.GetVersion(), err, n)) {
+            pthread_mutex_unlock(&py_lock);
+            return 0;
+        }
         if (home && *home) {
             wchar_t *w = py.DecodeLocale(home, NULL);   /* kept: Python keeps the pointer */
             if (w && py.SetPythonHome) py.SetPythonHome(w);
-            else if (!getenv("PYTHONHOME")) setenv("PYTHONHOME", home, 0);
+            else setenv("PYTHONHOME", home, 1);
         }
         /* UTF-8 mode: file names are UTF-8 whatever the host's locale (a C host often
          * runs under the C locale, where Python would use ASCII) */
-        int *utf8 = (int *)dlsym(lib, "Py_UTF8Mode");
+        int *utf8 = (int *)dlsym(RTLD_DEFAULT, "Py_UTF8Mode");
         if (utf8) *utf8 = 1;
         else setenv("PYTHONUTF8", "1", 0);
         py.InitializeEx(0);                            /* no signal handlers */
         py_started = 1;
         py.EvalSaveThread();                           /* release the GIL; never finalized */
     }
-    PyGILState g = py.GILEnsure();
-    PyObject *mods = py.GetModuleDict();
-    boot = py.DictGetItemString(mods, BOOT_NAME);
-    if (!boot) {
-        PyObject *code = py.CompileString(BOOT_SRC, "<" BOOT_NAME ">", Py_file_input);
-        PyObject *m = code ? py.ExecCodeModule(BOOT_NAME, code) : NULL;
-        if (code) py.DecRef(code);
-        if (!m) {
-            char msg[800];
-            fetch_error(msg, sizeof msg);
-            snprintf(py_error, sizeof py_error, "bootstrap failed: %s", msg);
-        } else {
-            py.DecRef(m);                              /* sys.modules keeps it */
-            boot = py.DictGetItemString(mods, BOOT_NAME);
-        }
-    }
-    py.GILRelease(g);
-    py_ready = boot != NULL;
     pthread_mutex_unlock(&py_lock);
-    return py_ready;
+    /* the bootstrap, made once under the GIL; a thread that finds another one making it
+     * (its body imports, so the GIL may pass) waits without holding the GIL */
+    for (;;) {
+        PyGILState g = py.GILEnsure();
+        if (boot) { py.GILRelease(g); return 1; }
+        if (boot_busy) {
+            py.GILRelease(g);
+            struct timespec ts = {0, 1000000};
+            nanosleep(&ts, NULL);
+            continue;
+        }
+        boot_busy = 1;
+        PyObject *mods = py.GetModuleDict();
+        PyObject *b = py.DictGetItemString(mods, BOOT_NAME);  /* this build's, loaded before */
+        if (!b) {
+            PyObject *code = py.CompileString(BOOT_SRC, "<" BOOT_NAME ">", Py_file_input);
+            PyObject *m = code ? py.ExecCodeModule(BOOT_NAME, code) : NULL;
+            if (code) py.DecRef(code);
+            if (!m) {
+                char msg[800];
+                fetch_error(msg, sizeof msg);
+                snprintf(err, n, "bootstrap failed: %s", msg);
+            } else {
+                py.DecRef(m);                              /* sys.modules keeps it */
+                b = py.DictGetItemString(mods, BOOT_NAME);
+            }
+        }
+        boot = b;
+        boot_busy = 0;
+        py.GILRelease(g);
+        return boot != NULL;
+    }
 }
 
 /* x as Python's repr(float) writes it: the shortest digits that read back exactly,
@@ -539,7 +567,7 @@ static void free_states(Instance *I) {
 
 static void free_instance(Instance *I) {
     if (!I) return;
-    if (I->slave && py_ready && py.IsInitialized()) {
+    if (I->slave && py_api && py.IsInitialized()) {
         PyGILState g = py.GILEnsure();
         py.DecRef(I->slave);
         py.GILRelease(g);
@@ -587,17 +615,16 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
               fmuResourceLocation ? fmuResourceLocation : "(null)");
         goto fail;
     }
-    if (!python_ready()) {
-        logf_(I, fmi2Error, "fmi2Instantiate: no Python: %s", py_error);
+    if (!python_ready(err, sizeof err)) {
+        logf_(I, fmi2Error, "fmi2Instantiate: no Python: %s", err);
         goto fail;
     }
     PyGILState g = py.GILEnsure();
-    /* an explicit FLEXARM_PYTHONPATH is always appended; the recorded build's only to an
-     * interpreter started here (a Python host's sys.path is its own) */
-    const char *extra = getenv("FLEXARM_PYTHONPATH");
-    if (!(extra && *extra)) extra = py_started ? FLEXARM_PYTHONPATH : "";
-    I->slave = py.CallMethod(boot, "create", "ssssssKK", resources, FLEXARM_MODULE,
-                             FLEXARM_CLASS, I->name, extra, FLEXARM_PYTHONPATH,
+    /* FLEXARM_PYTHONPATH (else the recorded build's site-packages) is appended to sys.path
+     * only in an interpreter started here: a Python host's sys.path is its own */
+    const char *extra = env_or("FLEXARM_PYTHONPATH", FLEXARM_PYTHONPATH);
+    I->slave = py.CallMethod(boot, "create", "sssssiKK", resources, FLEXARM_MODULE,
+                             FLEXARM_CLASS, I->name, extra, py_started,
                              (unsigned long long)(uintptr_t)&flexarm_fmi_log,
                              (unsigned long long)(uintptr_t)I);
     int ok = I->slave != NULL;

@@ -9,6 +9,7 @@
  *
  * commands:
  *   inst | inst_me | inst_guid G   instantiate (co-simulation | model exchange | GUID G)
+ *   inst_uri URI                   instantiate with fmuResourceLocation URI
  *   setup T | enter | exit | term | reset | free
  *   step T H                       fmi2DoStep(T, H); T, H may be nan, inf, -inf
  *   setr VR X | seti VR N | setb VR B | getr VR... | geti VR... | getb VR...
@@ -98,10 +99,12 @@ int main(int argc, char **argv) {
         const char *cmd = argv2[0];
         int s = -1;
         char values[2048] = "";
-        if (!strcmp(cmd, "inst") || !strcmp(cmd, "inst_me") || !strcmp(cmd, "inst_guid")) {
+        if (!strcmp(cmd, "inst") || !strcmp(cmd, "inst_me") || !strcmp(cmd, "inst_guid")
+            || !strcmp(cmd, "inst_uri")) {
             c = fmi2Instantiate("c_host", strcmp(cmd, "inst_me") ? fmi2CoSimulation
                                 : fmi2ModelExchange, !strcmp(cmd, "inst_guid") && n > 1
-                                ? argv2[1] : guid, uri, &cb, fmi2False, fmi2True);
+                                ? argv2[1] : guid, !strcmp(cmd, "inst_uri") && n > 1
+                                ? argv2[1] : uri, &cb, fmi2False, fmi2True);
             s = c ? 0 : 3;
         } else if (!strcmp(cmd, "case")) {
             if (c) {

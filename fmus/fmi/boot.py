@@ -1,0 +1,158 @@
+"""The bootstrap of the native FMI layer: how an FMU's Python slave is made.
+
+fmi2native.c compiles this file's source (embedded at build time) into a module of the
+process's interpreter named ``_flexarm_fmi_boot_<module>`` and calls :func:`create` at
+every fmi2Instantiate.  It imports nothing of flexarm, and changes nothing of the host:
+
+- the FMU's packages are imported from its resources folder under names of their own
+  (``flexarm_<tag>``, ``flexarm_fmi_<tag>``, ``<Model>_<tag>``, listed in
+  ``resources/requirements.json``), by finders placed in ``sys.path_importer_cache`` for
+  the FMU's own folders only: ``sys.path``, ``sys.meta_path`` and the host's
+  ``sys.modules`` entries are left as they are;
+- nothing is written into the resources folder (no ``__pycache__``);
+- imports are serialized by one lock per bootstrap, so threads that instantiate at once
+  never see a partially initialized module (a thread waiting for it releases the GIL);
+- the runtime requirements the build recorded (Python, numpy, scipy) are checked first,
+  and a missing or incompatible one is named with the version found and how to provide
+  it.
+
+Everything here is standard library; it runs in any Python >= 3.8.
+"""
+import importlib.machinery as _machinery
+import importlib.util as _util
+import json
+import os
+import sys
+import threading
+
+_LOCK = threading.RLock()
+_REQUIREMENTS = "requirements.json"
+
+
+class _SourceOnly(_machinery.SourceFileLoader):
+    """Reads the FMU's sources (and any bytecode it ships), never writes bytecode."""
+
+    def set_data(self, path, data, *, _mode=0o666):
+        pass
+
+
+def _finder(path):
+    return _machinery.FileFinder(path, (_SourceOnly, _machinery.SOURCE_SUFFIXES),
+                                 (_machinery.SourcelessFileLoader,
+                                  _machinery.BYTECODE_SUFFIXES))
+
+
+def _version(text):
+    """Leading release numbers of a version string: '1.26.4' -> (1, 26, 4)."""
+    out = []
+    for part in text.split("."):
+        digits = ""
+        for ch in part:
+            if not ch.isdigit():
+                break
+            digits += ch
+        if not digits:
+            break
+        out.append(int(digits))
+        if len(digits) != len(part):
+            break
+    return tuple(out)
+
+
+def _satisfies(found, spec):
+    """Whether version string ``found`` meets ``spec`` ('>=1.26,<3')."""
+    v = _version(found)
+    for clause in spec.split(","):
+        clause = clause.strip()
+        for op in (">=", "<=", "==", "<", ">"):
+            if clause.startswith(op):
+                ref = _version(clause[len(op):])
+                n = max(len(v), len(ref))
+                a, b = v + (0,) * (n - len(v)), ref + (0,) * (n - len(ref))
+                ok = {">=": a >= b, "<=": a <= b, "==": a == b, "<": a < b, ">": a > b}[op]
+                if not ok:
+                    return False
+                break
+    return True
+
+
+def _how(started):
+    if started:
+        return ("this FMU started its own Python (a C host): install it into that Python's "
+                "environment, or set FLEXARM_PYTHONPATH to a site-packages folder that has "
+                "it (FLEXARM_LIBPYTHON and FLEXARM_PYTHONHOME choose another Python)")
+    return "install it into the environment of the Python that runs this host"
+
+
+def check_requirements(req, started):
+    """Raise ImportError naming the first requirement of ``req`` (the build's
+    requirements.json) this interpreter does not meet."""
+    need, built = req.get("requires", {}), req.get("built_with", {})
+    here = f"{sys.executable or 'this process'} (Python {sys.version.split()[0]})"
+    spec = need.get("python")
+    if spec and not _satisfies(sys.version.split()[0], spec):
+        raise ImportError(f"this FMU needs Python {spec} (built with "
+                          f"{built.get('python', '?')}); the process runs {here}")
+    for name in sorted(k for k in need if k != "python"):
+        spec = need[name]
+        with_ = f" (built and tested with {name} {built[name]})" if name in built else ""
+        try:
+            mod = __import__(name)
+            found = str(getattr(mod, "__version__", "0"))
+        except ImportError as exc:
+            raise ImportError(f"{name} is not importable in {here}: {exc}; this FMU needs "
+                              f"{name}{spec}{with_}: {_how(started)}") from None
+        if not _satisfies(found, spec):
+            raise ImportError(f"{name} {found} found in {here}, but this FMU needs "
+                              f"{name}{spec}{with_}: {_how(started)}")
+
+
+def _load(name, folder):
+    """Module or package ``name`` from ``folder`` (the lock is held)."""
+    mod = sys.modules.get(name)
+    if mod is not None:
+        return mod
+    spec = _machinery.PathFinder.find_spec(name, [folder])
+    if spec is None:
+        raise ImportError(f"{name} is not in {folder}")
+    for sub in spec.submodule_search_locations or ():
+        for d, dirs, _ in os.walk(sub):          # the package's own folders only
+            dirs[:] = [x for x in dirs if x != "__pycache__"]
+            sys.path_importer_cache[d] = _finder(d)
+    mod = _util.module_from_spec(spec)
+    sys.modules[name] = mod
+    try:
+        spec.loader.exec_module(mod)
+    except BaseException:
+        sys.modules.pop(name, None)
+        raise
+    return mod
+
+
+def create(resources, module, cls, name, extra_path, started, log_address, component):
+    """A slave ``cls`` of the FMU's module ``module`` for instance ``name``.
+    ``resources``: the FMU's resources folder (checked: it must hold this build's
+    module); ``extra_path``: ':'-separated folders appended to sys.path, used only in an
+    interpreter this FMU started (``started``: a C host)."""
+    if not os.path.isfile(os.path.join(resources, module + ".py")):
+        raise ImportError(f"fmuResourceLocation {resources!r} is not the resources folder "
+                          f"of this FMU (it has no {module}.py)")
+    with _LOCK:
+        if module not in sys.modules:
+            if started:
+                for p in (extra_path or "").split(":"):
+                    if p and p not in sys.path:
+                        sys.path.append(p)
+            path = os.path.join(resources, _REQUIREMENTS)
+            try:
+                with open(path, encoding="utf-8") as f:
+                    req = json.load(f)
+            except (OSError, ValueError) as exc:
+                raise ImportError(f"cannot read {path}: {exc}") from None
+            check_requirements(req, started)
+            sys.path_importer_cache[resources] = _finder(resources)
+            for top in req.get("load", [module]):
+                mod = _load(top, resources)
+        else:
+            mod = sys.modules[module]
+    return getattr(mod, cls)(name, resources, log_address, component)
