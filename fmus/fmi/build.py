@@ -51,7 +51,7 @@ FMUS = {
 }
 
 #: the native layer's C sources (with the headers beside them)
-NATIVE_SOURCES = ("fmi2native.c",)
+NATIVE_SOURCES = ("fmi2native.c", "fmi2_python.c", "fmi2_states.c")
 
 _NAMESPACE = uuid.UUID("5b1f2d8e-6c4e-4d55-9a7e-2f1e0c3b9a11")
 
@@ -249,7 +249,8 @@ def _guid(model: str, res: Path) -> str:
         if f.is_file():
             h.update(str(f.relative_to(res)).encode())
             h.update(f.read_bytes())
-    h.update((HERE / "fmi2native.c").read_bytes())
+    for f in sorted(HERE.glob("fmi2*.[ch]")):              # the native layer
+        h.update(f.read_bytes())
     return str(uuid.uuid5(_NAMESPACE, h.hexdigest()))
 
 
@@ -456,7 +457,7 @@ def source_files(base: Optional[Path] = None) -> List[Path]:
     ``base``, default :func:`_slave_scripts_dir`)."""
     base = _slave_scripts_dir() if base is None else Path(base)
     files = [f for d in (PKG_FLEXARM, HERE) for f in sorted(d.iterdir())
-             if f.suffix in (".py", ".c")]
+             if f.suffix in (".py", ".c", ".h")]
     files += [f for f in sorted(PKG_FLEXARM.rglob("*")) if f.parent != PKG_FLEXARM
               and "__pycache__" not in f.parts and f.suffix in (".py", ".c")]
     return files + [base / rel for rel, _ in FMUS.values()]

@@ -26,246 +26,11 @@
  *   FLEXARM_PYTHONPATH (':'-separated).
  * Run-time overrides: FLEXARM_LIBPYTHON, FLEXARM_PYTHONHOME, FLEXARM_PYTHONPATH.
  */
-#include <dlfcn.h>
-#include <math.h>
-#include <pthread.h>
-#include <stdarg.h>
-#include <stdint.h>
-#include <stdio.h>
-#include <stdlib.h>
-#include <string.h>
-#include <sys/types.h>
-#include <time.h>
-
-#include "fmi2Functions.h"
-
-#ifndef FLEXARM_GUID
-#error FLEXARM_GUID must be defined
-#endif
-
-/* ------------------------------------------------------------------ Python C API */
-typedef struct _object PyObject;
-typedef int PyGILState;
-
-static struct {
-    int (*IsInitialized)(void);
-    void (*InitializeEx)(int);
-    void *(*EvalSaveThread)(void);
-    PyGILState (*GILEnsure)(void);
-    void (*GILRelease)(PyGILState);
-    void (*SetPythonHome)(const wchar_t *);
-    wchar_t *(*DecodeLocale)(const char *, size_t *);
-    const char *(*GetVersion)(void);
-    PyObject *(*CompileString)(const char *, const char *, int);
-    PyObject *(*ExecCodeModule)(const char *, PyObject *);
-    PyObject *(*GetModuleDict)(void);
-    PyObject *(*DictGetItemString)(PyObject *, const char *);
-    PyObject *(*CallMethod)(PyObject *, const char *, const char *, ...);
-    PyObject *(*GetAttrString)(PyObject *, const char *);
-    long (*LongAsLong)(PyObject *);
-    void *(*LongAsVoidPtr)(PyObject *);
-    char *(*BytesAsString)(PyObject *);
-    ssize_t (*BytesSize)(PyObject *);
-    PyObject *(*BytesFromStringAndSize)(const char *, ssize_t);
-    PyObject *(*ErrOccurred)(void);
-    void (*ErrFetch)(PyObject **, PyObject **, PyObject **);
-    void (*ErrNormalize)(PyObject **, PyObject **, PyObject **);
-    void (*ErrClear)(void);
-    int (*ErrGivenMatches)(PyObject *, PyObject *);
-    void (*ErrSetInterrupt)(void);
-    PyObject *(*ObjectStr)(PyObject *);
-    const char *(*UnicodeAsUTF8)(PyObject *);
-    void (*DecRef)(PyObject *);
-} py;
-
-#define Py_file_input 257
-
-static pthread_mutex_t py_lock = PTHREAD_MUTEX_INITIALIZER;  /* loading, initializing */
-static int py_api = 0;              /* API resolved */
-static int py_started = 0;          /* the interpreter was started here (a C host) */
-static PyObject *boot = NULL;       /* the bootstrap module (borrowed from sys.modules; set
-                                       and read with the GIL held) */
-static int boot_busy = 0;           /* a thread is making the bootstrap (GIL held) */
-static PyObject *exc_interrupt = NULL;   /* PyExc_KeyboardInterrupt */
-
-/* The bootstrap (flexarm_fmi/boot.py, embedded by the build as BOOT_SRC): imports the
- * slave's module and the packages it carries under the build's own names from the
- * resources folder, without changing sys.path, and creates a slave. */
-#include "fmi2_boot.h"
-
-/* one bootstrap per build (FLEXARM_MODULE carries the build's source tag) */
-#define BOOT_NAME "_flexarm_fmi_boot_" FLEXARM_MODULE
-
-static int resolve(void *lib, char *err, size_t n) {
-#define SYM(field, name) \
-    if (!(*(void **)&py.field = dlsym(lib, name))) { \
-        snprintf(err, n, "symbol %s not found in libpython", name); \
-        return 0; }
-    SYM(IsInitialized, "Py_IsInitialized")
-    SYM(InitializeEx, "Py_InitializeEx")
-    SYM(EvalSaveThread, "PyEval_SaveThread")
-    SYM(GILEnsure, "PyGILState_Ensure")
-    SYM(GILRelease, "PyGILState_Release")
-    SYM(DecodeLocale, "Py_DecodeLocale")
-    SYM(GetVersion, "Py_GetVersion")
-    SYM(CompileString, "Py_CompileString")
-    SYM(ExecCodeModule, "PyImport_ExecCodeModule")
-    SYM(GetModuleDict, "PyImport_GetModuleDict")
-    SYM(DictGetItemString, "PyDict_GetItemString")
-    SYM(CallMethod, "PyObject_CallMethod")
-    SYM(GetAttrString, "PyObject_GetAttrString")
-    SYM(LongAsLong, "PyLong_AsLong")
-    SYM(LongAsVoidPtr, "PyLong_AsVoidPtr")
-    SYM(BytesAsString, "PyBytes_AsString")
-    SYM(BytesSize, "PyBytes_Size")
-    SYM(BytesFromStringAndSize, "PyBytes_FromStringAndSize")
-    SYM(ErrOccurred, "PyErr_Occurred")
-    SYM(ErrFetch, "PyErr_Fetch")
-    SYM(ErrNormalize, "PyErr_NormalizeException")
-    SYM(ErrClear, "PyErr_Clear")
-    SYM(ErrGivenMatches, "PyErr_GivenExceptionMatches")
-    SYM(ErrSetInterrupt, "PyErr_SetInterrupt")
-    SYM(ObjectStr, "PyObject_Str")
-    SYM(UnicodeAsUTF8, "PyUnicode_AsUTF8")
-    SYM(DecRef, "Py_DecRef")
-#undef SYM
-    PyObject **ki = (PyObject **)dlsym(lib, "PyExc_KeyboardInterrupt");
-    if (!ki) { snprintf(err, n, "symbol PyExc_KeyboardInterrupt not found in libpython"); return 0; }
-    exc_interrupt = *ki;
-    *(void **)&py.SetPythonHome = dlsym(lib, "Py_SetPythonHome");   /* optional */
-    return 1;
-}
-
-static const char *env_or(const char *name, const char *fallback) {
-    const char *v = getenv(name);
-    return (v && *v) ? v : fallback;
-}
-
-/* The text of the pending Python exception (cleared), into buf; *interrupt (if given)
- * says whether it was a KeyboardInterrupt. */
-static void fetch_error_kind(char *buf, size_t n, int *interrupt) {
-    PyObject *t = NULL, *v = NULL, *tb = NULL, *s;
-    const char *text = NULL;
-    if (interrupt) *interrupt = 0;
-    if (!py.ErrOccurred()) { snprintf(buf, n, "unknown Python error"); return; }
-    py.ErrFetch(&t, &v, &tb);
-    py.ErrNormalize(&t, &v, &tb);
-    if (interrupt && t && py.ErrGivenMatches(t, exc_interrupt)) *interrupt = 1;
-    s = v ? py.ObjectStr(v) : NULL;
-    if (s) text = py.UnicodeAsUTF8(s);
-    snprintf(buf, n, "%s", text && *text ? text
-             : (interrupt && *interrupt) ? "KeyboardInterrupt" : "unprintable Python exception");
-    if (!text) py.ErrClear();
-    if (s) py.DecRef(s);
-    if (t) py.DecRef(t);
-    if (v) py.DecRef(v);
-    if (tb) py.DecRef(tb);
-}
-
-static void fetch_error(char *buf, size_t n) { fetch_error_kind(buf, n, NULL); }
-
-/* Whether `home` (PYTHONHOME syntax: prefix[:exec_prefix]) holds the standard library of
- * the Python `version` ("3.11.2 ..."): Py_InitializeEx aborts the process without it. */
-static int home_has_stdlib(const char *home, const char *version, char *err, size_t n) {
-    char prefix[2048], path[2300];
-    int major = 0, minor = 0;
-    snprintf(prefix, sizeof prefix, "%s", home);
-    char *colon = strchr(prefix, ':');
-    if (colon) *colon = 0;
-    if (sscanf(version, "%d.%d", &major, &minor) != 2) return 1;   /* cannot tell */
-    snprintf(path, sizeof path, "%s/lib/python%d.%d/encodings/__init__.py", prefix, major,
-             minor);
-    FILE *f = fopen(path, "r");
-    if (f) { fclose(f); return 1; }
-    snprintf(err, n, "the Python home '%s' has no standard library of Python %d.%d (no %s): "
-             "unset PYTHONHOME, or set FLEXARM_PYTHONHOME to the prefix of that Python "
-             "(FLEXARM_LIBPYTHON chooses another libpython)", home, major, minor, path);
-    return 0;
-}
-
-/* Make the API, an interpreter and the bootstrap available: 1, or 0 with a message in
- * err.  Nothing is cached on failure: a later call retries (a fixed environment works in
- * the same process).  No C lock is held while waiting for the GIL. */
-static int python_ready(char *err, size_t n) {
-    pthread_mutex_lock(&py_lock);
-    if (!py_api) {
-        /* a Python already in the process (a Python host, or an executable that contains
-         * Python statically): use it, never load a second libpython */
-        void *lib = RTLD_DEFAULT;
-        if (!dlsym(RTLD_DEFAULT, "Py_IsInitialized")) {
-            const char *path = env_or("FLEXARM_LIBPYTHON", FLEXARM_LIBPYTHON);
-            lib = dlopen(path, RTLD_NOW | RTLD_GLOBAL);
-            if (!lib) {
-                snprintf(err, n, "cannot load libpython '%s' (%s); set FLEXARM_LIBPYTHON to "
-                         "the path of a libpython3.x.so", path, dlerror());
-                pthread_mutex_unlock(&py_lock);
-                return 0;
-            }
-        }
-        if (!resolve(lib, err, n)) { pthread_mutex_unlock(&py_lock); return 0; }
-        py_api = 1;
-    }
-    if (!py.IsInitialized()) {
-        /* started here: the home is the one recorded at build time unless overridden */
-        const char *home = getenv("FLEXARM_PYTHONHOME");
-        if (!(home && *home)) home = getenv("PYTHONHOME");
-        if (!(home && *home)) home = FLEXARM_PYTHONHOME;
-        if (home && *home && !home_has_stdlib(home, py.GetVersion(), err, n)) {
-            pthread_mutex_unlock(&py_lock);
-            return 0;
-        }
-        if (home && *home) {
-            wchar_t *w = py.DecodeLocale(home, NULL);   /* kept: Python keeps the pointer */
-            if (w && py.SetPythonHome) py.SetPythonHome(w);
-            else setenv("PYTHONHOME", home, 1);
-        }
-        /* UTF-8 mode: file names are UTF-8 whatever the host's locale (a C host often
-         * runs under the C locale, where Python would use ASCII) */
-        int *utf8 = (int *)dlsym(RTLD_DEFAULT, "Py_UTF8Mode");
-        if (utf8) *utf8 = 1;
-        else setenv("PYTHONUTF8", "1", 0);
-        py.InitializeEx(0);                            /* no signal handlers */
-        py_started = 1;
-        py.EvalSaveThread();                           /* release the GIL; never finalized */
-    }
-    pthread_mutex_unlock(&py_lock);
-    /* the bootstrap, made once under the GIL; a thread that finds another one making it
-     * (its body imports, so the GIL may pass) waits without holding the GIL */
-    for (;;) {
-        PyGILState g = py.GILEnsure();
-        if (boot) { py.GILRelease(g); return 1; }
-        if (boot_busy) {
-            py.GILRelease(g);
-            struct timespec ts = {0, 1000000};
-            nanosleep(&ts, NULL);
-            continue;
-        }
-        boot_busy = 1;
-        PyObject *mods = py.GetModuleDict();
-        PyObject *b = py.DictGetItemString(mods, BOOT_NAME);  /* this build's, loaded before */
-        if (!b) {
-            PyObject *code = py.CompileString(BOOT_SRC, "<" BOOT_NAME ">", Py_file_input);
-            PyObject *m = code ? py.ExecCodeModule(BOOT_NAME, code) : NULL;
-            if (code) py.DecRef(code);
-            if (!m) {
-                char msg[800];
-                fetch_error(msg, sizeof msg);
-                snprintf(err, n, "bootstrap failed: %s", msg);
-            } else {
-                py.DecRef(m);                              /* sys.modules keeps it */
-                b = py.DictGetItemString(mods, BOOT_NAME);
-            }
-        }
-        boot = b;
-        boot_busy = 0;
-        py.GILRelease(g);
-        return boot != NULL;
-    }
-}
+#include "fmi2_layer.h"
 
 /* x as Python's repr(float) writes it: the shortest digits that read back exactly,
  * in exponent form below 1e-4 and from 1e16, else positional with at least one decimal */
-static const char *repr(double x, char *buf, size_t n) {
+const char *repr(double x, char *buf, size_t n) {
     if (isnan(x)) { snprintf(buf, n, "nan"); return buf; }
     if (isinf(x)) { snprintf(buf, n, x > 0 ? "inf" : "-inf"); return buf; }
     int p = 1;
@@ -281,13 +46,7 @@ static const char *repr(double x, char *buf, size_t n) {
     return buf;
 }
 
-/* ------------------------------------------------------------------ instance */
-typedef enum {
-    Instantiated = 1 << 0, InitializationMode = 1 << 1, StepComplete = 1 << 2,
-    StepFailed = 1 << 3, Terminated = 1 << 4, Error = 1 << 5, Fatal = 1 << 6
-} State;
-
-static const char *state_name(int s) {
+const char *state_name(int s) {
     switch (s) {
     case Instantiated: return "Instantiated";
     case InitializationMode: return "InitializationMode";
@@ -299,79 +58,13 @@ static const char *state_name(int s) {
     }
 }
 
-/* A slave's native stepper (flexarm_fmi.slave.NativeStepper): fmi2DoStep advances the
- * state buffer x with the inputs u held by advance(model, x, u, h / n, n), n =
- * substeps(h, h_int) <= max_substeps; advance returns 0, or non-zero with x unchanged.
- * The outputs are then marked stale: computed natively (observe) on the next read, or
- * by the slave. */
-typedef struct {
-    uint64_t advance, model, x, u;
-    double h_int, max_substeps;
-    /* optional: after a step, real[map[2 i]] = x[map[2 i + 1]] for i < n_map (int32
-     * pairs) and observe(model, x, real + obs_offset); observe 0: the computed values are
-     * marked stale instead, for the slave to compute on the next read */
-    uint64_t observe, map;
-    int32_t n_map, obs_offset;
-} NativeStepper;
-
-/* A sampled slave's native law (flexarm_fmi.slave.NativeSampler): fmi2DoStep takes every
- * sample t_k = k T_s in [t, t + h) by sample(law, state, u, y) on a copy of the state
- * (state[0] = k, n_state values), with the inputs u as set, the outputs written to y,
- * and commits the copy at the end; sample returns 0, or non-zero with the copy and y
- * unchanged, and then the Python step repeats the whole step and reports. */
-typedef struct {
-    uint64_t sample, law, state, u, y;
-    double T_s, max_samples, n_state;
-} NativeSampler;
-
-/* variable table, as handed over by the slave: info[vr] = {type, flags, offset} */
-enum { T_REAL = 0, T_INTEGER = 1, T_BOOLEAN = 2 };
-enum {
-    F_SET_INST = 1, F_SET_INIT = 2, F_SET_STEP = 4, F_LO_OPEN = 8, F_HAS_MIN = 16,
-    F_HAS_MAX = 32, F_COMPUTED = 64
-};
-
-typedef struct StateBlob StateBlob;
-struct StateBlob {
-    uint64_t magic;
-    StateBlob *next;
-    double time;
-    size_t n_extra;
-    double *real;
-    int32_t *integer;
-    char *extra;
-};
-#define STATE_MAGIC 0x464c584153544154ULL   /* "FLXASTAT" */
-
-typedef struct {
-    char *name;
-    fmi2CallbackLogger logger;
-    fmi2ComponentEnvironment env;
-    int logging_on;
-    int categories;               /* bit mask over CATEGORIES */
-    int state;
-    double time, start_time;
-    PyObject *slave;
-    size_t n_vars, n_real, n_int;
-    const int32_t *info;          /* n_vars x 3 */
-    const double *range;          /* n_vars x 2 */
-    const char **names;
-    double *real;
-    int32_t *integer;
-    int32_t *flags;               /* [0]: computed values stale (the slave computes them),
-                                     [1]: outputs stale after native steps (observe) */
-    const NativeStepper *native;  /* doStep's fast path (advance 0: none) */
-    const NativeSampler *sampler; /* or this one (sample 0: none) */
-    uint8_t *was_set;             /* [vr]: set by the host since instantiation or reset */
-    StateBlob *states;
-} Instance;
 
 static const char *CATEGORIES[] = {"logStatusWarning", "logStatusDiscard",
                                    "logStatusError", "logStatusFatal", "logAll"};
 #define N_CATEGORIES 5
 
 /* The host logger treats the message as a format: pass it with '%' escaped. */
-static void emit(Instance *I, fmi2Status status, const char *category, const char *msg) {
+void emit(Instance *I, fmi2Status status, const char *category, const char *msg) {
     if (!I || !I->logger) return;
     if (status < fmi2Error) {
         if (!I->logging_on) return;
@@ -402,7 +95,7 @@ static const char *category_of(fmi2Status s) {
     }
 }
 
-static void logf_(Instance *I, fmi2Status status, const char *fmt, ...) {
+void logf_(Instance *I, fmi2Status status, const char *fmt, ...) {
     char msg[2048];
     va_list ap;
     va_start(ap, fmt);
@@ -419,7 +112,7 @@ void flexarm_fmi_log(void *component, int status, const char *category, const ch
 }
 
 /* fmi2Error, with a message; the instance enters state Error */
-static fmi2Status fail(Instance *I, const char *fmt, ...) {
+fmi2Status fail(Instance *I, const char *fmt, ...) {
     char msg[2048];
     va_list ap;
     va_start(ap, fmt);
@@ -430,48 +123,11 @@ static fmi2Status fail(Instance *I, const char *fmt, ...) {
     return fmi2Error;
 }
 
-#define ALLOWED(call, mask) do { \
-    if (!c) return fmi2Error; \
-    if (I->state == Fatal) return fmi2Fatal; \
-    if (!(I->state & (mask))) \
-        return fail(I, "%s is not allowed in state %s", call, state_name(I->state)); \
-} while (0)
-
-/* Call a slave method returning a status int; the GIL is taken here.  A Python-level
- * failure of the call itself (the slave never raises) is a real internal failure. */
-static fmi2Status call_slave(Instance *I, const char *method, const char *fmt, ...) {
-    /* only the argument patterns used below: "", "dd", "did" */
-    PyGILState g = py.GILEnsure();
-    PyObject *r;
-    va_list ap;
-    va_start(ap, fmt);
-    if (!strcmp(fmt, "dd")) {
-        double a = va_arg(ap, double), b = va_arg(ap, double);
-        r = py.CallMethod(I->slave, method, "dd", a, b);
-    } else if (!strcmp(fmt, "did")) {
-        double a = va_arg(ap, double);
-        int b = va_arg(ap, int);
-        double d = va_arg(ap, double);
-        r = py.CallMethod(I->slave, method, "did", a, b, d);
-    } else {
-        r = py.CallMethod(I->slave, method, NULL);
-    }
-    va_end(ap);
-    long s = 3;
-    if (r) {
-        s = py.LongAsLong(r);
-        py.DecRef(r);
-        if (s == -1 && py.ErrOccurred()) r = NULL;
-    }
-    if (!r) {
-        char msg[1024];
-        fetch_error(msg, sizeof msg);
-        py.GILRelease(g);
-        logf_(I, fmi2Error, "%s: internal error in the Python slave: %s", method, msg);
-        return fmi2Error;
-    }
-    py.GILRelease(g);
-    return (s >= 0 && s <= 3) ? (fmi2Status)s : fmi2Error;
+/* the state after a call that returned fmi2Error or fmi2Fatal */
+fmi2Status errored(Instance *I, fmi2Status s) {
+    if (s == fmi2Fatal) I->state = Fatal;
+    else if (I->state != Fatal) I->state = Error;
+    return s;
 }
 
 /* The slave's buffers and table, taken once after it was created (GIL held). */
@@ -554,16 +210,6 @@ static char *uri_to_path(const char *uri) {
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 const char *fmi2GetVersion(void) { return fmi2Version; }
 
-static void free_states(Instance *I) {
-    StateBlob *s = I->states;
-    while (s) {
-        StateBlob *next = s->next;
-        s->magic = 0;
-        free(s->real); free(s->integer); free(s->extra); free(s);
-        s = next;
-    }
-    I->states = NULL;
-}
 
 static void free_instance(Instance *I) {
     if (!I) return;
@@ -623,7 +269,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     /* FLEXARM_PYTHONPATH (else the recorded build's site-packages) is appended to sys.path
      * only in an interpreter started here: a Python host's sys.path is its own */
     const char *extra = env_or("FLEXARM_PYTHONPATH", FLEXARM_PYTHONPATH);
-    I->slave = py.CallMethod(boot, "create", "sssssiKK", resources, FLEXARM_MODULE,
+    I->slave = py.CallMethod(boot_module(), "create", "sssssiKK", resources, FLEXARM_MODULE,
                              FLEXARM_CLASS, I->name, extra, py_started,
                              (unsigned long long)(uintptr_t)&flexarm_fmi_log,
                              (unsigned long long)(uintptr_t)I);
@@ -651,7 +297,7 @@ void fmi2FreeInstance(fmi2Component c) {
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
                                const fmi2String categories[]) {
     Instance *I = (Instance *)c;
-    ALLOWED("fmi2SetDebugLogging", ~0);
+    ALLOWED(fmi2SetDebugLogging);
     int mask = 0;
     if (nCategories > 0 && !categories)
         return fail(I, "fmi2SetDebugLogging: categories is NULL with nCategories = %zu",
@@ -677,7 +323,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
     Instance *I = (Instance *)c;
     char b1[40], b2[40];
     (void)toleranceDefined; (void)tolerance;
-    ALLOWED("fmi2SetupExperiment", Instantiated);
+    ALLOWED(fmi2SetupExperiment);
     if (!isfinite(startTime))
         return fail(I, "fmi2SetupExperiment: startTime = %s is not finite",
                     repr(startTime, b1, sizeof b1));
@@ -686,16 +332,16 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
                     "= %s", repr(stopTime, b1, sizeof b1), repr(startTime, b2, sizeof b2));
     fmi2Status s = call_slave(I, "fmi_setup_experiment", "did", startTime,
                               stopTimeDefined ? 1 : 0, stopTime);
-    if (s == fmi2Error) { I->state = Error; return s; }
+    if (s >= fmi2Error) return errored(I, s);
     I->start_time = I->time = startTime;
     return s;
 }
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
     Instance *I = (Instance *)c;
-    ALLOWED("fmi2EnterInitializationMode", Instantiated);
+    ALLOWED(fmi2EnterInitializationMode);
     fmi2Status s = call_slave(I, "fmi_enter_initialization_mode", "");
-    if (s == fmi2Error) { I->state = Error; return s; }
+    if (s >= fmi2Error) return errored(I, s);
     I->state = InitializationMode;
     I->flags[0] = 1;
     return s;
@@ -703,9 +349,9 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     Instance *I = (Instance *)c;
-    ALLOWED("fmi2ExitInitializationMode", InitializationMode);
+    ALLOWED(fmi2ExitInitializationMode);
     fmi2Status s = call_slave(I, "fmi_exit_initialization_mode", "");
-    if (s >= fmi2Discard) { I->state = Error; return fmi2Error; }
+    if (s >= fmi2Discard) return errored(I, s == fmi2Discard ? fmi2Error : s);
     I->state = StepComplete;
     return s;
 }
@@ -714,11 +360,12 @@ static void native_outputs(Instance *I);
 
 fmi2Status fmi2Terminate(fmi2Component c) {
     Instance *I = (Instance *)c;
-    ALLOWED("fmi2Terminate", StepComplete | StepFailed | Error);
+    ALLOWED(fmi2Terminate);
     if (I->state != Error && I->flags[1]) native_outputs(I);
     if (I->state != Error && I->flags[0]) {
         /* the getters of Terminated give the final values: compute them now */
         fmi2Status s = call_slave(I, "fmi_refresh", "");
+        if (s == fmi2Fatal) return s;
         if (s >= fmi2Error)
             return fail(I, "fmi2Terminate: the final values could not be computed (see "
                         "the message above)");
@@ -729,9 +376,9 @@ fmi2Status fmi2Terminate(fmi2Component c) {
 
 fmi2Status fmi2Reset(fmi2Component c) {
     Instance *I = (Instance *)c;
-    ALLOWED("fmi2Reset", ~0);
+    ALLOWED(fmi2Reset);
     fmi2Status s = call_slave(I, "fmi_reset", "");
-    if (s == fmi2Error) { I->state = Error; return s; }
+    if (s >= fmi2Error) return errored(I, s);
     I->state = Instantiated;
     I->time = I->start_time = 0.0;
     return s;
@@ -786,6 +433,7 @@ static fmi2Status refresh(Instance *I, const char *call, const fmi2ValueReferenc
     if (I->flags[1]) native_outputs(I);
     if (!I->flags[0]) return fmi2OK;
     fmi2Status s = call_slave(I, "fmi_refresh", "");
+    if (s == fmi2Fatal) return s;
     if (s >= fmi2Error)
         return fail(I, "%s: the values could not be computed (see the message above)", call);
     return fmi2OK;
@@ -794,9 +442,10 @@ static fmi2Status refresh(Instance *I, const char *call, const fmi2ValueReferenc
 #define GETTER(T, FN, CTYPE, STORE) \
 fmi2Status FN(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, CTYPE value[]) { \
     Instance *I = (Instance *)c; \
-    ALLOWED(#FN, InitializationMode | StepComplete | StepFailed | Terminated | Error); \
+    ALLOWED(FN); \
     if (check_vrs(I, #FN, vr, nvr, value, T) != fmi2OK) return fmi2Error; \
-    if (refresh(I, #FN, vr, nvr) != fmi2OK) return fmi2Error; \
+    fmi2Status r_ = refresh(I, #FN, vr, nvr); \
+    if (r_ != fmi2OK) return r_; \
     for (size_t i = 0; i < nvr; i++) value[i] = (CTYPE)I->STORE[I->info[3 * vr[i] + 2]]; \
     return fmi2OK; \
 }
@@ -808,8 +457,7 @@ GETTER(T_BOOLEAN, fmi2GetBoolean, fmi2Boolean, integer)
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                          fmi2String value[]) {
     Instance *I = (Instance *)c;
-    ALLOWED("fmi2GetString", InitializationMode | StepComplete | StepFailed | Terminated
-            | Error);
+    ALLOWED(fmi2GetString);
     if (nvr == 0) return fmi2OK;
     return fail(I, "fmi2GetString: this FMU has no String variables (value reference %u)",
                 vr ? vr[0] : 0u);
@@ -845,7 +493,7 @@ static void range_text(Instance *I, fmi2ValueReference v, char *buf, size_t n) {
              (f & F_HAS_MAX) ? "]" : ")");
 }
 
-static int in_range(Instance *I, fmi2ValueReference v, double x) {
+int in_range(Instance *I, fmi2ValueReference v, double x) {
     int f = I->info[3 * v + 1];
     if (f & F_HAS_MIN) {
         double lo = I->range[2 * v];
@@ -863,7 +511,7 @@ static void mark_set(Instance *I, const fmi2ValueReference vr[], size_t nvr) {
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                        const fmi2Real value[]) {
     Instance *I = (Instance *)c;
-    ALLOWED("fmi2SetReal", Instantiated | InitializationMode | StepComplete);
+    ALLOWED(fmi2SetReal);
     if (check_vrs(I, "fmi2SetReal", vr, nvr, value, T_REAL) != fmi2OK) return fmi2Error;
     for (size_t i = 0; i < nvr; i++) {
         if (check_settable(I, "fmi2SetReal", vr[i]) != fmi2OK) return fmi2Error;
@@ -882,7 +530,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Integer value[]) {
     Instance *I = (Instance *)c;
-    ALLOWED("fmi2SetInteger", Instantiated | InitializationMode | StepComplete);
+    ALLOWED(fmi2SetInteger);
     if (check_vrs(I, "fmi2SetInteger", vr, nvr, value, T_INTEGER) != fmi2OK) return fmi2Error;
     for (size_t i = 0; i < nvr; i++) {
         if (check_settable(I, "fmi2SetInteger", vr[i]) != fmi2OK) return fmi2Error;
@@ -901,7 +549,7 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Boolean value[]) {
     Instance *I = (Instance *)c;
-    ALLOWED("fmi2SetBoolean", Instantiated | InitializationMode | StepComplete);
+    ALLOWED(fmi2SetBoolean);
     if (check_vrs(I, "fmi2SetBoolean", vr, nvr, value, T_BOOLEAN) != fmi2OK) return fmi2Error;
     for (size_t i = 0; i < nvr; i++)
         if (check_settable(I, "fmi2SetBoolean", vr[i]) != fmi2OK) return fmi2Error;
@@ -914,7 +562,7 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
                          const fmi2String value[]) {
     Instance *I = (Instance *)c;
     (void)value;
-    ALLOWED("fmi2SetString", Instantiated | InitializationMode | StepComplete);
+    ALLOWED(fmi2SetString);
     if (nvr == 0) return fmi2OK;
     return fail(I, "fmi2SetString: this FMU has no String variables (value reference %u)",
                 vr ? vr[0] : 0u);
@@ -935,7 +583,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     double t = currentCommunicationPoint, h = communicationStepSize;
     char b1[40], b2[40];
     (void)noSetFMUStatePriorToCurrentPoint;
-    ALLOWED("fmi2DoStep", StepComplete);
+    ALLOWED(fmi2DoStep);
     if (!(isfinite(h) && h > 0.0))
         return fail(I, "fmi2DoStep: communicationStepSize = %s must be finite and > 0",
                     repr(h, b1, sizeof b1));
@@ -993,29 +641,27 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
         return s;
     }
     if (s == fmi2Discard) { I->state = StepFailed; return s; }
-    I->state = Error;
-    return fmi2Error;
+    return errored(I, s);
 }
 
 fmi2Status fmi2CancelStep(fmi2Component c) {
     Instance *I = (Instance *)c;
-    ALLOWED("fmi2CancelStep", ~0);
+    ALLOWED(fmi2CancelStep);
     return fail(I, "fmi2CancelStep: doStep never returns fmi2Pending here; nothing to "
                 "cancel");
 }
 
-#define STATUS_MASK (StepComplete | StepFailed | Terminated)
 
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
     Instance *I = (Instance *)c;
-    ALLOWED("fmi2GetStatus", STATUS_MASK);
+    ALLOWED(fmi2GetStatus);
     (void)s; (void)value;
     return fmi2Discard;                      /* fmi2DoStepStatus: no asynchronous step */
 }
 
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
     Instance *I = (Instance *)c;
-    ALLOWED("fmi2GetRealStatus", STATUS_MASK);
+    ALLOWED(fmi2GetRealStatus);
     if (s != fmi2LastSuccessfulTime || !value) return fmi2Discard;
     *value = I->time;
     return fmi2OK;
@@ -1023,14 +669,14 @@ fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *
 
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
     Instance *I = (Instance *)c;
-    ALLOWED("fmi2GetIntegerStatus", STATUS_MASK);
+    ALLOWED(fmi2GetIntegerStatus);
     (void)s; (void)value;
     return fmi2Discard;
 }
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
     Instance *I = (Instance *)c;
-    ALLOWED("fmi2GetBooleanStatus", STATUS_MASK);
+    ALLOWED(fmi2GetBooleanStatus);
     if (s != fmi2Terminated || !value) return fmi2Discard;
     *value = fmi2False;                      /* the FMU never asks to end the simulation */
     return fmi2OK;
@@ -1038,7 +684,7 @@ fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boo
 
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
     Instance *I = (Instance *)c;
-    ALLOWED("fmi2GetStringStatus", STATUS_MASK);
+    ALLOWED(fmi2GetStringStatus);
     (void)s; (void)value;
     return fmi2Discard;
 }
@@ -1048,7 +694,7 @@ fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference
                                        const fmi2Real value[]) {
     Instance *I = (Instance *)c;
     (void)vr; (void)order; (void)value;
-    ALLOWED("fmi2SetRealInputDerivatives", ~0);
+    ALLOWED(fmi2SetRealInputDerivatives);
     if (nvr == 0) return fmi2OK;
     return fail(I, "fmi2SetRealInputDerivatives: canInterpolateInputs is false");
 }
@@ -1058,7 +704,7 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
                                         fmi2Real value[]) {
     Instance *I = (Instance *)c;
     (void)vr; (void)order; (void)value;
-    ALLOWED("fmi2GetRealOutputDerivatives", ~0);
+    ALLOWED(fmi2GetRealOutputDerivatives);
     if (nvr == 0) return fmi2OK;
     return fail(I, "fmi2GetRealOutputDerivatives: maxOutputDerivativeOrder is 0");
 }
@@ -1070,221 +716,7 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
     Instance *I = (Instance *)c;
     (void)vUnknown; (void)nUnknown; (void)vKnown; (void)nKnown; (void)dvKnown;
     (void)dvUnknown;
-    ALLOWED("fmi2GetDirectionalDerivative", ~0);
+    ALLOWED(fmi2GetDirectionalDerivative);
     return fail(I, "fmi2GetDirectionalDerivative: providesDirectionalDerivative is false");
 }
 
-/* ------------------------------------------------------------------ FMU states */
-static StateBlob *find_state(Instance *I, void *p) {
-    for (StateBlob *s = I->states; s; s = s->next)
-        if ((void *)s == p) return s;
-    return NULL;
-}
-
-static StateBlob *new_state(Instance *I, size_t n_extra) {
-    StateBlob *s = calloc(1, sizeof(StateBlob));
-    if (!s) return NULL;
-    s->real = calloc(I->n_real ? I->n_real : 1, sizeof(double));
-    s->integer = calloc(I->n_int ? I->n_int : 1, sizeof(int32_t));
-    s->extra = malloc(n_extra ? n_extra : 1);
-    if (!s->real || !s->integer || !s->extra) {
-        free(s->real); free(s->integer); free(s->extra); free(s);
-        return NULL;
-    }
-    s->magic = STATE_MAGIC;
-    s->n_extra = n_extra;
-    s->next = I->states;
-    I->states = s;
-    return s;
-}
-
-static void drop_state(Instance *I, StateBlob *s) {
-    StateBlob **pp = &I->states;
-    while (*pp && *pp != s) pp = &(*pp)->next;
-    if (*pp) *pp = s->next;
-    s->magic = 0;
-    free(s->real); free(s->integer); free(s->extra); free(s);
-}
-
-#define STATE_MASK (StepComplete | StepFailed | Terminated)
-
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
-    Instance *I = (Instance *)c;
-    ALLOWED("fmi2GetFMUstate", STATE_MASK);
-    if (!FMUstate) return fail(I, "fmi2GetFMUstate: FMUstate is NULL");
-    if (*FMUstate && !find_state(I, *FMUstate))
-        return fail(I, "fmi2GetFMUstate: *FMUstate is neither NULL nor a state of this "
-                    "instance");
-    PyGILState g = py.GILEnsure();
-    PyObject *r = py.CallMethod(I->slave, "fmi_get_state", NULL);
-    char err[1024] = "";
-    const char *data = NULL;
-    ssize_t n = -1;
-    if (r) {
-        n = py.BytesSize(r);
-        data = n >= 0 ? py.BytesAsString(r) : NULL;
-    }
-    if (!data) fetch_error(err, sizeof err);
-    StateBlob *s = NULL;
-    if (data) {
-        s = *FMUstate ? (StateBlob *)*FMUstate : NULL;
-        if (s && s->n_extra != (size_t)n) {
-            char *e = realloc(s->extra, n ? (size_t)n : 1);
-            if (e) { s->extra = e; s->n_extra = (size_t)n; } else s = NULL;
-        } else if (!s) {
-            s = new_state(I, (size_t)n);
-        }
-        if (s) memcpy(s->extra, data, (size_t)n);
-    }
-    if (r) py.DecRef(r);
-    py.GILRelease(g);
-    if (!data) return fail(I, "fmi2GetFMUstate: %s", err);
-    if (!s) return fail(I, "fmi2GetFMUstate: out of memory");
-    memcpy(s->real, I->real, I->n_real * sizeof(double));
-    memcpy(s->integer, I->integer, I->n_int * sizeof(int32_t));
-    s->time = I->time;
-    *FMUstate = s;
-    return fmi2OK;
-}
-
-static fmi2Status restore(Instance *I, const char *call, const double *real,
-                          const int32_t *integer, double time, const char *extra,
-                          size_t n_extra) {
-    memcpy(I->real, real, I->n_real * sizeof(double));
-    memcpy(I->integer, integer, I->n_int * sizeof(int32_t));
-    PyGILState g = py.GILEnsure();
-    PyObject *b = py.BytesFromStringAndSize(extra, (ssize_t)n_extra);
-    PyObject *r = b ? py.CallMethod(I->slave, "fmi_set_state", "Od", b, time) : NULL;
-    if (b) py.DecRef(b);
-    long st = 3;
-    char err[1024] = "";
-    if (r) { st = py.LongAsLong(r); py.DecRef(r); }
-    else fetch_error(err, sizeof err);
-    py.GILRelease(g);
-    if (!r) return fail(I, "%s: internal error in the Python slave: %s", call, err);
-    if (st != 0 && st != 1) return fail(I, "%s: the state could not be restored", call);
-    I->time = time;
-    I->state = StepComplete;
-    return (fmi2Status)st;
-}
-
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
-    Instance *I = (Instance *)c;
-    ALLOWED("fmi2SetFMUstate", Instantiated | InitializationMode | STATE_MASK | Error);
-    StateBlob *s = find_state(I, FMUstate);
-    if (!s) return fail(I, "fmi2SetFMUstate: not a state of this instance (from "
-                        "fmi2GetFMUstate or fmi2DeSerializeFMUstate, not yet freed)");
-    return restore(I, "fmi2SetFMUstate", s->real, s->integer, s->time, s->extra, s->n_extra);
-}
-
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
-    Instance *I = (Instance *)c;
-    ALLOWED("fmi2FreeFMUstate", ~0);
-    if (!FMUstate) return fail(I, "fmi2FreeFMUstate: FMUstate is NULL");
-    if (!*FMUstate) return fmi2OK;
-    StateBlob *s = find_state(I, *FMUstate);
-    if (!s) return fail(I, "fmi2FreeFMUstate: *FMUstate is not a state of this instance");
-    drop_state(I, s);
-    *FMUstate = NULL;
-    return fmi2OK;
-}
-
-/* serialized layout (little-endian host order):
- *   "FLXAFMU1" | u32 guid length | guid | u64 n_real | u64 n_int | u64 n_extra | f64 time
- *   | real[] | int32[] | extra[] | u64 FNV-1a checksum of everything before */
-static const char SER_MAGIC[8] = {'F', 'L', 'X', 'A', 'F', 'M', 'U', '1'};
-
-static uint64_t fnv1a(const unsigned char *p, size_t n) {
-    uint64_t h = 0xcbf29ce484222325ULL;
-    for (size_t i = 0; i < n; i++) { h ^= p[i]; h *= 0x100000001b3ULL; }
-    return h;
-}
-
-static size_t ser_size(Instance *I, const StateBlob *s) {
-    return 8 + 4 + strlen(FLEXARM_GUID) + 3 * 8 + 8 + I->n_real * 8 + I->n_int * 4
-           + s->n_extra + 8;
-}
-
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size) {
-    Instance *I = (Instance *)c;
-    ALLOWED("fmi2SerializedFMUstateSize", ~0);
-    StateBlob *s = find_state(I, FMUstate);
-    if (!s) return fail(I, "fmi2SerializedFMUstateSize: not a state of this instance");
-    if (!size) return fail(I, "fmi2SerializedFMUstateSize: size is NULL");
-    *size = ser_size(I, s);
-    return fmi2OK;
-}
-
-#define PUT(ptr, n) do { memcpy(q, (ptr), (n)); q += (n); } while (0)
-
-fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte data[],
-                                 size_t size) {
-    Instance *I = (Instance *)c;
-    ALLOWED("fmi2SerializeFMUstate", ~0);
-    StateBlob *s = find_state(I, FMUstate);
-    if (!s) return fail(I, "fmi2SerializeFMUstate: not a state of this instance");
-    size_t need = ser_size(I, s);
-    if (!data || size < need)
-        return fail(I, "fmi2SerializeFMUstate: the buffer has %zu bytes, the state needs %zu",
-                    size, need);
-    unsigned char *q = (unsigned char *)data;
-    uint32_t gl = (uint32_t)strlen(FLEXARM_GUID);
-    uint64_t nr = I->n_real, ni = I->n_int, ne = s->n_extra;
-    PUT(SER_MAGIC, 8); PUT(&gl, 4); PUT(FLEXARM_GUID, gl);
-    PUT(&nr, 8); PUT(&ni, 8); PUT(&ne, 8); PUT(&s->time, 8);
-    PUT(s->real, nr * 8); PUT(s->integer, ni * 4); PUT(s->extra, ne);
-    uint64_t h = fnv1a((const unsigned char *)data, (size_t)(q - (unsigned char *)data));
-    PUT(&h, 8);
-    return fmi2OK;
-}
-
-fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[],
-                                   size_t size, fmi2FMUstate *FMUstate) {
-    Instance *I = (Instance *)c;
-    ALLOWED("fmi2DeSerializeFMUstate", ~0);
-    const unsigned char *p = (const unsigned char *)serializedState;
-    const char *what = NULL;
-    uint32_t gl = 0;
-    uint64_t nr = 0, ni = 0, ne = 0, h;
-    double time;
-    size_t glen = strlen(FLEXARM_GUID), head = 8 + 4 + glen + 4 * 8;
-    if (!FMUstate) return fail(I, "fmi2DeSerializeFMUstate: FMUstate is NULL");
-    if (!p) what = "serializedState is NULL";
-    else if (size < head + 8) what = "it is too short to be a state of this FMU";
-    else if (memcmp(p, SER_MAGIC, 8)) what = "it is not a flexarm FMU state";
-    else {
-        memcpy(&gl, p + 8, 4);
-        if (gl != glen || memcmp(p + 12, FLEXARM_GUID, glen))
-            what = "it was saved by another FMU (GUID differs)";
-    }
-    if (!what) {
-        const unsigned char *r = p + 12 + glen;
-        memcpy(&nr, r, 8); memcpy(&ni, r + 8, 8); memcpy(&ne, r + 16, 8);
-        memcpy(&time, r + 24, 8);
-        if (nr != I->n_real || ni != I->n_int || ne > size)
-            what = "its variable counts do not match this FMU";
-        else if (size != head + nr * 8 + ni * 4 + ne + 8)
-            what = "its length does not match its contents (truncated or padded)";
-        else {
-            memcpy(&h, p + size - 8, 8);
-            if (h != fnv1a(p, size - 8)) what = "its checksum does not match (corrupted)";
-            else if (!isfinite(time)) what = "its time is not finite";
-        }
-    }
-    if (what)
-        return fail(I, "fmi2DeSerializeFMUstate: the %zu bytes are not a valid state: %s",
-                    size, what);
-    if (*FMUstate && !find_state(I, *FMUstate))
-        return fail(I, "fmi2DeSerializeFMUstate: *FMUstate is neither NULL nor a state of "
-                    "this instance");
-    if (*FMUstate) drop_state(I, (StateBlob *)*FMUstate);
-    StateBlob *s = new_state(I, (size_t)ne);
-    if (!s) return fail(I, "fmi2DeSerializeFMUstate: out of memory");
-    const unsigned char *r = p + head;
-    memcpy(s->real, r, nr * 8);
-    memcpy(s->integer, r + nr * 8, ni * 4);
-    memcpy(s->extra, r + nr * 8 + ni * 4, ne);
-    s->time = time;
-    *FMUstate = s;
-    return fmi2OK;
-}

@@ -1,0 +1,155 @@
+/* fmi2_layer.h: what the parts of the native FMI layer share (fmi2native.c: the FMI
+ * entry points; fmi2_python.c: the embedded interpreter; fmi2_states.c: FMU states;
+ * fmi2_calls.h: which call is allowed in which state). */
+#ifndef FLEXARM_FMI2_LAYER_H
+#define FLEXARM_FMI2_LAYER_H
+#include <dlfcn.h>
+#include <math.h>
+#include <pthread.h>
+#include <stdarg.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/types.h>
+#include <time.h>
+
+#include "fmi2Functions.h"
+
+#ifndef FLEXARM_GUID
+#error FLEXARM_GUID must be defined
+#endif
+
+/* ------------------------------------------------------------------ Python C API */
+typedef struct _object PyObject;
+typedef int PyGILState;
+
+typedef struct {
+    int (*IsInitialized)(void);
+    void (*InitializeEx)(int);
+    void *(*EvalSaveThread)(void);
+    PyGILState (*GILEnsure)(void);
+    void (*GILRelease)(PyGILState);
+    void (*SetPythonHome)(const wchar_t *);
+    wchar_t *(*DecodeLocale)(const char *, size_t *);
+    const char *(*GetVersion)(void);
+    PyObject *(*CompileString)(const char *, const char *, int);
+    PyObject *(*ExecCodeModule)(const char *, PyObject *);
+    PyObject *(*GetModuleDict)(void);
+    PyObject *(*DictGetItemString)(PyObject *, const char *);
+    PyObject *(*CallMethod)(PyObject *, const char *, const char *, ...);
+    PyObject *(*GetAttrString)(PyObject *, const char *);
+    long (*LongAsLong)(PyObject *);
+    void *(*LongAsVoidPtr)(PyObject *);
+    char *(*BytesAsString)(PyObject *);
+    ssize_t (*BytesSize)(PyObject *);
+    PyObject *(*BytesFromStringAndSize)(const char *, ssize_t);
+    PyObject *(*ErrOccurred)(void);
+    void (*ErrFetch)(PyObject **, PyObject **, PyObject **);
+    void (*ErrNormalize)(PyObject **, PyObject **, PyObject **);
+    void (*ErrClear)(void);
+    int (*ErrGivenMatches)(PyObject *, PyObject *);
+    void (*ErrSetInterrupt)(void);
+    PyObject *(*ObjectStr)(PyObject *);
+    const char *(*UnicodeAsUTF8)(PyObject *);
+    void (*DecRef)(PyObject *);
+} PyApi;
+
+#define Py_file_input 257
+
+extern PyApi py;
+extern int py_api;                  /* API resolved */
+extern int py_started;              /* the interpreter was started here (a C host) */
+
+int python_ready(char *err, size_t n);
+void fetch_error(char *buf, size_t n);
+void fetch_error_kind(char *buf, size_t n, int *interrupt);
+const char *env_or(const char *name, const char *fallback);
+PyObject *boot_module(void);
+
+/* ------------------------------------------------------------------ instance */
+typedef enum {
+    Instantiated = 1 << 0, InitializationMode = 1 << 1, StepComplete = 1 << 2,
+    StepFailed = 1 << 3, Terminated = 1 << 4, Error = 1 << 5, Fatal = 1 << 6
+} State;
+
+/* A slave's native stepper (flexarm_fmi.slave.NativeStepper): fmi2DoStep advances the
+ * state buffer x with the inputs u held by advance(model, x, u, h / n, n), n =
+ * substeps(h, h_int) <= max_substeps; advance returns 0, or non-zero with x unchanged.
+ * The outputs are then marked stale: computed natively (observe) on the next read, or
+ * by the slave. */
+typedef struct {
+    uint64_t advance, model, x, u;
+    double h_int, max_substeps;
+    /* optional: after a step, real[map[2 i]] = x[map[2 i + 1]] for i < n_map (int32
+     * pairs) and observe(model, x, real + obs_offset); observe 0: the computed values are
+     * marked stale instead, for the slave to compute on the next read */
+    uint64_t observe, map;
+    int32_t n_map, obs_offset;
+} NativeStepper;
+
+/* A sampled slave's native law (flexarm_fmi.slave.NativeSampler): fmi2DoStep takes every
+ * sample t_k = k T_s in [t, t + h) by sample(law, state, u, y) on a copy of the state
+ * (state[0] = k, n_state values), with the inputs u as set, the outputs written to y,
+ * and commits the copy at the end; sample returns 0, or non-zero with the copy and y
+ * unchanged, and then the Python step repeats the whole step and reports. */
+typedef struct {
+    uint64_t sample, law, state, u, y;
+    double T_s, max_samples, n_state;
+} NativeSampler;
+
+/* variable table, as handed over by the slave: info[vr] = {type, flags, offset} */
+enum { T_REAL = 0, T_INTEGER = 1, T_BOOLEAN = 2 };
+enum {
+    F_SET_INST = 1, F_SET_INIT = 2, F_SET_STEP = 4, F_LO_OPEN = 8, F_HAS_MIN = 16,
+    F_HAS_MAX = 32, F_COMPUTED = 64
+};
+
+typedef struct StateBlob StateBlob;
+struct StateBlob {
+    uint64_t magic;
+    StateBlob *next;
+    double time;
+    size_t n_extra;
+    double *real;
+    int32_t *integer;
+    char *extra;
+};
+
+typedef struct {
+    char *name;
+    fmi2CallbackLogger logger;
+    fmi2ComponentEnvironment env;
+    int logging_on;
+    int categories;               /* bit mask over CATEGORIES */
+    int state;
+    double time, start_time;
+    PyObject *slave;
+    size_t n_vars, n_real, n_int;
+    const int32_t *info;          /* n_vars x 3 */
+    const double *range;          /* n_vars x 2 */
+    const char **names;
+    double *real;
+    int32_t *integer;
+    int32_t *flags;               /* [0]: computed values stale (the slave computes them),
+                                     [1]: outputs stale after native steps (observe) */
+    const NativeStepper *native;  /* doStep's fast path (advance 0: none) */
+    const NativeSampler *sampler; /* or this one (sample 0: none) */
+    uint8_t *was_set;             /* [vr]: set by the host since instantiation or reset */
+    StateBlob *states;
+} Instance;
+
+const char *state_name(int s);
+void emit(Instance *I, fmi2Status status, const char *category, const char *msg);
+void logf_(Instance *I, fmi2Status status, const char *fmt, ...);
+fmi2Status fail(Instance *I, const char *fmt, ...);
+fmi2Status errored(Instance *I, fmi2Status s);
+fmi2Status slave_failed(Instance *I, const char *what);
+fmi2Status call_slave(Instance *I, const char *method, const char *fmt, ...);
+const char *repr(double x, char *buf, size_t n);
+int in_range(Instance *I, fmi2ValueReference v, double x);
+void free_states(Instance *I);
+
+#include "fmi2_calls.h"
+
+#endif
