@@ -140,6 +140,17 @@ def main(argv) -> int:
                     buf = buf + bytes(8)
                 elif how == "garbage":
                     buf = bytes(((k * 2654435761) >> 13) & 0xFF for k in range(4096))
+                elif how in ("forge_f64", "forge_i32"):   # a value written at a byte
+                    import struct                          # offset, checksum fixed
+                    b = bytearray(buf)
+                    off, fmt = int(args[1]), "<d" if how == "forge_f64" else "<i"
+                    b[off:off + struct.calcsize(fmt)] = struct.pack(
+                        fmt, float(args[2]) if how == "forge_f64" else int(args[2]))
+                    h = 0xcbf29ce484222325
+                    for x in b[:-8]:
+                        h = ((h ^ x) * 0x100000001b3) & 0xFFFFFFFFFFFFFFFF
+                    b[-8:] = struct.pack("<Q", h)
+                    buf = bytes(b)
             elif cmd == "save":
                 Path(args[0]).write_bytes(buf)
             elif cmd == "load":

@@ -144,6 +144,38 @@ CASES = [
     ("restore_a_state_after_fmi2Error", "both",
      INIT + "step 0 0.001\ngets\nstep 0.001 0.001\nstep 5 0.001\nsets\nstep 0.001 0.001\n",
      OK4 + [0, 0, 0, 3, 0, 0], "is not the FMU's time"),
+    ("getFMUstate_in_Instantiated_then_restore", "both",
+     "inst\ngets\nsetr {param} {good}\nsets\nsetup 0\nenter\nexit\nstep 0 0.001\nterm\n",
+     [0] * 9, None),
+    ("getFMUstate_in_initialization_mode_then_restore", "both",
+     "inst\nsetup 0\nenter\ngets\nexit\nstep 0 0.001\nsets\nexit\nstep 0 0.001\n",
+     [0] * 9, None),
+    ("getFMUstate_in_Error_resumes_in_StepComplete", "both",
+     INIT + "step 0 0.001\nstep 5 0.001\ngets\nsets\nstep 0.001 0.001\n",
+     OK4 + [0, 3, 0, 0, 0], "is not the FMU's time"),
+    ("getFMUstate_after_terminate", "both",
+     INIT + "step 0 0.001\nterm\ngets\nsets\nstep 0.001 0.001\nterm\n", OK4 + [0] * 6, None),
+    ("getFMUstate_twice_into_the_same_state", "both", INIT + "gets\ngets\nfrees\n",
+     OK4 + [0] * 3, None),
+    ("state_forged_parameter_out_of_range", "both",
+     INIT + "gets\nser\nmangle forge_f64 {@l[1]} -1\ndeser\n", OK4 + [0, 0, 0, 3],
+     "l[1] = -1.0 is outside the valid range"),
+    ("state_forged_huge_modes_per_link", "plant",
+     INIT + "gets\nser\nmangle forge_i32 {@modes_per_link} 100000000\ndeser\n",
+     OK4 + [0, 0, 0, 3], "modes_per_link = 100000000 is outside the valid range"),
+    ("state_forged_nan_output", "plant",
+     INIT + "gets\nser\nmangle forge_f64 {@p[1]} nan\ndeser\n", OK4 + [0, 0, 0, 3],
+     "p[1] = nan is not finite"),
+    ("state_forged_nan_output_of_the_controller", "controller",
+     INIT + "gets\nser\nmangle forge_f64 {@tau[1]} nan\ndeser\n", OK4 + [0, 0, 0, 3],
+     "tau[1] = nan is not finite"),
+    ("state_refused_by_the_slave_keeps_the_previous_values", "plant",
+     INIT + "step 0 0.001\ngets\nser\nmangle forge_i32 {@modes_per_link} 3\ndeser\n"
+     "sets\ngetr {theta[1]}\nstep 0.001 0.001\n", OK4 + [0, 0, 0, 0, 0, 3, 0, 3],
+     "the instance keeps its previous values"),
+    ("failed_deserialize_leaves_the_state_valid", "both",
+     INIT + "step 0 0.001\ngets\nser\nmangle flip\ndeser\nsets\nstep 0.001 0.001\n",
+     OK4 + [0, 0, 0, 0, 3, 0, 0], "checksum does not match"),
     ("resume_from_a_saved_state_in_a_new_instance", "both",
      "inst\nload {saved}\ndeser\nsets\nstep 0.004 0.001\ngetr {out}\n", [0] * 6, None),
 ]
@@ -173,13 +205,32 @@ def _applies(which):
     return ("plant", "controller") if which == "both" else (which,)
 
 
+def _state_offsets(kind, guid):
+    """name -> byte offset of the variable's value in a serialized state
+    (fmi2_states.c's layout: header, real[], int32[], ...)."""
+    from flexarm_fmi import tables
+
+    table = tables.PLANT_TABLE if kind == "plant" else tables.CONTROLLER_TABLE
+    head = 8 + 4 + len(guid) + 4 * 8 + 2 * 8 + 4
+    n_real = sum(v.type == "Real" for v in table)
+    out, k = {}, {"Real": 0, "Integer": 0}
+    for v in table:
+        store = "Real" if v.type == "Real" else "Integer"
+        out["@" + v.name] = str(head + 8 * k["Real"] if store == "Real"
+                                else head + 8 * n_real + 4 * k["Integer"])
+        k[store] += 1
+    return out
+
+
 def _body(script, kind, fmu, saved_states):
     """The case's script with {name} replaced by the FMU's value reference (or by the
-    value NAMES gives), {foreign}/{saved} by state files, {{ }} by braces."""
+    value NAMES gives), {@name} by the byte offset of its value in a serialized state,
+    {foreign}/{saved} by state files, {{ }} by braces."""
     names = dict(fmu[3])
     other = "controller" if kind == "plant" else "plant"
     subst = {**{k: (str(names[v]) if v in names else v) for k, v in NAMES[kind].items()
                 if v is not None}, **{k: str(v) for k, v in names.items()},
+             **_state_offsets(kind, fmu[2]),
              "foreign": saved_states[other], "saved": saved_states[kind]}
     body = script.replace("{{", "\x00").replace("}}", "\x01")
     for key in sorted(subst, key=len, reverse=True):
@@ -337,3 +388,25 @@ def test_declared_bounds_are_the_ones_enforced(kind, host_binary, extracted, pla
             except ValueError:
                 pass
     assert not wrong, "\n".join(wrong)
+
+
+@pytest.mark.parametrize("host", ["c", "fmpy"])
+def test_a_refused_restore_keeps_the_values_and_a_state_before_initialization_restores_them(
+        host, host_binary, extracted, run_fmi):
+    """Two-phase restore: a state whose values are valid but whose internal state does
+    not fit the model they make (modes_per_link forged 2 -> 3) is refused and the
+    outputs are those before the call; a state taken in Instantiated brings back the
+    parameters of then (the state machine too: initialization follows)."""
+    fmu = extracted["plant"]
+    vr = fmu[3]
+    off = _state_offsets("plant", fmu[2])["@modes_per_link"]
+    h = host_binary if host == "c" else "fmpy"
+    st, vals, err, rc = run_fmi(h, fmu, INIT + f"step 0 0.01\ngetr {vr['theta[1]']} "
+                                f"{vr['p[2]']}\ngets\nser\nmangle forge_i32 {off} 3\ndeser\n"
+                                f"sets\ngetr {vr['theta[1]']} {vr['p[2]']}\n")
+    assert rc == 0 and st == OK4 + [0, 0, 0, 0, 0, 0, 3, 0], err
+    assert vals[5] == vals[11] and float(vals[5][0]) != 0.0, (vals[5], vals[11])
+    st, vals, err, rc = run_fmi(h, fmu, f"inst\ngets\nsetr {vr['k_e']} 77\nsets\nsetup 0\n"
+                                f"enter\ngetr {vr['k_e']}\nexit\nstep 0 0.001\n")
+    assert rc == 0 and st == [0] * 9, err
+    assert float(vals[6][0]) == 50.0, vals[6]            # the start value, not 77

@@ -224,3 +224,58 @@ def test_requirements_are_recorded_in_the_fmu(plant_fmu, controller_fmu):
         assert len(req["load"]) == 3
         doc = z.read("documentation/index.html").decode()
         assert "numpy&gt;=1.26,&lt;3" in doc and numpy.__version__ in doc
+
+
+_BROKEN = r"""
+import gc, sys
+from fmpy import read_model_description, extract
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
+path = sys.argv[1]
+md = read_model_description(path)
+s = FMU2Slave(guid=md.guid, unzipDirectory=extract(path),
+              modelIdentifier=md.coSimulation.modelIdentifier, instanceName="x")
+s.instantiate()
+s.setupExperiment(startTime=0.0)
+s.enterInitializationMode()
+s.exitInitializationMode()
+slave = next(o for o in gc.get_objects() if type(o).__name__ == "FlexArmPlant"
+             and hasattr(o, "fmi_reset"))
+def interrupted():
+    raise KeyboardInterrupt
+def broken():
+    raise SystemExit(7)
+slave.fmi_reset = interrupted
+try:
+    s.reset()
+    print("reset returned")
+except KeyboardInterrupt:
+    print("KeyboardInterrupt")
+except FMICallException as e:
+    print("status", e.status)
+slave.fmi_reset = broken
+for call in (s.reset, lambda: s.doStep(0.0, 1e-3), lambda: s.getReal([0])):
+    try:
+        call()
+        print("ok")
+    except FMICallException as e:
+        print("status", e.status)
+s.freeInstance()
+print("freed")
+"""
+
+
+def test_an_interpreter_failure_under_an_instance_is_fatal(plant_fmu):
+    """Ctrl-C while the slave's Python runs: fmi2Error and the KeyboardInterrupt reaches
+    the Python host as the call returns (not swallowed as an "internal error"); an
+    exception that escapes the slave's error handling (here SystemExit): fmi2Fatal, then
+    every call returns fmi2Fatal, and fmi2FreeInstance still frees it."""
+    res = subprocess.run([sys.executable, "-c", _BROKEN, plant_fmu], capture_output=True,
+                         text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    lines = [ln for ln in res.stdout.splitlines() if not ln.startswith("[")]  # fmpy's log
+    assert lines == ["KeyboardInterrupt", "status 4", "status 4", "status 4", "freed"], \
+        res.stdout + res.stderr
+    assert "fmi_reset: interrupted (KeyboardInterrupt): the call did not complete" \
+        in res.stdout
+    assert "the Python slave failed outside its error handling (7)" in res.stdout

@@ -51,6 +51,7 @@ enum { FMI2_CALLS(FMI2_MASK) MASK_none = 0 };
 /* the state check at the top of every call (c: the fmi2Component, I: the instance) */
 #define ALLOWED(fn) do { \
     if (!c) return fmi2Error; \
+    I->interrupted = 0; \
     if (I->state == Fatal) return fmi2Fatal; \
     if (!(I->state & MASK_##fn)) \
         return fail(I, "%s is not allowed in state %s", #fn, state_name(I->state)); \

@@ -105,15 +105,18 @@ enum {
     F_HAS_MAX = 32, F_COMPUTED = 64
 };
 
+/* an FMU state (fmi2_states.c) */
 typedef struct StateBlob StateBlob;
 struct StateBlob {
     uint64_t magic;
     StateBlob *next;
-    double time;
+    double time, start_time;
+    int fmi_state;                /* the instance's state when it was taken */
     size_t n_extra;
     double *real;
     int32_t *integer;
-    char *extra;
+    uint8_t *was_set;
+    char *extra;                  /* the slave's internal state */
 };
 
 typedef struct {
@@ -137,6 +140,8 @@ typedef struct {
     const NativeSampler *sampler; /* or this one (sample 0: none) */
     uint8_t *was_set;             /* [vr]: set by the host since instantiation or reset */
     StateBlob *states;
+    int interrupted;              /* a KeyboardInterrupt is on its way to the host: this
+                                     call logs nothing more */
 } Instance;
 
 const char *state_name(int s);
@@ -148,6 +153,7 @@ fmi2Status slave_failed(Instance *I, const char *what);
 fmi2Status call_slave(Instance *I, const char *method, const char *fmt, ...);
 const char *repr(double x, char *buf, size_t n);
 int in_range(Instance *I, fmi2ValueReference v, double x);
+void range_text(Instance *I, fmi2ValueReference v, char *buf, size_t n);
 void free_states(Instance *I);
 
 #include "fmi2_calls.h"

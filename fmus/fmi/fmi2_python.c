@@ -205,9 +205,12 @@ fmi2Status slave_failed(Instance *I, const char *what) {
     int interrupt = 0;
     fetch_error_kind(msg, sizeof msg, &interrupt);
     if (interrupt) {
-        py.ErrSetInterrupt();
         logf_(I, fmi2Error, "%s: interrupted (KeyboardInterrupt): the call did not "
               "complete", what);
+        /* raised again in the host's main thread at its next Python instruction: no
+         * more log messages in this call (the logger may be Python) */
+        py.ErrSetInterrupt();
+        I->interrupted = 1;
         if (I->state != Fatal) I->state = Error;
         return fmi2Error;
     }

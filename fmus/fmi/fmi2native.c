@@ -65,7 +65,7 @@ static const char *CATEGORIES[] = {"logStatusWarning", "logStatusDiscard",
 
 /* The host logger treats the message as a format: pass it with '%' escaped. */
 void emit(Instance *I, fmi2Status status, const char *category, const char *msg) {
-    if (!I || !I->logger) return;
+    if (!I || !I->logger || I->interrupted) return;
     if (status < fmi2Error) {
         if (!I->logging_on) return;
         int want = 1 << 4;                                  /* logAll */
@@ -477,7 +477,7 @@ static fmi2Status check_settable(Instance *I, const char *call, fmi2ValueReferen
                 state_name(I->state));
 }
 
-static void range_text(Instance *I, fmi2ValueReference v, char *buf, size_t n) {
+void range_text(Instance *I, fmi2ValueReference v, char *buf, size_t n) {
     int f = I->info[3 * v + 1];
     char lo[40] = "-inf", hi[40] = "inf";
     int integer = I->info[3 * v] == T_INTEGER;

@@ -343,11 +343,35 @@ class Slave:
     def fmi_reset(self) -> int:
         return self._guard("fmi2Reset", self._load_starts)
 
-    def fmi_get_state(self) -> bytes:
-        """Internal state as bytes (the native layer copies the buffers itself)."""
-        return np.ascontiguousarray(self.internal_state(), dtype=np.float64).tobytes()
+    def fmi_get_state(self):
+        """The internal state as bytes (the native layer copies the buffers itself):
+        empty before initialization has ended; None, after logging why, when it cannot
+        be taken."""
+        if self.mode != "step":
+            return b""
+        try:
+            return np.ascontiguousarray(self.internal_state(), dtype=np.float64).tobytes()
+        except Exception as exc:                          # noqa: BLE001 (FMI boundary)
+            self.log(f"fmi2GetFMUstate: {type(exc).__name__}: {exc}", ERROR)
+            return None
 
-    def _set_state(self, data: bytes, time: float) -> None:
+    _MODES = ("instantiated", "initialization", "step")
+
+    def _set_state(self, data: bytes, time: float, start_time: float, mode: int) -> None:
+        """Restore the internal state ``data`` of a state taken in ``mode`` (0 before
+        initialization, 1 in it, 2 after it); the buffers hold the state's values."""
+        self.start_time = float(start_time)
+        if mode < 2:
+            if data:
+                raise FmiError("a state taken before initialization ended holds no "
+                               "internal state")
+            self.set_native_stepper(None)
+            self.set_native_sampler(None)
+            self.mode, self._built_from = self._MODES[mode], None
+            self.flags[:] = (1, 0)
+            return
+        if len(data) % 8:
+            raise FmiError("the internal state is not a float64 array")
         arr = np.frombuffer(data, dtype=np.float64).copy()
         if not np.all(np.isfinite(arr)):
             raise FmiError("the state holds non-finite values")
@@ -357,5 +381,5 @@ class Slave:
         self.mode = "step"
         self.flags[0] = 1
 
-    def fmi_set_state(self, data: bytes, time: float) -> int:
-        return self._guard("fmi2SetFMUstate", self._set_state, data, time)
+    def fmi_set_state(self, data: bytes, time: float, start_time: float, mode: int) -> int:
+        return self._guard("fmi2SetFMUstate", self._set_state, data, time, start_time, mode)

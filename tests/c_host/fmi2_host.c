@@ -18,6 +18,8 @@
  *   sets_bogus | frees_bogus       with a pointer the FMU never gave out
  *   ser | deser                    serialize the slot into the buffer / deserialize it
  *   mangle flip|truncate|empty|garbage|grow   damage the buffer
+ *   mangle forge_f64|forge_i32 OFFSET X   write X (float64 | int32) at byte OFFSET of the
+ *                                  buffer and fix its checksum (a forged state)
  *   save PATH | load PATH          write the buffer to a file / read it from one
  *   rstatus                        fmi2GetRealStatus(fmi2LastSuccessfulTime)
  *   case NAME                      start the next case of a batch: terminate and free a
@@ -191,6 +193,23 @@ int main(int argc, char **argv) {
             else if (!strcmp(how, "truncate")) nbuf /= 2;
             else if (!strcmp(how, "empty")) nbuf = 0;
             else if (!strcmp(how, "grow")) { buf = realloc(buf, nbuf + 8); memset(buf + nbuf, 0, 8); nbuf += 8; }
+            else if ((!strcmp(how, "forge_f64") || !strcmp(how, "forge_i32")) && n > 3
+                     && nbuf >= 8) {
+                size_t off = (size_t)strtoul(argv2[2], NULL, 10);
+                if (how[6] == 'f' && off + 8 <= nbuf - 8) {
+                    double x = num(argv2[3]);
+                    memcpy(buf + off, &x, 8);
+                } else if (how[6] == 'i' && off + 4 <= nbuf - 8) {
+                    int x = atoi(argv2[3]);
+                    memcpy(buf + off, &x, 4);
+                }
+                unsigned long long h = 0xcbf29ce484222325ULL;
+                for (size_t k = 0; k < nbuf - 8; k++) {
+                    h ^= (unsigned char)buf[k];
+                    h *= 0x100000001b3ULL;
+                }
+                memcpy(buf + nbuf - 8, &h, 8);
+            }
             else if (!strcmp(how, "garbage")) {
                 free(buf);
                 nbuf = 4096;
