@@ -1,6 +1,7 @@
 """The build's renaming of the packages an FMU carries (flexarm_fmi.build.vendored) and
 the tag that names them."""
 import shutil
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -46,3 +47,35 @@ def test_the_tag_covers_the_slave_scripts(tmp_path):
     script = base / "controller" / "CompositeController.py"
     script.write_text(script.read_text() + "\n# another build\n")
     assert source_tag(base) != source_tag(ROOT / "fmus")
+
+
+@pytest.mark.integration
+def test_the_binaries_load_on_older_glibc(plant_fmu, controller_fmu, tmp_path):
+    """The FMUs' native libraries (the FMI layer and flexarm's kernel) reference no glibc
+    symbol version newer than GLIBC_2.17 (the oldest glibc docs/fmi.md names; in
+    particular not dlopen@GLIBC_2.34), and the FMI layer keeps libdl.so.2 as a
+    dependency for the systems where dlopen lives there."""
+    import re
+    import shutil
+    import zipfile
+
+    if not shutil.which("objdump") or not shutil.which("readelf"):
+        pytest.skip("needs binutils (objdump, readelf)")
+    newest = {}
+    for path in (plant_fmu, controller_fmu):
+        z = zipfile.ZipFile(path)
+        for name in z.namelist():
+            if name.endswith(".so"):
+                f = tmp_path / Path(name).name
+                f.write_bytes(z.read(name))
+                out = subprocess.run(["objdump", "-T", str(f)], capture_output=True,
+                                     text=True, check=True).stdout
+                versions = [tuple(map(int, v.split("."))) for v in
+                            re.findall(r"GLIBC_([0-9.]+)\)?\s", out)]
+                newest[(Path(path).name, name)] = max(versions)
+                if name.startswith("binaries/"):
+                    dyn = subprocess.run(["readelf", "-d", str(f)], capture_output=True,
+                                         text=True, check=True).stdout
+                    assert "[libdl.so.2]" in dyn, dyn
+    assert len(newest) == 4, newest
+    assert all(v <= (2, 17) for v in newest.values()), newest

@@ -332,10 +332,10 @@ def test_outputs_in_initialization_mode_follow_the_parameters(host_binary, extra
 def test_declared_bounds_are_the_ones_enforced(kind, host_binary, extracted, plant_fmu,
                                                controller_fmu):
     """Every parameter with a min or max in the FMU's modelDescription.xml: the FMU
-    accepts the value just inside each bound and refuses the value just outside it
-    (fmi2Error), and at the bound itself accepts it unless its message names the range
-    open there, "(min, ..."; the Python model (the dataclasses behind the adapters)
-    refuses the same outside Real values.  One C-host process per FMU."""
+    accepts the bound itself and the value just inside it, and refuses the value just
+    outside it (fmi2Error): the declared bounds are exactly what the FMU accepts (a range
+    open at 0 declares min = 5e-324); the Python model (the dataclasses behind the
+    adapters) refuses the same outside Real values.  One C-host process per FMU."""
     import math
     from xml.etree import ElementTree as ET
     import zipfile
@@ -374,8 +374,7 @@ def test_declared_bounds_are_the_ones_enforced(kind, host_binary, extracted, pla
     wrong = []
     for i, (name, key, what, value) in enumerate(probes):
         st, err = cases[str(i)]
-        open_here = key == "min" and f"{name} = {value!r} is outside the valid range (" in err
-        expect = 3 if what == "outside" or (what == "bound" and open_here) else 0
+        expect = 3 if what == "outside" else 0           # FMI's min and max are inclusive
         if st[1] != expect:
             wrong.append(f"{name} = {value!r} ({what} {key}): status {st[1]}\n{err}")
         # h_int and zeta_unmodelled are the adapter's alone; Integers are mapped by the

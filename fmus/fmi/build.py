@@ -18,6 +18,7 @@ from __future__ import annotations
 import hashlib
 import html
 import json
+import math
 import re
 import importlib.util
 import os
@@ -141,9 +142,12 @@ def compile_native(dest: Path, model: str, module: str, cls: str, guid: str,
                "-I", str(_fmi_headers()), "-I", gen, "-I", str(HERE),
                *(f"-D{k}={_c_string(v)}" for k, v in defs.items()),
                *extra_cflags, *(str(HERE / f) for f in NATIVE_SOURCES), "-o", str(out),
-               "-lm", "-ldl", "-pthread"]
+               "-lm", "-pthread"]
         if sys.platform.startswith("linux"):
-            cmd.append("-Wl,--no-undefined")       # no Python symbol is linked
+            # no Python symbol is linked; libdl stays a dependency (dlopen before glibc 2.34)
+            cmd += ["-Wl,--no-undefined", "-Wl,--no-as-needed", "-l:libdl.so.2"]
+        else:
+            cmd.append("-ldl")
         res = subprocess.run(cmd, capture_output=True, text=True)
     if res.returncode != 0:
         raise BuildError(f"compiling the native FMI layer failed:\n{res.stderr}")
@@ -262,6 +266,15 @@ def _fmt(x) -> str:
     return repr(float(x))
 
 
+def declared_min(v):
+    """The ``min`` a variable declares: FMI's min is inclusive, so a range open at its
+    lower bound lo, (lo, ...), declares the smallest value it accepts, the next double
+    above lo (5e-324 for lo = 0)."""
+    if v.type != "Real":
+        return int(v.min)
+    return math.nextafter(float(v.min), math.inf) if v.lo_open else float(v.min)
+
+
 def model_description(model: str, cls, table, guid: str) -> bytes:
     """modelDescription.xml for the slave class ``cls`` and its variable ``table``."""
     root = ET.Element("fmiModelDescription", {
@@ -310,7 +323,7 @@ def model_description(model: str, cls, table, guid: str) -> bytes:
         if v.type == "Real":
             ta["unit"] = v.unit or "1"
         if v.min is not None and v.type != "Boolean":
-            ta["min"] = _fmt(v.min if v.type == "Real" else int(v.min))
+            ta["min"] = _fmt(declared_min(v))
         if v.max is not None and v.type != "Boolean":
             ta["max"] = _fmt(v.max if v.type == "Real" else int(v.max))
         if not computed:
@@ -363,7 +376,7 @@ messages are always logged; others when logging is on.</p>
 def _documentation(model: str, cls, table, doc: Path) -> None:
     rows = "\n".join(
         f"<tr><td><code>{html.escape(v.name)}</code></td><td>{v.causality}</td>"
-        f"<td>{v.unit or ''}</td><td>{'' if v.min is None else v.min}</td>"
+        f"<td>{v.unit or ''}</td><td>{'' if v.min is None else ('> ' if v.lo_open else '') + str(v.min)}</td>"
         f"<td>{'' if v.max is None else v.max}</td><td>{html.escape(str(v.start))}</td>"
         f"<td>{html.escape(v.description)}</td></tr>" for v in table)
     env = python_environment()

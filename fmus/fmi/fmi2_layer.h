@@ -16,6 +16,20 @@
 
 #include "fmi2Functions.h"
 
+/* glibc 2.34 moved dlopen, dlsym and dlerror into libc under the version GLIBC_2.34.
+ * The binary binds the base versions instead (libdl.so.2 provides them before 2.34,
+ * libc keeps them after), so that it loads on older systems (docs/fmi.md: the oldest
+ * glibc, checked on the symbol versions by tests/test_build.py). */
+#if defined(__GLIBC__) && defined(__x86_64__)
+__asm__(".symver dlopen,dlopen@GLIBC_2.2.5");
+__asm__(".symver dlsym,dlsym@GLIBC_2.2.5");
+__asm__(".symver dlerror,dlerror@GLIBC_2.2.5");
+#elif defined(__GLIBC__) && defined(__aarch64__)
+__asm__(".symver dlopen,dlopen@GLIBC_2.17");
+__asm__(".symver dlsym,dlsym@GLIBC_2.17");
+__asm__(".symver dlerror,dlerror@GLIBC_2.17");
+#endif
+
 #ifndef FLEXARM_GUID
 #error FLEXARM_GUID must be defined
 #endif
