@@ -323,3 +323,23 @@ def test_docs_link_only_inside_the_repository():
             path = (base / target).resolve()
             assert path.is_relative_to(ROOT) and path.exists(), (doc, target)
         assert "../shared" not in text(doc), doc
+
+
+def test_fmi_calls_table_is_the_native_layers():
+    """docs/fmi.md's table of calls and states is the one fmi2_calls.h holds."""
+    from flexarm_fmi.build import calls_table
+
+    doc = text("docs/fmi.md")
+    m = re.search(r"<!-- calls table: flexarm_fmi.build.calls_table\(\) -->\n(.*?)\n"
+                  r"<!-- end calls table -->", doc, re.S)
+    assert m and m.group(1) == calls_table()
+
+
+def test_misuse_case_counts():
+    """The number of misuse cases and case-FMU pairs README and docs/fmi.md quote."""
+    spec = importlib.util.spec_from_file_location("misuse", ROOT / "tests/test_fmi_misuse.py")
+    misuse = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(misuse)
+    n, pairs = len(misuse.CASES), sum(2 if c[1] == "both" else 1 for c in misuse.CASES)
+    assert f"holds {n} such cases ({pairs} case-FMU pairs)" in text("docs/fmi.md")
+    assert f"{n} misuse cases ({pairs} case-FMU pairs)" in text("README.md")

@@ -266,6 +266,26 @@ def _fmt(x) -> str:
     return repr(float(x))
 
 
+_STATES = ("Instantiated", "InitializationMode", "StepComplete", "StepFailed", "Terminated",
+           "Error")
+
+
+def calls_table() -> str:
+    """The Markdown table of which FMI call is allowed in which state, read from the
+    native layer's one table (fmi2_calls.h); docs/fmi.md holds it."""
+    text = (HERE / "fmi2_calls.h").read_text(encoding="utf-8")
+    sets = {name: set(re.findall(r"\w+", body.replace("\\", " ")))
+            for name, body in re.findall(r"#define (S_\w+) \(([^)]*)\)", text, re.S)}
+    rows = ["| call | " + " | ".join(_STATES) + " |", "|---" * (len(_STATES) + 1) + "|"]
+    for call, mask in re.findall(r"X\((fmi2\w+), ([^)]*)\)", text):
+        states = set()
+        for tok in re.findall(r"\w+", mask):
+            states |= sets.get(tok, {tok})
+        rows.append(f"| {call} | " + " | ".join("x" if st in states else ""
+                                                for st in _STATES) + " |")
+    return "\n".join(rows)
+
+
 def declared_min(v):
     """The ``min`` a variable declares: FMI's min is inclusive, so a range open at its
     lower bound lo, (lo, ...), declares the smallest value it accepts, the next double

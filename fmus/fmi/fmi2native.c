@@ -1,29 +1,24 @@
-/* fmi2native.c: the native FMI 2.0 co-simulation layer of the flexarm FMUs.
+/* fmi2native.c: the FMI 2.0 co-simulation entry points of the flexarm FMUs' native layer.
  *
- * Generic plumbing, no physics: it embeds CPython and forwards the calls that need the
- * model to a Python slave (flexarm_fmi.slave.Slave); everything else is done here.
+ * Generic plumbing, no physics: the calls that need the model go to a Python slave
+ * (flexarm_fmi.slave.Slave, through fmi2_python.c); everything else is done here.  The
+ * other parts: fmi2_calls.h (which call is allowed in which state), fmi2_states.c (FMU
+ * states), fmi2_python.c (the embedded interpreter), fmi2_layer.h (what they share).
  *
- * - The FMI 2.0 co-simulation state machine (standard, section 4.2.4) is checked on every
- *   call; an illegal call returns fmi2Error with a message naming the call and the state.
- *   After fmi2Error the instance is in state Error: getters (diagnostics), fmi2SetFMUstate,
- *   fmi2Terminate, fmi2Reset and fmi2FreeInstance still work.  fmi2Fatal is returned only
- *   when the embedded interpreter itself fails.
+ * - Every call checks the state machine against fmi2_calls.h; an illegal call returns
+ *   fmi2Error with a message naming the call and the state, and the instance enters
+ *   Error.  fmi2Fatal only when a call into the slave fails outside its error handling.
  * - Values live in the slave's numpy buffers; fmi2Get/Set* read and write them here in one
  *   call (type, value reference, causality, variability and range are checked against the
  *   table the slave hands over), without entering Python.  Outputs the slave marked stale
- *   are refreshed by one Python call before they are read.
- * - fmi2DoStep checks h (finite, > 0) and the communication point (the FMU's own time).
- * - FMU states are copies of the buffers plus the slave's internal state; serialized
- *   states carry the FMU's GUID, their size and a checksum.
- * - Python: the interpreter of the process is used when there is one; otherwise the
- *   libpython recorded at build time is loaded (RTLD_GLOBAL) and initialized.  An
- *   interpreter started here is never finalized, and nothing runs at process exit.  Every
- *   Python call takes the GIL, so calls may come from any host thread.  No Python symbol is
- *   linked: all are looked up at run time.
+ *   are refreshed by one Python call before they are read, outputs of native steps by
+ *   the stepper's observe function.
+ * - fmi2DoStep checks h (finite, > 0) and the communication point (the FMU's own time),
+ *   and takes the slave's native fast path (NativeStepper, NativeSampler) when it has one.
  *
  * Build-time definitions (set by flexarm_fmi.build):
  *   FLEXARM_GUID, FLEXARM_MODULE, FLEXARM_CLASS, FLEXARM_LIBPYTHON, FLEXARM_PYTHONHOME,
- *   FLEXARM_PYTHONPATH (':'-separated).
+ *   FLEXARM_PYTHONPATH (':'-separated); fmi2_boot.h (the bootstrap, boot.py, as a string).
  * Run-time overrides: FLEXARM_LIBPYTHON, FLEXARM_PYTHONHOME, FLEXARM_PYTHONPATH.
  */
 #include "fmi2_layer.h"
