@@ -195,6 +195,13 @@ def test_a_bad_python_home_gives_null_and_a_message(host_binary, plant_fmu, tmp_
     res = _bad_home(host_binary, fmu, stale, {"FLEXARM_PYTHONHOME": sys.base_prefix})
     assert res.returncode == 0 and res.stdout.split() == ["inst", "0", "inst", "0"], \
         res.stdout + res.stderr
+    # fixed in the same process: the next fmi2Instantiate retries and works
+    env = {"PATH": "/usr/bin:/bin", "PYTHONHOME": str(stale)}
+    script = "inst\nunsetenv PYTHONHOME\ninst\nsetup 0\nenter\nexit\nstep 0 0.001\n"
+    res = subprocess.run([host_binary, fmu[0], fmu[1], fmu[2]], input=script,
+                         capture_output=True, text=True, timeout=120, env=env)
+    assert res.returncode == 0, res.stderr
+    assert [int(x) for x in res.stdout.split()[1::2]] == [3, 0, 0, 0, 0, 0, 0], res.stdout
 
 
 def test_a_missing_libpython_gives_null_and_a_message(host_binary, plant_fmu, tmp_path):

@@ -22,6 +22,7 @@
  *                                  buffer and fix its checksum (a forged state)
  *   save PATH | load PATH          write the buffer to a file / read it from one
  *   rstatus                        fmi2GetRealStatus(fmi2LastSuccessfulTime)
+ *   setenv NAME VALUE | unsetenv NAME   change the process's environment
  *   case NAME                      start the next case of a batch: terminate and free a
  *                                  live instance (as at the end of a script), forget the
  *                                  state slot and the buffer; prints "case 0 NAME" and
@@ -30,6 +31,7 @@
  * Status -1 means "no instance" (fmi2Instantiate returned NULL).
  * Exit status 0 unless the host itself fails; the process returns from main normally.
  */
+#define _POSIX_C_SOURCE 200809L
 #include <dlfcn.h>
 #include <math.h>
 #include <stdarg.h>
@@ -122,6 +124,10 @@ int main(int argc, char **argv) {
             fprintf(stderr, "--- case%s\n", values);
             fflush(stderr);
             s = 0;
+        } else if (!strcmp(cmd, "setenv") && n > 2) {
+            s = setenv(argv2[1], argv2[2], 1) ? 3 : 0;
+        } else if (!strcmp(cmd, "unsetenv") && n > 1) {
+            s = unsetenv(argv2[1]) ? 3 : 0;
         } else if (!c && strcmp(cmd, "load") && strcmp(cmd, "mangle")) {
             s = -1;
         } else if (!strcmp(cmd, "setup")) {
