@@ -332,7 +332,11 @@ def cmd_fmu_env(args) -> int:
     return 0
 
 
-def build_into(out, fmus_dir=None, prog: str = "error") -> int:
+SELF_CONTAINED_HELP = ("the FMUs also carry numpy and scipy for this Python (about 60 MB "
+                       "each): they run where the build environment is not")
+
+
+def build_into(out, fmus_dir=None, prog: str = "error", self_contained: bool = False) -> int:
     """Both FMUs into the folder ``out`` (made if missing; refused, before anything is
     built, when it is a file or cannot be written), from the slave scripts in
     ``fmus_dir`` (default: flexarm_fmi.build's); prints their paths.  Exit status 0, or
@@ -349,7 +353,7 @@ def build_into(out, fmus_dir=None, prog: str = "error") -> int:
             raise BuildError(f"--out {out}: cannot be made ({exc.strerror})") from None
         if not os.access(out, os.W_OK | os.X_OK):
             raise BuildError(f"--out {out}: cannot be written")
-        paths = build_fmus(out, fmus_dir)
+        paths = build_fmus(out, fmus_dir, self_contained=self_contained)
     except BuildError as exc:
         print(f"{prog}: {exc}", file=sys.stderr)
         return 2
@@ -359,7 +363,7 @@ def build_into(out, fmus_dir=None, prog: str = "error") -> int:
 
 
 def cmd_build(args) -> int:
-    return build_into(args.out)
+    return build_into(args.out, self_contained=args.self_contained)
 
 
 def cmd_params(args) -> int:
@@ -477,6 +481,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("build", help="build both FMUs into a folder of your choice")
     p.add_argument("--out", required=True, metavar="DIR",
                    help="where FlexArmPlant.fmu and CompositeController.fmu go")
+    p.add_argument("--self-contained", action="store_true", help=SELF_CONTAINED_HELP)
     p.set_defaults(func=cmd_build)
     return ap
 

@@ -14,7 +14,8 @@ every fmi2Instantiate.  It imports nothing of flexarm, and changes nothing of th
   never see a partially initialized module (a thread waiting for it releases the GIL);
 - the runtime requirements the build recorded (Python, numpy, scipy) are checked first,
   and a missing or incompatible one is named with the version found and how to provide
-  it.
+  it; a self-contained FMU (``build_fmus.py --self-contained``) provides numpy and scipy
+  from its ``resources/site-packages`` where the process has none (:func:`_provide_bundled`).
 
 Everything here is standard library; it runs in any Python >= 3.8.
 """
@@ -37,9 +38,45 @@ class _SourceOnly(_machinery.SourceFileLoader):
 
 
 def _finder(path):
-    return _machinery.FileFinder(path, (_SourceOnly, _machinery.SOURCE_SUFFIXES),
+    return _machinery.FileFinder(path, (_machinery.ExtensionFileLoader,
+                                        _machinery.EXTENSION_SUFFIXES),
+                                 (_SourceOnly, _machinery.SOURCE_SUFFIXES),
                                  (_machinery.SourcelessFileLoader,
                                   _machinery.BYTECODE_SUFFIXES))
+
+
+def _own(folder):
+    """Finders of their own for ``folder`` and every folder below it (no bytecode is
+    written there; Python's import machinery uses them for these paths only)."""
+    for d, dirs, _ in os.walk(folder):
+        dirs[:] = [x for x in dirs if x != "__pycache__"]
+        sys.path_importer_cache[d] = _finder(d)
+
+
+def _provide_bundled(req, resources, started):
+    """A self-contained FMU's numpy and scipy (resources/site-packages): in an
+    interpreter this FMU started they come first on its path; in a Python host only
+    what the host lacks is imported from the bundle (under its own name: the host has
+    no such module), and what the host has is its own."""
+    bundled = req.get("bundled")
+    if not bundled:
+        return
+    site = os.path.join(resources, "site-packages")
+    abi = req.get("bundled_abi")
+    if abi and abi != sys.implementation.cache_tag:
+        if started:
+            raise ImportError(f"this FMU carries numpy and scipy for {abi}, but the Python "
+                              f"it started is {sys.implementation.cache_tag}: set "
+                              "FLEXARM_LIBPYTHON to a libpython of the build's version")
+        return                                    # the host's own packages are checked
+    _own(site)
+    if started:
+        if site not in sys.path:
+            sys.path.insert(0, site)
+        return
+    for name in sorted(bundled):
+        if name not in sys.modules and _util.find_spec(name) is None:
+            _load(name, site)
 
 
 def _version(text):
@@ -116,9 +153,7 @@ def _load(name, folder):
     if spec is None:
         raise ImportError(f"{name} is not in {folder}")
     for sub in spec.submodule_search_locations or ():
-        for d, dirs, _ in os.walk(sub):          # the package's own folders only
-            dirs[:] = [x for x in dirs if x != "__pycache__"]
-            sys.path_importer_cache[d] = _finder(d)
+        _own(sub)                                 # the package's own folders only
     mod = _util.module_from_spec(spec)
     sys.modules[name] = mod
     try:
@@ -149,8 +184,9 @@ def create(resources, module, cls, name, extra_path, started, log_address, compo
                     req = json.load(f)
             except (OSError, ValueError) as exc:
                 raise ImportError(f"cannot read {path}: {exc}") from None
-            check_requirements(req, started)
             sys.path_importer_cache[resources] = _finder(resources)
+            _provide_bundled(req, resources, started)
+            check_requirements(req, started)
             for top in req.get("load", [module]):
                 mod = _load(top, resources)
         else:

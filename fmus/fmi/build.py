@@ -215,7 +215,41 @@ def source_tag(base: Optional[Path] = None) -> str:
     return source_digest(base)[:12]
 
 
-def _stage_resources(res: Path, script: Path, tag: str) -> str:
+#: what a self-contained FMU carries besides its own packages
+BUNDLED = ("numpy", "scipy")
+
+
+def _bundle(site: Path) -> Dict[str, str]:
+    """Copy the installed distributions of :data:`BUNDLED` (their packages and the
+    shared libraries their wheels carry, e.g. numpy.libs; not their tests, headers and
+    stubs) into ``site``, with their sources compiled to checked-hash bytecode for this
+    Python; returns name -> version."""
+    import compileall
+    import py_compile
+    from importlib import metadata
+
+    site.mkdir(parents=True, exist_ok=True)
+    out = {}
+    skip = {".pyc", ".pyi", ".pxd", ".pyx", ".h", ".c", ".cpp", ".f", ".f90"}
+    for name in BUNDLED:
+        dist = metadata.distribution(name)
+        out[name] = dist.version
+        for f in dist.files or ():
+            parts = Path(f).parts
+            if not parts or parts[0] == ".." or parts[0].endswith(".dist-info") \
+                    or {"__pycache__", "tests", "include"} & set(parts) or f.suffix in skip:
+                continue
+            src = Path(dist.locate_file(f))
+            if src.is_file():
+                dest = site / f
+                dest.parent.mkdir(parents=True, exist_ok=True)
+                shutil.copy2(src, dest)
+    compileall.compile_dir(str(site), quiet=2, workers=1,
+                           invalidation_mode=py_compile.PycInvalidationMode.CHECKED_HASH)
+    return out
+
+
+def _stage_resources(res: Path, script: Path, tag: str, bundle=None) -> str:
     """The slave script as module ``<script>_<tag>`` and both packages as
     ``flexarm_<tag>`` and ``flexarm_fmi_<tag>`` (sources with their imports renamed,
     :func:`vendored`; flexarm's compiled kernel).  Returns the slave's module name."""
@@ -238,6 +272,10 @@ def _stage_resources(res: Path, script: Path, tag: str) -> str:
                 shutil.copy2(f, dest)
     req = {"load": [f"flexarm_{tag}", f"flexarm_fmi_{tag}", module],
            "requires": runtime_requirements(), "built_with": _built_with()}
+    if bundle is not None:                     # (folder, name -> version) of _bundle
+        shutil.copytree(bundle[0], res / "site-packages")
+        req["bundled"] = bundle[1]
+        req["bundled_abi"] = sys.implementation.cache_tag
     (res / "requirements.json").write_text(json.dumps(req, indent=1, sort_keys=True) + "\n",
                                            encoding="utf-8")
     try:
@@ -433,16 +471,22 @@ def _load_slave_class(script: Path, model: str, res: Path):
     return getattr(module, model)
 
 
-def build_fmu(model: str, script: Path, out: Path, tag: Optional[str] = None) -> Path:
+def build_fmu(model: str, script: Path, out: Path, tag: Optional[str] = None,
+              self_contained: bool = False, bundle=None) -> Path:
     """Build one FMU ``out/<model>.fmu`` from its slave script, its packages named with
-    ``tag`` (default :func:`source_tag` of the script's slave folder); returns its path."""
+    ``tag`` (default :func:`source_tag` of the script's slave folder); returns its path.
+    ``self_contained``: the FMU also carries numpy and scipy (:data:`BUNDLED`) for this
+    Python's ABI in ``resources/site-packages`` (``bundle``: a folder :func:`_bundle`
+    made, with its versions, to share between builds)."""
     table = dict(FMUS)[model][1]
     out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="flexarm_build_") as td:
         root = Path(td) / model
         res = root / "resources"
         tag = tag or source_tag(script.parent.parent)
-        module = _stage_resources(res, script, tag)
+        if self_contained and bundle is None:
+            bundle = (Path(td) / "bundle", _bundle(Path(td) / "bundle"))
+        module = _stage_resources(res, script, tag, bundle)
         guid = _guid(model, res)
         cls = _load_slave_class(script, model, res)
         compile_native(root / "binaries" / _platform_dir(), model, module, model, guid)
@@ -452,18 +496,24 @@ def build_fmu(model: str, script: Path, out: Path, tag: Optional[str] = None) ->
         tmp = fmu.with_suffix(".fmu.tmp")
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
             for f in sorted(root.rglob("*")):
-                if f.is_file() and "__pycache__" not in f.parts:
-                    z.write(f, f.relative_to(root).as_posix())
+                rel = f.relative_to(root)
+                bundled = rel.parts[:2] == ("resources", "site-packages")
+                if f.is_file() and ("__pycache__" not in f.parts or bundled):
+                    # the bundle is large: quick compression (about 0.45 of its size)
+                    z.write(f, rel.as_posix(), compresslevel=1 if bundled else None)
         tmp.replace(fmu)
     return fmu
 
 
-def build_fmus(out, fmus_dir: Optional[Path] = None) -> List[Path]:
+def build_fmus(out, fmus_dir: Optional[Path] = None, self_contained: bool = False) -> List[Path]:
     """Build both FMUs into ``out``; ``fmus_dir`` holds plant/ and controller/ (default:
     the slave scripts shipped with this package, else the checkout's fmus/)."""
     base = Path(fmus_dir) if fmus_dir else _slave_scripts_dir()
     tag = source_tag(base)
-    return [build_fmu(m, base / rel, Path(out).resolve(), tag) for m, (rel, _) in FMUS.items()]
+    with tempfile.TemporaryDirectory(prefix="flexarm_bundle_") as td:
+        bundle = (Path(td), _bundle(Path(td))) if self_contained else None
+        return [build_fmu(m, base / rel, Path(out).resolve(), tag, bundle=bundle)
+                for m, (rel, _) in FMUS.items()]
 
 
 def _slave_scripts_dir() -> Path:
