@@ -3,7 +3,7 @@ and the contact force (GIF, ``python -m orchestrator run CASE --animate``)."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Dict
+from typing import Callable, Dict, Optional
 
 import numpy as np
 
@@ -11,13 +11,16 @@ __all__ = ["animate_arm"]
 
 
 def animate_arm(result, plant_vals: Dict, path: Path, title: str = "", fps: int = 20,
-                speed: float = 1.0, deflection_scale: float = 1.0) -> Path:
+                speed: float = 1.0, deflection_scale: float = 1.0,
+                progress: Optional[Callable[[int, int], None]] = None,
+                comment: str = "") -> Path:
     """Write a GIF of ``result`` (a CoSimResult) for the plant of ``plant_vals`` (FMI
     names, :mod:`flexarm_fmi.convert`).  The links are drawn from the recorded theta and
     delta (the first two modes of each link; with modes_per_link > 2 the others, not
     outputs, are drawn at zero, the tip trace is the recorded p).  One frame every
     ``speed / fps`` simulated seconds; deflections drawn ``deflection_scale`` times
-    their size.  Returns the path."""
+    their size; ``progress(frame, n_frames)`` is called as frames are drawn; ``comment``
+    (e.g. the run id of summary.json) goes into the GIF's comment.  Returns the path."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -71,7 +74,15 @@ def animate_arm(result, plant_vals: Dict, path: Path, title: str = "", fps: int 
         label.set_text(f"t = {t[k]:.2f} s   |f| = {np.linalg.norm(f[k]):.2f} N")
         return (*links, joints, trace, arrow, label)
 
+    class Writer(PillowWriter):
+        def finish(self):                      # PillowWriter's, with the comment
+            self._frames[0].save(self.outfile, save_all=True,
+                                 append_images=self._frames[1:],
+                                 duration=int(1000 / self.fps), loop=0,
+                                 comment=comment.encode())
+
     anim = FuncAnimation(fig, draw, frames=frames, blit=False)
-    anim.save(str(path), writer=PillowWriter(fps=fps), dpi=80)
+    anim.save(str(path), writer=Writer(fps=fps), dpi=80,
+              progress_callback=progress)
     plt.close(fig)
     return Path(path)

@@ -18,6 +18,7 @@ non-zero exit status: 2 for a run that could not start, 1 for one that stopped e
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
 import time
@@ -66,22 +67,19 @@ def ensure_fmus(fmu_dir: Path, quiet: bool = False) -> tuple[Path, Path]:
 
 
 class _Progress:
-    """A one-line progress bar on an interactive terminal; silent otherwise."""
+    """The run's progress for :class:`~orchestrator.outputs.Ticker` (``line()``) and the
+    master's callback (``__call__(fraction)``, true when Ctrl-C asks the run to stop)."""
 
-    def __init__(self, label: str):
-        self.on = sys.stderr.isatty()
-        self.label = label
-        self.last = -1
+    def __init__(self, t_end: float, interrupt=None):
+        self.t_end, self.frac, self.interrupt = t_end, 0.0, interrupt
 
-    def __call__(self, frac: float) -> None:
-        pct = int(frac * 100)
-        if self.on and pct != self.last:
-            self.last = pct
-            bar = "#" * (pct // 4) + "." * (25 - pct // 4)
-            sys.stderr.write(f"\r{self.label} [{bar}] {pct:3d}%")
-            if pct == 100:
-                sys.stderr.write("\n")
-            sys.stderr.flush()
+    def __call__(self, frac: float) -> bool:
+        self.frac = frac
+        return self.interrupt is not None and self.interrupt.pressed
+
+    def line(self) -> str:
+        return f"t = {self.frac * self.t_end:.4g} of {self.t_end:g} s simulated " \
+               f"({100 * self.frac:.0f} %)"
 
 
 #: controller parameters that do not change the conditions the fast gains are designed for
@@ -142,60 +140,148 @@ def _case(args, fast_control=True):
     return plant_set, ctrl_set, pv, cv
 
 
-#: the controller FMU's fast gains, published at initialization
+#: the controller FMU's fast gains and stability figures, published at initialization
 _GAINS = tuple(f"{K}[{i},{j}]" for K in ("K1", "K2") for i in (1, 2) for j in (1, 2, 3, 4))
+_PUBLISHED = _GAINS + ("rho_goal", "rho_slow")
 
 
-def _cosim(args, fast_control=True):
+def _record_columns() -> int:
+    """Columns of a run's record: time and every output of both FMUs."""
+    from flexarm_fmi.tables import CONTROLLER_TABLE, PLANT_TABLE
+    return 1 + sum(v.causality == "output" for t in (PLANT_TABLE, CONTROLLER_TABLE)
+                   for v in t)
+
+
+def _cosim(args, fast_control=True, published=None, interrupt=None):
     """Run the case through the FMUs; returns (result, plant values, controller values
-    with the fast gains the controller FMU used as K1[i,j], K2[i,j], fast_gains = 0)."""
+    with the fast gains the controller FMU used as K1[i,j], K2[i,j], fast_gains = 0).
+    The record's size is checked against the available memory before anything runs;
+    progress goes to stderr (the design at initialization, the run) when it takes more
+    than 2 s.  ``published`` (a dict) receives what the controller FMU published at
+    initialization (K1, K2, rho_goal, rho_slow) and the parameters given to it
+    (``ctrl_set``).  ``interrupt`` (:class:`~orchestrator.outputs.Interrupt`): Ctrl-C
+    stops the run at the next sample (the result is ``interrupted``); one during the
+    initialization raises :class:`~orchestrator.outputs.Interrupted`."""
     from .master import CoSimulation
+    from .outputs import Interrupted, Ticker, check_memory
+    from .values import SimulationError
 
     plant_set, ctrl_set, pv, cv = _case(args, fast_control)
+    interval = getattr(args, "output_interval", None) or float(cv["T_s"])
+    check_memory(args.t_end, interval, _record_columns())
     plant_fmu, ctrl_fmu = ensure_fmus(Path(args.fmu_dir))
-    sim = CoSimulation(str(plant_fmu), str(ctrl_fmu), plant_set, ctrl_set,
-                       h_plant=args.h_plant)
+    what = ("designing the fast gains K1, K2 for these parameters (fast_gains = 4)"
+            if int(cv["fast_gains"]) == 4 and fast_control else "initializing the FMUs")
     try:
-        used = dict(cv, **sim.controller.get(_GAINS), fast_gains=0)
-        res = sim.run(args.t_end, output_interval=getattr(args, "output_interval", None),
-                      progress=_Progress(args.case) if getattr(args, "progress", False)
-                      else None)
+        with Ticker(f"{args.case}: {what}"):
+            sim = CoSimulation(str(plant_fmu), str(ctrl_fmu), plant_set, ctrl_set,
+                               h_plant=args.h_plant)
+    except (KeyboardInterrupt, SimulationError) as exc:
+        if interrupt is not None and interrupt.pressed or isinstance(exc, KeyboardInterrupt):
+            raise Interrupted(f"interrupted while {what}: nothing was simulated") from None
+        raise
+    try:
+        got = sim.controller.get(_PUBLISHED)
+        if published is not None:
+            published.update(got, ctrl_set=ctrl_set)
+        used = dict(cv, **{k: got[k] for k in _GAINS}, fast_gains=0)
+        bar = _Progress(args.t_end, interrupt)
+        soft = interrupt.soft() if interrupt is not None else contextlib.nullcontext()
+        with Ticker(args.case, bar.line), soft:
+            res = sim.run(args.t_end,
+                          output_interval=getattr(args, "output_interval", None),
+                          progress=bar)
     finally:
         sim.free()
+    if interrupt is not None and interrupt.pressed and not res.interrupted:
+        # the interrupt reached an FMU's Python slave, whose call then failed
+        at = res.failed_at if res.failed_at is not None else float(res.time[-1])
+        res.error, res.interrupted, res.diverged = f"interrupted at t = {at:.6g} s", \
+            True, False
     return res, pv, cv, used
 
 
-def cmd_run(args) -> int:
-    from .results import plot_case, summarize, write_csv, write_summary
+def _write_run(args, res, pv, cv, published, folder, run_id):
+    """results.csv, results_units.json, summary.json, the figures and (--animate)
+    arm.gif into ``folder``; returns (summary, files written).  A Ctrl-C while they are
+    written keeps the files finished so far, summary.json then says so."""
+    from .outputs import Ticker
+    from .results import controller_record, plot_case, summarize, write_csv, write_summary
 
-    args.progress = True
-    res, pv, cv, _ = _cosim(args, not args.no_fast_control)
-    for m in dict.fromkeys(m for m in res.log if "[WARNING]" in m):     # e.g. rho_goal > 1
-        name, _, text = m.partition(" [WARNING] ")
-        print(f"warning: {name}: {text}", file=sys.stderr)
-    out = Path(args.out or f"out/{args.case}{'_no_fast' if args.no_fast_control else ''}")
-    out.mkdir(parents=True, exist_ok=True)
-    summary = summarize(res, pv, cv, args.case)
-    csv_path = write_csv(res, out / "results.csv")
-    files = [csv_path, csv_path.with_name("results_units.json"),
-             write_summary(summary, out / "summary.json")]
-    files += plot_case(res, out, args.case, not args.no_fast_control)
-    if args.animate:
-        from .animation import animate_arm
-        what = args.case + ("" if not args.no_fast_control else ", no fast control")
-        if res.error:
-            what += f", {'diverged' if res.diverged else 'failed'} at t = {res.failed_at:.3f} s"
-        files.append(animate_arm(res, pv, out / "arm.gif", title=what))
+    fast = not args.no_fast_control
+    over = [item.partition("=")[0].partition(".")[2] for item in args.set
+            if item.startswith(("controller.", "arm."))]
+    record = controller_record(published["ctrl_set"], cv, published, over, args.gains)
+    summary = summarize(res, pv, cv, args.case, record, run_id)
+    files = []
+    doing = {"now": "results.csv"}
+    try:
+        with Ticker(f"{args.case}: writing", lambda: doing["now"]):
+            csv_path = write_csv(res, folder / "results.csv")
+            files += [csv_path, csv_path.with_name("results_units.json"),
+                      write_summary(summary, folder / "summary.json")]
+            doing["now"] = "the figures"
+            files += plot_case(res, folder, args.case, fast, args.set, run_id)
+        if args.animate:
+            from .animation import animate_arm
+            title = args.case + ("" if fast else ", no fast control")
+            if args.set:
+                from .results import figure_caption
+                title += "\n" + figure_caption(args.set, 60)
+            if res.error:
+                how = "interrupted" if res.interrupted else \
+                    "diverged" if res.diverged else "failed"
+                title += f", {how} at t = {res.failed_at:.3f} s"
+            frame = {"i": 0, "n": 1}
+
+            def progress(i, n):
+                frame.update(i=i + 1, n=n)
+            doing["now"] = "arm.gif"
+            with Ticker(f"{args.case}: drawing arm.gif",
+                        lambda: f"frame {frame['i']} of {frame['n']}"):
+                files.append(animate_arm(res, pv, folder / "arm.gif", title=title,
+                                         progress=progress, comment=f"flexarm run {run_id}"))
+    except KeyboardInterrupt:
+        for f in folder.iterdir():                       # a file half written goes
+            if f not in files:
+                f.unlink()
+        summary.update(completed=False, interrupted=True,
+                       error=(summary["error"] + "; " if summary["error"] else "")
+                       + f"interrupted while writing {doing['now']}")
+        if (folder / "summary.json") in files:
+            write_summary(summary, folder / "summary.json")
+    return summary, files
+
+
+def cmd_run(args) -> int:
+    from .outputs import Interrupt, OutputFolder, new_run_id
+
+    out_text = args.out or f"out/{args.case}{'_no_fast' if args.no_fast_control else ''}"
+    run_id = new_run_id()
+    published: dict = {}
+    with Interrupt() as intr, OutputFolder(out_text) as folder:
+        res, pv, cv, _ = _cosim(args, not args.no_fast_control, published, intr)
+        for m in dict.fromkeys(m for m in res.log if "[WARNING]" in m):  # e.g. rho_goal > 1
+            name, _, text = m.partition(" [WARNING] ")
+            print(f"warning: {name}: {text}", file=sys.stderr)
+        summary, files = _write_run(args, res, pv, cv, published, folder.path, run_id)
+        folder.commit()
+    out = Path(out_text)
     ss = summary["steady_state_last_1s"]
+    eq = summary["equilibrium_eqn25"]
     print(f"{args.case}: {res.time[-1]:.3f} s simulated in {res.wall_time:.2f} s "
           f"(real-time factor {summary['real_time_factor']:.0f}); final f = "
           f"{np.round(summary['final']['f'], 4).tolist()} N, p = "
           f"{np.round(summary['final']['p'], 5).tolist()} m; eqn 25: "
-          + (f"{np.round(summary['equilibrium_eqn25']['p_inf'], 5).tolist()} m"
-             if summary["equilibrium_eqn25"] else "none (k_e = 0: the plane exerts no force)")
+          + (f"{np.round(eq['p_inf'], 5).tolist()} m" if eq
+             else "none (k_e = 0: the plane exerts no force)")
           + (f"; max errors in the last second: force {ss['max_force_error']:.2e} N, "
              f"position {ss['max_position_error']:.2e} m" if ss else ""))
     print(f"outputs in {out}/: " + ", ".join(f.name for f in files))
+    if summary["interrupted"]:
+        print(f"error: {args.case} {summary['error']} (Ctrl-C); what was computed is in "
+              f"{out}/, summary.json says \"completed\": false", file=sys.stderr)
+        return 130
     if res.error:
         print(f"error: {args.case} {res.error}", file=sys.stderr)
         return 1
@@ -261,9 +347,12 @@ def cmd_bench(args) -> int:
 def cmd_export_ssp(args) -> int:
     from .ssp import export_ssp
 
+    from .outputs import check_out_file
+
+    out = Path(args.out or Path(args.fmu_dir) / f"flexarm_{args.case}.ssp")
+    check_out_file(out)                                  # before anything is built
     plant_set, ctrl_set, _, cv = _case(args, not args.no_fast_control)
     plant_fmu, ctrl_fmu = ensure_fmus(Path(args.fmu_dir))
-    out = Path(args.out or Path(args.fmu_dir) / f"flexarm_{args.case}.ssp")
     export_ssp(out, plant_fmu, ctrl_fmu, plant_set, ctrl_set, name=f"flexarm_{args.case}",
                h_plant=args.h_plant, T_s=float(cv["T_s"]), stop_time=args.t_end)
     print(out)
@@ -271,33 +360,68 @@ def cmd_export_ssp(args) -> int:
 
 
 def cmd_sweep(args) -> int:
+    import json
+
+    from .outputs import Interrupt, OutputFolder, Ticker, check_memory, new_run_id
+    from .results import _versions, figure_caption
     from .scenarios import parse_overrides
-    from .sweep import parse_grid, plot_sweep, run_sweep, write_table
+    from .sweep import (SweepInterrupted, need_dask, parse_grid, plot_sweep, run_sweep,
+                        write_table, write_units)
 
     grid = parse_grid(args.grid)
     if not grid:
         raise ValueError("give at least one --grid FMU.NAME=v1,v2,...")
     parse_overrides(args.set)                                # names and values, checked
     fixed = dict(item.split("=", 1) for item in args.set)
-    plant_fmu, ctrl_fmu = ensure_fmus(Path(args.fmu_dir))
+    if not args.serial:
+        need_dask()
+    check_memory(args.t_end, 5e-3, _record_columns(),        # per run, at the default T_s
+                 copies=2 * (1 if args.serial or args.scheduler else args.workers))
+    out = args.out or f"out/sweep_{args.case}"
+    run_id = new_run_id()
+    total = int(np.prod([len(v) for v in grid.values()]))
+    state = {"now": f"connecting to {args.scheduler}" if args.scheduler else
+             "serial" if args.serial else f"starting {args.workers} local workers"}
+
+    def progress(done, n):
+        state["now"] = f"{done} of {n} runs done"
+
     timing: dict = {}
-    bar = _Progress(f"sweep {args.case}")
-
-    def progress(done, total):
-        if bar.on:
-            bar(done / total)
-        elif done == total or done % max(1, total // 10) == 0:
-            print(f"sweep {args.case}: {done}/{total} runs done", file=sys.stderr)
-
-    rows = run_sweep(args.case, grid, str(plant_fmu), str(ctrl_fmu), args.t_end,
-                     not args.no_fast_control, args.scheduler, args.workers, args.serial,
-                     timing, progress, fixed)
-    out = Path(args.out or f"out/sweep_{args.case}")
-    out.mkdir(parents=True, exist_ok=True)
-    table = write_table(rows, out / "sweep.csv")
-    fig = plot_sweep(rows, grid, out / "sweep.png",
-                     f"{args.case}{' without u_f' if args.no_fast_control else ''}: "
+    with Interrupt() as intr, OutputFolder(out) as folder:
+        plant_fmu, ctrl_fmu = ensure_fmus(Path(args.fmu_dir))
+        interrupted = False
+        try:
+            with Ticker(f"sweep {args.case}", lambda: state["now"]):
+                rows = run_sweep(args.case, grid, str(plant_fmu), str(ctrl_fmu), args.t_end,
+                                 not args.no_fast_control, args.scheduler, args.workers,
+                                 args.serial, timing, progress, fixed, args.connect_timeout,
+                                 stop=lambda: intr.pressed)
+        except SweepInterrupted as exc:
+            rows, interrupted = exc.rows, True
+        path = folder.path
+        extra = {"case": args.case, "t_end": args.t_end, "set": args.set,
+                 "fast_control": not args.no_fast_control}
+        files = [write_table(rows, path / "sweep.csv"),
+                 write_units(path / "sweep.units.json", grid, extra)]
+        summary = {"run_id": run_id, "command": "sweep", **extra, "grid": grid,
+                   "runs": len(rows), "runs_total": total,
+                   "completed": not interrupted, "interrupted": interrupted,
+                   "versions": _versions()}
+        (path / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        files.append(path / "summary.json")
+        if rows:
+            title = (f"{args.case}{' without u_f' if args.no_fast_control else ''}: "
                      "within 5 % / 2 mm over the last second (o) / not (x)")
+            if args.set:
+                title += "\n" + figure_caption(args.set, 70)
+            files.append(plot_sweep(rows, grid, path / "sweep.png", title, run_id))
+        folder.commit()
+    shown = [str(Path(out) / f.name) for f in files]
+    if interrupted:
+        print(f"error: sweep {args.case} interrupted (Ctrl-C) after {len(rows)} of {total} "
+              f"runs; they are in {out}/, summary.json says \"completed\": false",
+              file=sys.stderr)
+        return 130
     n_ok = sum(bool(r["within_5pct_2mm"]) for r in rows)
     n_settled = sum(bool(r["settled"]) for r in rows)
     n_err = sum(bool(r["error"]) for r in rows)
@@ -305,7 +429,7 @@ def cmd_sweep(args) -> int:
     print(f"{len(rows)} runs in {timing['runs']:.2f} s ({how}): {n_settled} settled, "
           f"{n_ok} within 5 % / 2 mm, {len(rows) - n_ok} not ({n_err} stopped with an "
           "error)")
-    print(f"outputs: {table}, {fig}")
+    print(f"outputs: {', '.join(shown)}")
     return 0
 
 
@@ -463,6 +587,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--grid", action="append", default=[], metavar="FMU.NAME=v1,v2,...",
                    help="values of one parameter; every combination is run")
     p.add_argument("--scheduler", help="address of an existing dask.distributed scheduler")
+    p.add_argument("--connect-timeout", type=_positive(float), default=5.0, metavar="S",
+                   help="seconds to wait for --scheduler to answer (default 5)")
     p.add_argument("--workers", type=_positive(int), default=2,
                    help="local worker processes")
     p.add_argument("--serial", action="store_true", help="no dask: one run after another")
@@ -488,8 +614,15 @@ def main(argv: Optional[List[str]] = None) -> int:
     from .values import SimulationError
     if hasattr(args, "fmu_dir") and args.fmu_dir is None:
         args.fmu_dir = str(default_fmu_dir())
+    from .outputs import Interrupted
     try:
         return args.func(args)
     except (SimulationError, ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except Interrupted as exc:
+        print(f"error: {exc} (Ctrl-C); no output was written", file=sys.stderr)
+        return 130
+    except KeyboardInterrupt:
+        print("error: interrupted (Ctrl-C); no output was written", file=sys.stderr)
+        return 130

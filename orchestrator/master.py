@@ -210,7 +210,8 @@ class CoSimResult:
     """Recorded outputs at t = i h_plant: ``columns`` maps 'plant.x' / 'controller.x'
     to arrays, ``units`` each column to its unit; ``error`` is None or the message that
     ended the run, ``failed_at`` the start [s] of the step that failed, ``diverged``
-    whether it failed because the simulation left the model's validity (fmi2Discard)."""
+    whether it failed because the simulation left the model's validity (fmi2Discard),
+    ``interrupted`` whether the progress callback asked it to stop."""
     time: np.ndarray
     columns: Dict[str, np.ndarray]
     error: Optional[str]
@@ -219,6 +220,7 @@ class CoSimResult:
     units: Dict[str, str] = field(default_factory=dict)
     failed_at: Optional[float] = None
     diverged: bool = False
+    interrupted: bool = False
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.columns[name]
@@ -293,7 +295,9 @@ class CoSimulation:
     def run(self, t_end: float, output_interval: Optional[float] = None,
             progress: Optional[Callable[[float], None]] = None) -> CoSimResult:
         """Simulate [0, t_end]; record every ``output_interval`` s (a multiple of
-        h_plant; default the controller's T_s)."""
+        h_plant; default the controller's T_s).  ``progress(fraction done)`` is called
+        after every controller sample; a true return value stops the run there (the
+        result is ``interrupted``, its record up to that sample)."""
         h, n_sub = self.h_plant, self.n_sub
         oi = n_sub * h if output_interval is None else float(output_interval)
         every = substeps(oi, h)
@@ -312,6 +316,7 @@ class CoSimulation:
         c_step = partial(self.controller.slave.dll.fmi2DoStep, self.controller.slave.component)
 
         error, diverged, last, failing, t = None, False, 0, "plant", 0.0
+        interrupted = False
         wall = time.perf_counter()
         try:
             p_out.read()                              # the plant at t_0
@@ -339,8 +344,10 @@ class CoSimulation:
                 if (i0 + n_sub) % every:
                     p_out.read()                      # the plant at t_k+1, for step 1
                 last = i0 + n_sub
-                if progress is not None:
-                    progress((k + 1) / n_samples)
+                if progress is not None and progress((k + 1) / n_samples):
+                    t = last * h                      # asked to stop (e.g. Ctrl-C)
+                    error, interrupted = f"interrupted at t = {t:.6g} s", True
+                    break
         except FMICallException as exc:
             diverged = getattr(exc, "status", None) == 2
             text = self._message(exc, failing)
@@ -348,7 +355,7 @@ class CoSimulation:
         wall = time.perf_counter() - wall
         times, cols, units = rec.result(last)
         return CoSimResult(times, cols, error, wall, list(self.log), units,
-                           t if error else None, bool(error) and diverged)
+                           t if error else None, bool(error) and diverged, interrupted)
 
     def free(self) -> None:
         """Terminate and free both FMUs (together, also after a failure)."""

@@ -4,12 +4,12 @@ from __future__ import annotations
 import csv
 import json
 from pathlib import Path
-from typing import Dict
+from typing import Dict, Optional, Sequence
 
 import numpy as np
 
 __all__ = ["write_csv", "summarize", "write_summary", "expected_equilibrium", "plot_case",
-           "SUMMARY_UNITS"]
+           "case_figures", "controller_record", "figure_caption", "SUMMARY_UNITS"]
 
 
 def write_csv(result, path: Path) -> Path:
@@ -59,7 +59,10 @@ SUMMARY_UNITS = {
     "max_tracking_error_y_during_motion": "m", "force_within_2pct_from": "s",
     "force_within_0.1pct_from": "s", "position_within_2mm_from": "s",
     "peak_abs_u_f": "N.m", "t_peak_u_f": "s", "u_f_below_1pct_of_peak_from": "s",
-    "wall_time_s": "s", "real_time_factor": "1",
+    "wall_time_s": "s", "real_time_factor": "1", "rho_goal": "1", "rho_slow": "1",
+    "gains.K1": "1", "gains.K2": "1", "gains.slow.k_P": "N/m (scheme 1), 1/s2 (scheme 2)",
+    "gains.slow.k_D": "N.m.s/rad (scheme 1), 1/s (scheme 2)", "gains.slow.k_F": "1",
+    "gains.slow.k_I": "1/s", "gains.slow.k_A": "N.s2/m", "gains.slow.k_V": "N.s/m",
 }
 
 
@@ -81,9 +84,12 @@ def _changed(values: Dict, table) -> Dict:
             and not (isinstance(start[k], bool) and bool(values[k]) == start[k])}
 
 
-def summarize(result, plant_vals: Dict, ctrl_vals: Dict, case: str) -> Dict:
+def summarize(result, plant_vals: Dict, ctrl_vals: Dict, case: str,
+              controller: Optional[Dict] = None, run_id: Optional[str] = None) -> Dict:
     """Figures of merit of a run (SI units, see SUMMARY_UNITS); on a run that stopped
-    early the figures that need the whole run are None."""
+    early the figures that need the whole run are None.  ``controller`` (from
+    :func:`controller_record`: rho_goal, rho_slow, the gains used and their sources)
+    and ``run_id`` (the name of this command's outputs) are recorded as given."""
     from flexarm.closedloop import steady_state
     from flexarm_fmi.tables import CONTROLLER_TABLE, PLANT_TABLE
 
@@ -109,7 +115,8 @@ def summarize(result, plant_vals: Dict, ctrl_vals: Dict, case: str) -> Dict:
     def whole(x):
         return x if done else None
 
-    return {
+    out = {
+        "run_id": run_id,
         "case": case,
         "fast_control": bool(ctrl_vals["fast_control"]),
         "parameters": {"plant": _changed(plant_vals, PLANT_TABLE),
@@ -117,6 +124,7 @@ def summarize(result, plant_vals: Dict, ctrl_vals: Dict, case: str) -> Dict:
         "versions": _versions(),
         "t_end": t_end,
         "completed": result.error is None,
+        "interrupted": bool(getattr(result, "interrupted", False)),
         "error": result.error,
         "diverged_at": result.failed_at if result.diverged else None,
         "equilibrium_eqn25": None if eq is None else {"p_inf": p_inf.tolist(),
@@ -144,8 +152,54 @@ def summarize(result, plant_vals: Dict, ctrl_vals: Dict, case: str) -> Dict:
                                              if peak > 0 else 0.0),
         "wall_time_s": wall,
         "real_time_factor": t_end / wall if wall > 0 else None,
-        "units": SUMMARY_UNITS,
     }
+    if controller is not None:
+        out.update(controller)
+    out["units"] = SUMMARY_UNITS
+    return out
+
+
+#: slow gains of each scheme (eqns 20-21; 27-31)
+SLOW_GAINS = {1: ("k_P", "k_D", "k_F", "k_I"), 2: ("k_P", "k_D", "k_A", "k_V")}
+
+#: where the controller FMU takes K1, K2 from, by fast_gains
+FAST_SOURCES = {0: "the K1, K2 parameters", 1: "preset: designed for the scheme's preset "
+                "slow gains (fast_gains = 1)", 2: "paper: the matrices printed in section 6 "
+                "(fast_gains = 2)", 3: "LQ on eqn 15 with q_z, q_dz, r (fast_gains = 3)",
+                4: "designed at initialization for these parameters (fast_gains = 4)"}
+
+
+def controller_record(ctrl_set: Dict, ctrl_vals: Dict, published: Dict,
+                      overridden=(), gains_file: Optional[str] = None) -> Dict:
+    """What summary.json records of the controller: rho_goal, rho_slow (calculated
+    parameters the controller FMU publishes at initialization, [1]), the gains used (K1,
+    K2 2 x 4 as the FMU published them, eqn 19; the scheme's slow gains) and where each
+    came from.  ``ctrl_set``: the parameters given to the FMU; ``ctrl_vals``: all its
+    values; ``published``: values read from the FMU after initialization;
+    ``overridden``: names set by the user (--set, --grid); ``gains_file``: --gains."""
+    from flexarm.cases import scheme_defaults
+
+    scheme = int(ctrl_vals["scheme"])
+    fg = int(ctrl_vals["fast_gains"])
+    if fg == 0 and gains_file:
+        fast_from = f"file {gains_file} (--gains)"
+    elif fg == 0 and any(k.startswith(("K1[", "K2[")) for k in overridden):
+        fast_from = "--set controller.K1[i,j], K2[i,j]"
+    else:
+        fast_from = FAST_SOURCES[fg]
+    if fg == 4 and "fast_gains" not in overridden:
+        fast_from += ", chosen by the CLI because a --set moved the design conditions"
+    preset = scheme_defaults(scheme)
+    slow = {k: float(ctrl_vals[k]) for k in SLOW_GAINS[scheme]}
+    slow_from = {k: "--set" if k in overridden else
+                 f"preset of scheme {scheme}" if k in preset else "default"
+                 for k in slow}
+    K = {n: [[float(published[f"{n}[{i},{j}]"]) for j in (1, 2, 3, 4)] for i in (1, 2)]
+         for n in ("K1", "K2")}
+    return {"rho_goal": float(published["rho_goal"]),
+            "rho_slow": float(published["rho_slow"]),
+            "gains": {"scheme": scheme, "K1": K["K1"], "K2": K["K2"],
+                      "fast_from": fast_from, "slow": slow, "slow_from": slow_from}}
 
 
 def write_summary(summary: Dict, path: Path) -> Path:
@@ -153,24 +207,41 @@ def write_summary(summary: Dict, path: Path) -> Path:
     return Path(path)
 
 
-def plot_case(result, out_dir: Path, case: str, fast_control: bool = True) -> list[Path]:
-    """The figures of :func:`case_figures` as PNG files in out_dir; returns their paths."""
+def figure_caption(overrides: Sequence[str], width: int = 80) -> str:
+    """The --set overrides as a figure caption: 'plant.k_e=100, controller.k_P=50', in
+    the order given, wrapped at ``width`` characters ('' for none)."""
+    import textwrap
+    return "\n".join(textwrap.wrap(", ".join(overrides), width))
+
+
+def png_metadata(run_id: Optional[str], title: str) -> Dict[str, str]:
+    """PNG text chunks of a figure: its title and the run id of summary.json."""
+    return {"Title": title, "Software": "flexarm", **({"flexarm run": run_id}
+                                                       if run_id else {})}
+
+
+def plot_case(result, out_dir: Path, case: str, fast_control: bool = True,
+              overrides: Sequence[str] = (), run_id: Optional[str] = None) -> list[Path]:
+    """The figures of :func:`case_figures` as PNG files in out_dir, each with the run id
+    in its metadata ('flexarm run' text chunk); returns their paths."""
     import matplotlib.pyplot as plt
 
     paths = []
-    for name, fig in case_figures(result, case, fast_control):
+    for name, fig in case_figures(result, case, fast_control, overrides):
         path = Path(out_dir) / name
-        fig.savefig(path, dpi=110)
+        fig.savefig(path, dpi=110, metadata=png_metadata(run_id, fig._suptitle.get_text()))
         plt.close(fig)
         paths.append(path)
     return paths
 
 
-def case_figures(result, case: str, fast_control: bool = True) -> list:
+def case_figures(result, case: str, fast_control: bool = True,
+                 overrides: Sequence[str] = ()) -> list:
     """The paper's figures for a case (3-10 for case 1, 11-18 for case 2) as (file
-    name, matplotlib Figure) pairs.  Each is titled with the case, "no fast control"
-    where it applies, and the failure of a run that stopped early (its data up to that
-    point); every axis names its quantity and unit."""
+    name, matplotlib Figure) pairs.  Each is titled with the case, the ``overrides``
+    (--set items), "no fast control" where it applies, and the failure of a run that
+    stopped early (its data up to that point); every axis names its quantity and
+    unit."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -185,11 +256,16 @@ def case_figures(result, case: str, fast_control: bool = True) -> list:
     u_f = v("controller.u_f", 2)
     what = case + ("" if fast_control else ", no fast control")
     if result.error is not None:
-        how = "diverged" if result.diverged else "failed"
+        how = "interrupted" if getattr(result, "interrupted", False) else \
+            "diverged" if result.diverged else "failed"
         at = "" if result.failed_at is None else f" at t = {result.failed_at:.3f} s"
         what += f"; {how}{at}"
     figs = []
     T = "time t [s]"
+
+    if overrides:                                      # the --set items, in order
+        text = figure_caption(overrides)
+        what += ("; " if len(what) + len(text) < 70 else "\n") + text
 
     def save(fig, name, title):
         fig.suptitle(f"{title}\n({what})", fontsize=10)

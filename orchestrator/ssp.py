@@ -17,6 +17,7 @@ from xml.etree import ElementTree as ET
 
 from fmpy import read_model_description
 
+from .outputs import replace_file
 from .values import parse_value
 
 __all__ = ["export_ssp"]
@@ -69,7 +70,8 @@ def export_ssp(out_file: Path, plant_fmu: Path, controller_fmu: Path,
                plant_params: Dict[str, object], controller_params: Dict[str, object],
                name: str = "flexarm", h_plant: float = 1e-3, T_s: float = 0.005,
                stop_time: float = 10.0) -> Path:
-    """Write the .ssp archive; returns its path."""
+    """Write the .ssp archive (into a temporary file beside it, renamed over it at the
+    end: never half written); returns its path."""
     mp, mc = read_model_description(str(plant_fmu)), read_model_description(str(controller_fmu))
     root = ET.Element(_q("ssd:SystemStructureDescription"), name=name, version="1.0")
     system = ET.SubElement(root, _q("ssd:System"), name=name,
@@ -104,9 +106,11 @@ def export_ssp(out_file: Path, plant_fmu: Path, controller_fmu: Path,
     ET.indent(root)
     out_file = Path(out_file)
     out_file.parent.mkdir(parents=True, exist_ok=True)
-    with zipfile.ZipFile(out_file, "w", zipfile.ZIP_DEFLATED) as z:
-        z.writestr("SystemStructure.ssd",
-                   ET.tostring(root, encoding="utf-8", xml_declaration=True))
-        z.write(plant_fmu, "resources/FlexArmPlant.fmu")
-        z.write(controller_fmu, "resources/CompositeController.fmu")
-    return out_file
+
+    def write(tmp):
+        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+            z.writestr("SystemStructure.ssd",
+                       ET.tostring(root, encoding="utf-8", xml_declaration=True))
+            z.write(plant_fmu, "resources/FlexArmPlant.fmu")
+            z.write(controller_fmu, "resources/CompositeController.fmu")
+    return replace_file(out_file, write)          # whole or not at all

@@ -25,7 +25,29 @@ from typing import Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 
-__all__ = ["parse_grid", "run_sweep", "run_one", "write_table", "plot_sweep"]
+__all__ = ["parse_grid", "run_sweep", "run_one", "write_table", "write_units", "plot_sweep",
+           "SweepInterrupted", "DEFAULT_CONNECT_TIMEOUT", "need_dask"]
+
+#: seconds to wait for an existing scheduler (--scheduler) to answer (--connect-timeout)
+DEFAULT_CONNECT_TIMEOUT = 5.0
+
+
+class SweepInterrupted(Exception):
+    """Ctrl-C during a sweep: ``rows`` are the runs that finished (grid order), of
+    ``total``."""
+
+    def __init__(self, rows: List[Dict[str, object]], total: int):
+        super().__init__(f"interrupted after {len(rows)} of {total} runs")
+        self.rows, self.total = rows, total
+
+
+def need_dask() -> None:
+    """ValueError with the install command when dask.distributed is missing."""
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        raise ValueError('the sweep runs on dask, which is not installed: pip install '
+                         '"flexarm[sweep]" (or run it without dask: --serial)') from None
 
 #: the band of the sweep maps, ``within_5pct_2mm``: a completed run whose |f - f_inf|
 #: stays below BAND_FORCE |f_inf| and |p - p_inf| below BAND_POSITION [m] over its last
@@ -154,12 +176,17 @@ def run_sweep(case: str, grid: Dict[str, List[str]], plant_fmu, controller_fmu,
               scheduler: Optional[str] = None, workers: int = 2,
               serial: bool = False, timing: Optional[dict] = None,
               progress: Optional[Callable[[int, int], None]] = None,
-              fixed: Optional[Dict[str, str]] = None) -> List[Dict[str, object]]:
+              fixed: Optional[Dict[str, str]] = None,
+              connect_timeout: float = DEFAULT_CONNECT_TIMEOUT,
+              stop: Optional[Callable[[], bool]] = None) -> List[Dict[str, object]]:
     """Every combination of ``grid`` (over the values ``fixed``, {"FMU.NAME": value});
     rows in grid order.  The FMUs (paths or :class:`FmuBlob`) go to dask workers by
     content, once per worker.  ``timing`` (a dict) receives 'startup' (cluster start and
     connection) and 'runs' (the runs themselves) [s]; ``progress(done, total)`` is
-    called as runs finish."""
+    called as runs finish.  An existing ``scheduler`` that does not answer within
+    ``connect_timeout`` s, or a missing dask, is a ValueError with one line.  Ctrl-C
+    (KeyboardInterrupt, or ``stop()`` true after a serial run: the interrupt reached an
+    FMU) raises :class:`SweepInterrupted` with the runs finished so far."""
     timing = {} if timing is None else timing
     keys = list(grid)
     combos = [dict(zip(keys, vals)) for vals in itertools.product(*grid.values())]
@@ -170,27 +197,45 @@ def run_sweep(case: str, grid: Dict[str, List[str]], plant_fmu, controller_fmu,
         rows = []
         try:
             for c in combos:
-                rows.append(run_one(case, c, plant_fmu, controller_fmu, t_end, fast_control,
-                                    cache, fixed))
+                row = run_one(case, c, plant_fmu, controller_fmu, t_end, fast_control,
+                              cache, fixed)
+                if stop is not None and stop():     # the run in flight saw the interrupt
+                    raise KeyboardInterrupt
+                rows.append(row)
                 if progress is not None:
                     progress(len(rows), len(combos))
             return rows
+        except KeyboardInterrupt:
+            raise SweepInterrupted(rows, len(combos)) from None
         finally:
             timing["runs"] = time.perf_counter() - t0
             for sim in cache.values():
                 sim.free()
+    need_dask()
     from distributed import Client, LocalCluster, as_completed
 
     blobs = [f if isinstance(f, FmuBlob) else FmuBlob.from_path(f)
              for f in (plant_fmu, controller_fmu)]
     cluster = None
-    if scheduler:
-        client = Client(scheduler)
-    else:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=":0")
-        client = Client(cluster)
+    try:
+        if scheduler:
+            try:
+                client = Client(scheduler, timeout=connect_timeout)
+            except (OSError, TimeoutError, ValueError, TypeError) as exc:
+                why = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+                raise ValueError(f"--scheduler {scheduler}: no dask scheduler answered "
+                                 f"within {connect_timeout:g} s ({why}); check the address "
+                                 "or raise --connect-timeout") from None
+        else:
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   dashboard_address=":0")
+            client = Client(cluster)
+    except KeyboardInterrupt:
+        if cluster is not None:
+            cluster.close()
+        raise SweepInterrupted([], len(combos)) from None
     timing["startup"] = time.perf_counter() - t0
+    futures = []
     try:
         t1 = time.perf_counter()
         shipped = client.scatter(blobs, broadcast=True)     # each worker gets them once
@@ -202,10 +247,59 @@ def run_sweep(case: str, grid: Dict[str, List[str]], plant_fmu, controller_fmu,
         rows = client.gather(futures)
         timing["runs"] = time.perf_counter() - t1
         return rows
+    except KeyboardInterrupt:
+        finished = [f for f in futures if f.status == "finished"]
+        client.cancel([f for f in futures if f.status != "finished"])
+        rows = client.gather(finished) if finished else []
+        timing["runs"] = time.perf_counter() - t1
+        raise SweepInterrupted(rows, len(combos)) from None
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def write_units(path: Path, grid: Dict[str, List[str]], extra: Optional[Dict] = None
+                ) -> Path:
+    """sweep.units.json beside sweep.csv: the unit of every column and the criteria of
+    ``settled``, ``within_5pct_2mm`` and ``force_within_2pct_from`` (``extra`` is added,
+    e.g. the case, t_end and --set)."""
+    import json
+
+    from flexarm.closedloop import SETTLE_FORCE, SETTLE_POSITION, SETTLE_WINDOW
+
+    units = {k: _unit(k) for k in grid}
+    units.update(steady_force_error="N", steady_position_error="m", settled="1",
+                 force_within_2pct_from="s", within_5pct_2mm="1", error="",
+                 loop_time="s", wall_time="s")
+    criteria = {
+        "steady_force_error": f"max |f_i - f_inf,i| over the last {SETTLE_WINDOW:g} s (eqn "
+                              "26's f_inf)",
+        "steady_position_error": f"max |p_i - p_inf,i| over the last {SETTLE_WINDOW:g} s "
+                                 "(eqn 25's p_inf)",
+        "settled": f"steady_force_error < {SETTLE_FORCE:g} |f_inf| and "
+                   f"steady_position_error < {SETTLE_POSITION:g} m "
+                   "(flexarm.closedloop.settled, as summary.json)",
+        "within_5pct_2mm": f"a completed run with steady_force_error < {BAND_FORCE:g} "
+                           f"|f_inf| and steady_position_error < {BAND_POSITION:g} m (the "
+                           "band of sweep.png)",
+        "force_within_2pct_from": "the time from which |f - f_inf| stays below 0.02 |f_inf|",
+        "error": "why a run stopped (empty: it ran to t_end)",
+        "loop_time": "wall time of the co-simulation loop",
+        "wall_time": "wall time of the run with its set-up and summary",
+    }
+    data = {"units": units, "criteria": criteria, **(extra or {})}
+    Path(path).write_text(json.dumps(data, indent=1) + "\n")
+    return Path(path)
+
+
+def _unit(key: str) -> str:
+    from flexarm_fmi.tables import CONTROLLER_TABLE, PLANT_TABLE
+
+    fmu, _, name = key.partition(".")
+    table = PLANT_TABLE if fmu == "plant" else CONTROLLER_TABLE
+    return next(((v.unit or "1") if v.type == "Real" else "1" for v in table
+                 if v.name == name), "1")
 
 
 def write_table(rows: List[Dict[str, object]], path: Path) -> Path:
@@ -229,12 +323,14 @@ def _axis_label(key: str) -> str:
 
 
 def plot_sweep(rows: List[Dict[str, object]], grid: Dict[str, List[str]], path: Path,
-               title: str) -> Path:
-    """:func:`sweep_figure` as a PNG file."""
+               title: str, run_id: Optional[str] = None) -> Path:
+    """:func:`sweep_figure` as a PNG file (``run_id`` in its metadata)."""
     import matplotlib.pyplot as plt
 
+    from .results import png_metadata
+
     fig = sweep_figure(rows, grid, title)
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, metadata=png_metadata(run_id, title))
     plt.close(fig)
     return Path(path)
 
@@ -250,7 +346,7 @@ def sweep_figure(rows: List[Dict[str, object]], grid: Dict[str, List[str]], titl
     from matplotlib.ticker import NullFormatter
 
     keys = list(grid)
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    fig, ax = plt.subplots(figsize=(6.4, 4.2 + 0.2 * title.count("\n")))
     xs = [float(v) for v in grid[keys[0]]]
 
     def scale(axis, values, setter):
@@ -288,7 +384,7 @@ def sweep_figure(rows: List[Dict[str, object]], grid: Dict[str, List[str]], titl
             fig.colorbar(sc, ax=ax, label="log10 steady force error [N]")
     scale(ax.xaxis, xs, ax.set_xscale)
     ax.set_xlabel(_axis_label(keys[0]))
-    ax.set_title(title)
+    ax.set_title(title, fontsize=10)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     return fig
