@@ -152,7 +152,18 @@ def _record_columns() -> int:
                    for v in t)
 
 
-def _cosim(args, fast_control=True, published=None, interrupt=None):
+def _prepare(args, fast_control=True):
+    """:func:`_case` with the record's size checked against the available memory (one
+    line, before anything is made or run)."""
+    from .outputs import check_memory
+
+    plant_set, ctrl_set, pv, cv = _case(args, fast_control)
+    interval = getattr(args, "output_interval", None) or float(cv["T_s"])
+    check_memory(args.t_end, interval, _record_columns())
+    return plant_set, ctrl_set, pv, cv
+
+
+def _cosim(args, fast_control=True, published=None, interrupt=None, prepared=None):
     """Run the case through the FMUs; returns (result, plant values, controller values
     with the fast gains the controller FMU used as K1[i,j], K2[i,j], fast_gains = 0).
     The record's size is checked against the available memory before anything runs;
@@ -161,14 +172,13 @@ def _cosim(args, fast_control=True, published=None, interrupt=None):
     initialization (K1, K2, rho_goal, rho_slow) and the parameters given to it
     (``ctrl_set``).  ``interrupt`` (:class:`~orchestrator.outputs.Interrupt`): Ctrl-C
     stops the run at the next sample (the result is ``interrupted``); one during the
-    initialization raises :class:`~orchestrator.outputs.Interrupted`."""
+    initialization raises :class:`~orchestrator.outputs.Interrupted`.  ``prepared``:
+    what :func:`_prepare` returned, if it was called already."""
     from .master import CoSimulation
-    from .outputs import Interrupted, Ticker, check_memory
+    from .outputs import Interrupted, Ticker
     from .values import SimulationError
 
-    plant_set, ctrl_set, pv, cv = _case(args, fast_control)
-    interval = getattr(args, "output_interval", None) or float(cv["T_s"])
-    check_memory(args.t_end, interval, _record_columns())
+    plant_set, ctrl_set, pv, cv = prepared or _prepare(args, fast_control)
     plant_fmu, ctrl_fmu = ensure_fmus(Path(args.fmu_dir))
     what = ("designing the fast gains K1, K2 for these parameters (fast_gains = 4)"
             if int(cv["fast_gains"]) == 4 and fast_control else "initializing the FMUs")
@@ -259,8 +269,11 @@ def cmd_run(args) -> int:
     out_text = args.out or f"out/{args.case}{'_no_fast' if args.no_fast_control else ''}"
     run_id = new_run_id()
     published: dict = {}
-    with Interrupt() as intr, OutputFolder(out_text) as folder:
-        res, pv, cv, _ = _cosim(args, not args.no_fast_control, published, intr)
+    folder = OutputFolder(out_text)
+    folder.check()                                       # before anything runs
+    prepared = _prepare(args, not args.no_fast_control)
+    with Interrupt() as intr, folder:
+        res, pv, cv, _ = _cosim(args, not args.no_fast_control, published, intr, prepared)
         for m in dict.fromkeys(m for m in res.log if "[WARNING]" in m):  # e.g. rho_goal > 1
             name, _, text = m.partition(" [WARNING] ")
             print(f"warning: {name}: {text}", file=sys.stderr)
@@ -375,9 +388,14 @@ def cmd_sweep(args) -> int:
     fixed = dict(item.split("=", 1) for item in args.set)
     if not args.serial:
         need_dask()
-    check_memory(args.t_end, 5e-3, _record_columns(),        # per run, at the default T_s
+    from flexarm_fmi.tables import CONTROLLER_TABLE
+    T_s = [float(v) for v in [fixed.get("controller.T_s")] + grid.get("controller.T_s", [])
+           if v is not None] or [next(v.start for v in CONTROLLER_TABLE if v.name == "T_s")]
+    check_memory(args.t_end, min(T_s), _record_columns(),    # one run per worker at once
                  copies=2 * (1 if args.serial or args.scheduler else args.workers))
     out = args.out or f"out/sweep_{args.case}"
+    folder = OutputFolder(out)
+    folder.check()                                       # before anything runs
     run_id = new_run_id()
     total = int(np.prod([len(v) for v in grid.values()]))
     state = {"now": f"connecting to {args.scheduler}" if args.scheduler else
@@ -387,7 +405,7 @@ def cmd_sweep(args) -> int:
         state["now"] = f"{done} of {n} runs done"
 
     timing: dict = {}
-    with Interrupt() as intr, OutputFolder(out) as folder:
+    with Interrupt() as intr, folder:
         plant_fmu, ctrl_fmu = ensure_fmus(Path(args.fmu_dir))
         interrupted = False
         try:

@@ -50,18 +50,27 @@ def _ours(name: str) -> bool:
     return any(fnmatch(name, pat) for pat in OUTPUT_NAMES)
 
 
-def _writable_parent(out: Path, shown: str) -> Path:
-    """The folder that will hold ``out`` (made if missing); ValueError (one line) when
-    it cannot be made or written."""
+def _writable_parent(out: Path, shown: str, make: bool = False) -> Path:
+    """The folder that will hold ``out``: ValueError (one line) when it cannot be made
+    or written.  Nothing is made unless ``make`` (then the missing folders are)."""
     parent = out.parent
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
+    base = parent
+    while not base.exists() and base != base.parent:
+        base = base.parent
+    if not base.is_dir():
+        raise ValueError(f"--out {shown}: cannot be made ({base} is a file)")
+    try:                                   # a real write: os.access is True for root
+        fd, probe = tempfile.mkstemp(prefix=".flexarm-probe-", dir=base)
+        os.close(fd)
+        os.unlink(probe)
     except OSError as exc:
-        raise ValueError(f"--out {shown}: cannot be made ({exc.strerror})") from None
-    if not parent.is_dir():
-        raise ValueError(f"--out {shown}: {parent} is not a folder")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise ValueError(f"--out {shown}: cannot be written ({parent} is read-only)")
+        raise ValueError(f"--out {shown}: cannot be written ({exc.strerror} in "
+                         f"{base})") from None
+    if make:
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ValueError(f"--out {shown}: cannot be made ({exc.strerror})") from None
     return parent
 
 
@@ -83,6 +92,7 @@ class OutputFolder:
         self._lock_path = self.out.with_name(f".{self.out.name}.lock")
 
     def check(self) -> None:
+        """The checks of the ``with`` statement, without making or locking anything."""
         out, shown = self.out, self.shown
         if out.is_symlink() or (out.exists() and not out.is_dir()):
             raise ValueError(f"--out {shown}: is a file, not a folder")
@@ -100,7 +110,11 @@ class OutputFolder:
         """An exclusive flock on .NAME.lock beside --out (retried when the file was
         removed by its last holder between our open and our lock)."""
         for _ in range(20):
-            fd = os.open(self._lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fd = os.open(self._lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+            except OSError as exc:
+                raise ValueError(f"--out {self.shown}: cannot be locked "
+                                 f"({exc.strerror})") from None
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError as exc:
@@ -137,6 +151,7 @@ class OutputFolder:
 
     def __enter__(self) -> "OutputFolder":
         self.check()
+        _writable_parent(self.out, self.shown, make=True)
         self._lock()
         try:
             self.check()                      # again, now that no one else writes
@@ -176,7 +191,7 @@ def check_out_file(out, shown: Optional[str] = None) -> Path:
     path = Path(os.path.abspath(os.path.expanduser(str(out))))
     if path.is_dir():
         raise ValueError(f"--out {shown}: is a folder, not a file")
-    _writable_parent(path, shown)
+    _writable_parent(path, shown)              # made when the file is written
     if path.exists() and not os.access(path, os.W_OK):
         raise ValueError(f"--out {shown}: cannot be written")
     return path
