@@ -13,7 +13,9 @@
 
 Errors (unknown parameter, bad value, failing FMU) end with one line on stderr and a
 non-zero exit status: 2 for a run that could not start, 1 for one that stopped early
-(its results up to that point are written).
+(its results up to that point are written), 130 for Ctrl-C (what was computed is
+written, marked ``"completed": false``).  Output folders are written whole or not at all
+(:mod:`orchestrator.outputs`).
 """
 from __future__ import annotations
 

@@ -7,8 +7,8 @@ Runs go to dask worker *processes* (never threads: every FMU's Python code in on
 interpreter shares the GIL and the module cache): a local cluster by default, or an
 existing dask.distributed scheduler.  Each worker keeps one pair of FMU instances and
 resets them between runs.  A run that fails is recorded with its error and the sweep
-goes on.  Output: sweep.csv (parameters and figures of merit, one row per run) and
-sweep.png.  A row is ``settled`` by the one criterion (flexarm.closedloop.settled, as
+goes on.  Output: sweep.csv (parameters and figures of merit, one row per run),
+sweep.units.json (their units and criteria), summary.json and sweep.png.  A row is ``settled`` by the one criterion (flexarm.closedloop.settled, as
 the summary's); the maps mark the looser band ``within_5pct_2mm``.
 """
 from __future__ import annotations
