@@ -260,8 +260,9 @@ def _write_run(args, res, pv, cv, published, folder, run_id):
         summary.update(completed=False, interrupted=True,
                        error=(summary["error"] + "; " if summary["error"] else "")
                        + f"interrupted while writing {doing['now']}")
-        if (folder / "summary.json") in files:
-            write_summary(summary, folder / "summary.json")
+        write_summary(summary, folder / "summary.json")        # small: always there
+        if folder / "summary.json" not in files:
+            files.append(folder / "summary.json")
     return summary, files
 
 
