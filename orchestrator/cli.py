@@ -197,9 +197,12 @@ def _cosim(args, fast_control=True, published=None, interrupt=None, prepared=Non
         if published is not None:
             published.update(got, ctrl_set=ctrl_set)
         used = dict(cv, **{k: got[k] for k in _GAINS}, fast_gains=0)
-        bar = _Progress(args.t_end, interrupt)
-        soft = interrupt.soft() if interrupt is not None else contextlib.nullcontext()
-        with Ticker(args.case, bar.line), soft:
+        # bench and compare time the bare loop: no callback there
+        bar = _Progress(args.t_end, interrupt) if interrupt is not None else None
+        with contextlib.ExitStack() as stack:
+            if bar is not None:
+                stack.enter_context(Ticker(args.case, bar.line))
+                stack.enter_context(interrupt.soft())
             res = sim.run(args.t_end,
                           output_interval=getattr(args, "output_interval", None),
                           progress=bar)
