@@ -11,11 +11,11 @@ pytestmark = pytest.mark.skipif(_ckernel.load_kernel() is None,
                                 reason="no C compiler: numpy path only")
 
 
-def _c_derivative(plant, x, tau):
+def _c_derivative(plant, x, tau, f_ext=(0.0, 0.0)):
     dx = np.empty_like(x)
-    tau = np.ascontiguousarray(tau, dtype=float)
+    u = np.r_[tau, f_ext].astype(float)            # the kernel's inputs [tau, f_ext]
     err = plant._lib.flexarm_derivative(ctypes.byref(plant._struct), x.ctypes.data,
-                                        tau.ctypes.data, dx.ctypes.data)
+                                        u.ctypes.data, dx.ctypes.data)
     assert err == 0
     return dx
 
@@ -104,9 +104,9 @@ def test_native_stepper_is_the_kernels_step(plant):
                              ctypes.c_double, ctypes.c_int)(fn)
     x0 = np.r_[-1.4, 1.45, -0.09, 0.002, -0.008, 0.0, np.zeros(6)]
     for tau, n in (([2.7, 1.7], 7), ([60.0, -60.0], 400)):
-        tau = np.array(tau)
+        u = np.r_[tau, 0.0, 0.0]                      # u = [tau, f_ext]
         a, b = x0.copy(), x0.copy()
-        assert proto(model, a.ctypes.data, tau.ctypes.data, 1e-3, n) == plant.step(b, tau, 1e-3, n)
+        assert proto(model, a.ctypes.data, u.ctypes.data, 1e-3, n) == plant.step(b, tau, 1e-3, n)
         assert np.array_equal(a, b)
 
 

@@ -109,10 +109,12 @@ static void terms(const model_t *M, const double *q, const double *dq, double *B
     *Ug = g0 * (s1 * M->md1 + c1 * vd1 + M2 * (s1 * l1 + c1 * u1) + s2 * md2 + c2 * vd2);
 }
 
-/* Writes dx (2n) for state x (2n), torques tau (2); f (2) receives the contact force.
- * Returns 0, 1 if B is not finite (a non-finite state) or 2 if B is not positive
- * definite. */
-static int derivative(const model_t *M, const double *x, const double *tau,
+/* Writes dx (2n) for state x (2n) and the inputs u = [tau (2) N m, f_ext (2) N]: the
+ * joint torques and an external force at the tip in the base frame, which enters as
+ * +J^T f_ext, the path of the contact force (eqn 5 with J^T (f - f_ext)); f (2) receives
+ * the contact force.  Returns 0, 1 if B is not finite (a non-finite state) or 2 if B is
+ * not positive definite. */
+static int derivative(const model_t *M, const double *x, const double *u,
                       double *dx, double *f) {
     const int n = M->n;
     const double *q = x, *dq = x + n;
@@ -125,10 +127,11 @@ static int derivative(const model_t *M, const double *x, const double *tau,
     f[0] = f[1] = 0.0;
     if (pen > 0.0) { f[0] = M->k_e * pen * M->nx; f[1] = M->k_e * pen * M->ny; }
 
-    for (j = 0; j < n; j++) rhs[j] = -c[j] - g[j] - J[j] * f[0] - J[n + j] * f[1];
+    const double fn0 = f[0] - u[2], fn1 = f[1] - u[3];  /* net force of the tip on the world */
+    for (j = 0; j < n; j++) rhs[j] = -c[j] - g[j] - J[j] * fn0 - J[n + j] * fn1;
     for (k = 0; k < n - 2; k++) rhs[2 + k] -= M->K[k] * q[2 + k] + M->D[k] * dq[2 + k];
-    rhs[0] += tau[0];
-    rhs[1] += tau[1];
+    rhs[0] += u[0];
+    rhs[1] += u[1];
 
     /* Cholesky solve B ddq = rhs */
     for (j = 0; j < n; j++) {
@@ -166,22 +169,24 @@ void flexarm_terms(const model_t *M, double *buf) {
     terms(M, buf, buf + n, B, c, g, p, J, h, h + 2);
 }
 
-/* Public: one derivative; returns 0, 1 (non-finite result) or 2 (B not SPD). */
-int flexarm_derivative(const model_t *M, const double *x, const double *tau, double *dx) {
+/* Public: one derivative with the inputs u = [tau (2), f_ext (2)]; returns 0, 1
+ * (non-finite result) or 2 (B not SPD). */
+int flexarm_derivative(const model_t *M, const double *x, const double *u, double *dx) {
     double f[2];
-    int err = derivative(M, x, tau, dx, f);
+    int err = derivative(M, x, u, dx, f);
     if (err) return err;
     for (int i = 0; i < 2 * M->n; i++) if (!isfinite(dx[i])) return 1;
     return 0;
 }
 
-/* The plant's state derivative in the form rk4 takes: 0, 1 or 2 as derivative(). */
+/* A state derivative in the form rk4 takes: 0, 1 or 2 as derivative(); tau: the inputs
+ * held over the step (the plant's u = [tau, f_ext], the rigid equivalent's tau). */
 typedef int (*deriv_t)(const model_t *M, const double *x, const double *tau, double *dx);
 
-static int plant_derivative(const model_t *M, const double *x, const double *tau,
+static int plant_derivative(const model_t *M, const double *x, const double *u,
                             double *dx) {
     double f[2];
-    return derivative(M, x, tau, dx, f);
+    return derivative(M, x, u, dx, f);
 }
 
 /* The kernel's one RK4: nsteps classical steps of length h of dx/dt = deriv(x, tau) from
@@ -207,14 +212,14 @@ static int rk4(const model_t *M, deriv_t deriv, int N, const double *x, const do
 }
 
 /* Public, the one stepper (Plant.step is its reference): nsteps RK4 steps of length h
- * from x (2n) with tau (2) held, then, when check is non-zero, the model's validity
- * (Plant.invalid_state: each link tip deflected by at most w_max[i]).  Returns 0 with x
- * advanced, or the reason with x unchanged: 1 a non-finite state, 2 B not positive
- * definite, 3 a link tip beyond w_max. */
-int flexarm_step(const model_t *M, double *x, const double *tau, double h, int nsteps,
+ * from x (2n) with the inputs u = [tau (2) N m, f_ext (2) N] held, then, when check is
+ * non-zero, the model's validity (Plant.invalid_state: each link tip deflected by at
+ * most w_max[i]).  Returns 0 with x advanced, or the reason with x unchanged: 1 a
+ * non-finite state, 2 B not positive definite, 3 a link tip beyond w_max. */
+int flexarm_step(const model_t *M, double *x, const double *u, double h, int nsteps,
                  int check) {
     double y[2 * MAXN];
-    int err = rk4(M, plant_derivative, 2 * M->n, x, tau, h, nsteps, y);
+    int err = rk4(M, plant_derivative, 2 * M->n, x, u, h, nsteps, y);
     if (!err && check) {
         const double w1 = dot(M->phi1e, y + 2, M->m1), w2 = dot(M->phi2e, y + 2 + M->m1, M->m2);
         if (!(fabs(w1) <= M->w_max[0] && fabs(w2) <= M->w_max[1])) err = 3;
@@ -224,9 +229,10 @@ int flexarm_step(const model_t *M, double *x, const double *tau, double h, int n
 }
 
 /* Public: flexarm_step with the validity check, in the form of a native stepper
- * int advance(const void *model, double *x, const double *u, double h, int n). */
-int flexarm_step_valid(const void *M, double *x, const double *tau, double h, int nsteps) {
-    return flexarm_step((const model_t *)M, x, tau, h, nsteps, 1);
+ * int advance(const void *model, double *x, const double *u, double h, int n),
+ * u = [tau (2), f_ext (2)]. */
+int flexarm_step_valid(const void *M, double *x, const double *u, double h, int nsteps) {
+    return flexarm_step((const model_t *)M, x, u, h, nsteps, 1);
 }
 
 /* Public: what the plant shows of state x (2n) (Plant.observe, the reference): obs =

@@ -1,8 +1,10 @@
 """The plant: flexible arm + compliant plane, as a first-order system x' = F(x, tau).
 
 State x = [q; dq], shape (2 n,), n = 2 + m_1 + m_2 (12 for the paper's arm):
-q = [theta (2) rad, delta (m) m], dq their rates.  Input tau (2,) [N m] joint torques,
-held constant over a step.
+q = [theta (2) rad, delta (m) m], dq their rates.  Inputs, held constant over a step:
+tau (2,) [N m] joint torques and, optionally, f_ext (2,) [N] an external force on the
+tip in the base frame (a disturbance; default 0), which enters eqn 5 as +J^T f_ext, the
+path of the contact force: B ddq + ... = [tau; 0] - J^T (f - f_ext).
 
 :meth:`Plant.derivative` and :meth:`Plant.rk4_step` are the numpy reference;
 :meth:`Plant.step` is the one stepper (in place, state unchanged on failure, a status),
@@ -84,31 +86,38 @@ class Plant:
         """Length of the state vector, 2 n."""
         return 2 * self.arm.n_q
 
-    def derivative(self, x, tau) -> np.ndarray:
-        """dx/dt for state x (2n,) and torques tau (2,) [N m]; returns (2n,).  Raises
-        numpy.linalg.LinAlgError when B(q) is not positive definite."""
+    def derivative(self, x, tau, f_ext=None) -> np.ndarray:
+        """dx/dt for state x (2n,), torques tau (2,) [N m] and the external tip force
+        f_ext (2,) [N] (None: 0); returns (2n,).  Raises numpy.linalg.LinAlgError when
+        B(q) is not positive definite."""
         n = self.arm.n_q
         q, dq = x[:n], x[n:]
         t = self.arm.terms(q, dq)
         f = contact_force(t.p, self.contact)
+        if f_ext is not None:
+            f = f - np.asarray(f_ext, dtype=float)     # net force of the tip on the world
         rhs = -t.c - t.g - t.J.T @ f
         rhs[2:] -= self.arm.K * q[2:] + self.arm.D * dq[2:]
         rhs[:2] += tau
         np.linalg.cholesky(t.B)     # LinAlgError when B is not positive definite, as the kernel
         return np.concatenate([dq, np.linalg.solve(t.B, rhs)])
 
-    def rk4_step(self, x, tau, h: float) -> np.ndarray:
-        """One classical Runge-Kutta step of length h [s] with tau held."""
-        k1 = self.derivative(x, tau)
-        k2 = self.derivative(x + 0.5 * h * k1, tau)
-        k3 = self.derivative(x + 0.5 * h * k2, tau)
-        k4 = self.derivative(x + h * k3, tau)
+    def rk4_step(self, x, tau, h: float, f_ext=None) -> np.ndarray:
+        """One classical Runge-Kutta step of length h [s] with tau (and f_ext, if
+        given) held."""
+        d = self.derivative if f_ext is None else \
+            (lambda y, u: self.derivative(y, u, f_ext))
+        k1 = d(x, tau)
+        k2 = d(x + 0.5 * h * k1, tau)
+        k3 = d(x + 0.5 * h * k2, tau)
+        k4 = d(x + h * k3, tau)
         return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
     def step(self, x: np.ndarray, tau, h: float, n_steps: int = 1,
-             check: bool = True) -> int:
+             check: bool = True, f_ext=None) -> int:
         """The plant's one stepper: ``n_steps`` RK4 steps of length h [s] on the buffer
-        ``x`` (2n,) float64, in place, with tau (2,) [N m] held; with ``check`` then the
+        ``x`` (2n,) float64, in place, with tau (2,) [N m] and the external tip force
+        f_ext (2,) [N] (None: 0) held; with ``check`` then the
         model's validity (:meth:`invalid_state`).  Returns 0 with x advanced, or the
         reason with x unchanged: 1 a non-finite state, 2 B not positive definite, 3 a
         link tip beyond the validity bound (:meth:`why` says it in words).  The compiled
@@ -117,14 +126,18 @@ class Plant:
                 and x.flags.c_contiguous and x.flags.writeable and x.shape == (self.n_x,)):
             raise ValueError(f"x must be a writable, contiguous float64 array of shape "
                              f"({self.n_x},)")
-        tau = np.ascontiguousarray(tau, dtype=float)
         if self._lib is not None:
-            return self._lib.flexarm_step(self._struct_ref, x.ctypes.data, tau.ctypes.data,
+            u = np.zeros(4)                             # the kernel's inputs [tau, f_ext]
+            u[:2] = tau
+            if f_ext is not None:
+                u[2:] = f_ext
+            return self._lib.flexarm_step(self._struct_ref, x.ctypes.data, u.ctypes.data,
                                           float(h), int(n_steps), int(check))
+        tau = np.ascontiguousarray(tau, dtype=float)
         y = x
         for _ in range(n_steps):
             try:
-                y = self.rk4_step(y, tau, h)
+                y = self.rk4_step(y, tau, h, f_ext)
             except np.linalg.LinAlgError:
                 return 2
             if not np.all(np.isfinite(y)):
@@ -134,30 +147,32 @@ class Plant:
         x[:] = y
         return 0
 
-    def why(self, status: int, x, tau, h: float, n_steps: int = 1) -> str:
+    def why(self, status: int, x, tau, h: float, n_steps: int = 1, f_ext=None) -> str:
         """The reason of a :meth:`step` from ``x`` that returned ``status`` != 0, in
         words (status 3: the step is taken again on a copy, to name the link and its
         deflection)."""
         if status == 3:
-            return self.invalid_state(self.advance(x, tau, h, n_steps)) or "status 3"
+            return self.invalid_state(self.advance(x, tau, h, n_steps, f_ext)) or "status 3"
         return _WHY.get(status, f"status {status}")
 
-    def advance(self, x, tau, h: float, n_steps: int = 1) -> np.ndarray:
-        """n_steps RK4 steps of length h [s] from x (2n,) with tau (2,) held, without
-        the validity check: :meth:`step` on a copy.  Returns the new state (x is not
-        changed); raises :class:`PlantDiverged` (a FloatingPointError) when the state
-        stops being finite or B loses positive definiteness."""
+    def advance(self, x, tau, h: float, n_steps: int = 1, f_ext=None) -> np.ndarray:
+        """n_steps RK4 steps of length h [s] from x (2n,) with tau (2,) [N m] and f_ext
+        (2,) [N] (None: 0) held, without the validity check: :meth:`step` on a copy.
+        Returns the new state (x is not changed); raises :class:`PlantDiverged` (a
+        FloatingPointError) when the state stops being finite or B loses positive
+        definiteness."""
         y = np.array(x, dtype=float)
-        err = self.step(y, tau, h, n_steps, check=False)
+        err = self.step(y, tau, h, n_steps, check=False, f_ext=f_ext)
         if err:
             raise PlantDiverged(_WHY[err], err)
         return y
 
     def native_stepper(self):
         """(address of ``int flexarm_step_valid(const void *model, double *x, const double
-        *tau, double h, int n)``, address of its model) for native callers that step
-        buffers of their own: :meth:`step` with ``check``, same statuses; None without
-        the compiled kernel.  The model lives as long as this Plant."""
+        *u, double h, int n)``, address of its model) for native callers that step
+        buffers of their own: :meth:`step` with ``check`` and u = [tau (2), f_ext (2)]
+        (4 values), same statuses; None without the compiled kernel.  The model lives
+        as long as this Plant."""
         if self._lib is None:
             return None
         return (ctypes.cast(self._lib.flexarm_step_valid, ctypes.c_void_p).value,
