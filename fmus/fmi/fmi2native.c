@@ -284,6 +284,10 @@ typedef struct {
      * marked stale instead, for the slave to compute on the next read */
     uint64_t observe, map;
     int32_t n_map, obs_offset;
+    /* optional: n_u > 0 (at most 16): advance gets u[i] = real[u_map[i]] (int32 offsets:
+     * inputs that are not adjacent in real) instead of the buffer u */
+    uint64_t u_map;
+    int32_t n_u, reserved;
 } NativeStepper;
 
 /* A sampled slave's native law (flexarm_fmi.slave.NativeSampler): fmi2DoStep takes every
@@ -927,10 +931,16 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
         int (*advance)(const void *, double *, const double *, double, int) =
             (int (*)(const void *, double *, const double *, double, int))(uintptr_t)
             N->advance;
-        double n = substeps(h, N->h_int);
-        if (n <= N->max_substeps
+        double n = substeps(h, N->h_int), ug[16];
+        const double *u = (const double *)(uintptr_t)N->u;
+        if (N->n_u > 0 && N->n_u <= 16) {          /* the inputs, gathered from real */
+            const int32_t *um = (const int32_t *)(uintptr_t)N->u_map;
+            for (int32_t i = 0; i < N->n_u; i++) ug[i] = I->real[um[i]];
+            u = ug;
+        }
+        if (n <= N->max_substeps && N->n_u <= 16
             && advance((const void *)(uintptr_t)N->model, (double *)(uintptr_t)N->x,
-                       (const double *)(uintptr_t)N->u, h / n, (int)n) == 0) {
+                       u, h / n, (int)n) == 0) {
             if (N->observe) I->flags[1] = 1;      /* computed natively on the next read */
             else I->flags[0] = 1;                 /* by the slave on the next read */
             I->time = I->time + h;

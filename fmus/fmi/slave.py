@@ -51,12 +51,16 @@ class NativeStepper(ctypes.Structure):
     Optionally the outputs are computed natively: ``real[map[2 i]] =
     x[map[2 i + 1]]`` (int32 pairs, ``n_map`` of them) and ``void observe(const void
     *model, const double *x, double *obs)`` into ``real[obs_offset:]``; observe = 0: they
-    are marked stale, for :meth:`Slave.publish` on the next read."""
+    are marked stale, for :meth:`Slave.publish` on the next read.  Optionally (``n_u`` >
+    0, at most 16) advance gets the inputs gathered from ``real`` at the int32 offsets
+    ``u_map`` instead of the buffer ``u``."""
     _fields_ = [("advance", ctypes.c_uint64), ("model", ctypes.c_uint64),
                 ("x", ctypes.c_uint64), ("u", ctypes.c_uint64),
                 ("h_int", ctypes.c_double), ("max_substeps", ctypes.c_double),
                 ("observe", ctypes.c_uint64), ("map", ctypes.c_uint64),
-                ("n_map", ctypes.c_int32), ("obs_offset", ctypes.c_int32)]
+                ("n_map", ctypes.c_int32), ("obs_offset", ctypes.c_int32),
+                ("u_map", ctypes.c_uint64), ("n_u", ctypes.c_int32),
+                ("reserved", ctypes.c_int32)]
 
 
 class NativeSampler(ctypes.Structure):
@@ -164,13 +168,20 @@ class Slave:
         ``keep``: what owns the model, kept alive here as long as it is registered;
         ``observe``: address of the model's observe function, with ``x_outputs`` the
         (offset in :attr:`real`, index in x) pairs of the outputs that are entries of x
-        and ``obs_offset`` where observe writes (0: the outputs are marked stale)."""
+        and ``obs_offset`` where observe writes (0: the outputs are marked stale).
+        ``u`` may instead be the offsets in :attr:`real` of the inputs (an integer
+        array, at most 16), gathered there before each native step."""
         N = self._native
         N.advance = 0
         self._native_keep = None
         if stepper is None:
             return
-        for name, a in (("x", x), ("u", u)):
+        gather = u is not None and np.issubdtype(np.asarray(u).dtype, np.integer)
+        if gather:
+            u = np.ascontiguousarray(u, dtype=np.int32)
+            if not (0 < u.size <= 16 and u.min() >= 0 and u.max() < self.real.size):
+                raise ValueError("the native stepper's input offsets point outside real")
+        for name, a in (("x", x),) + ((("u", u),) if not gather else ()):
             if a.dtype != np.float64 or not a.flags.c_contiguous:
                 raise ValueError(f"the native stepper's {name} must be float64, contiguous")
         pairs = np.ascontiguousarray(np.array(x_outputs, dtype=np.int32).reshape(-1, 2))
@@ -178,10 +189,11 @@ class Slave:
                            or pairs[:, 1].min() < 0 or pairs[:, 1].max() >= x.size):
             raise ValueError("the native stepper's output map points outside the buffers")
         self._native_keep = (keep, x, u, pairs)
-        N.model, N.x, N.u = stepper[1], x.ctypes.data, u.ctypes.data
+        N.model, N.x, N.u = stepper[1], x.ctypes.data, 0 if gather else u.ctypes.data
         N.h_int, N.max_substeps = float(h_int), float(max_substeps)
         N.observe, N.map, N.n_map = int(observe), pairs.ctypes.data, len(pairs)
         N.obs_offset = int(obs_offset)
+        N.u_map, N.n_u = (u.ctypes.data, u.size) if gather else (0, 0)
         N.advance = stepper[0]
 
     def set_native_sampler(self, sampler, state: np.ndarray = None, u: np.ndarray = None,

@@ -118,6 +118,9 @@ PLANT_TABLE: Tuple[Var, ...] = (
         "the second (modes_per_link > 2), D = 2 zeta omega m (0: undamped, as the paper's "
         "links; structural damping of metal links is typically 0.005-0.02)", unit="1",
         min=0.0, max=1.0),
+    *vector("f_ext", (0.0, 0.0), "input", "f_ext, external force on the tip (a "
+            "disturbance), base frame, component {i}; enters eqn 5 as +J^T f_ext, the path "
+            "of the contact force", unit="N"),
 )
 
 #: fast_gains codes of the controller FMU

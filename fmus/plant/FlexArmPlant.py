@@ -38,9 +38,10 @@ class FlexArmPlant(Slave):
         self._out_x = convert.output_indices(2)     # which entries of x are outputs
         # p, dp, f, energy: one block, where the kernel's observe writes after a native step
         assert self._out[12:].tolist() == list(range(self._out[12], self._out[12] + 7))
-        t1 = off["tau[1]"]
-        assert off["tau[2]"] == t1 + 1
-        self._tau = self.real[t1:t1 + 2]          # a view: the torques the host set
+        # the inputs [tau, f_ext] (eqn 5: torques, external tip force), where the host sets
+        # them: gathered for each step (the native stepper gathers them itself)
+        self._u_at = np.array([off[n] for n in ("tau[1]", "tau[2]", "f_ext[1]", "f_ext[2]")],
+                              dtype=np.intp)
         self.plant = None
         self.x = None
 
@@ -92,12 +93,15 @@ class FlexArmPlant(Slave):
             raise FmiError(f"a step of {h!r} s needs {n} RK4 substeps of h_int = "
                            f"{self._h_int!r} s, more than {MAX_SUBSTEPS} per doStep; "
                            "use a smaller communication step")
-        err = self.plant.step(self.x, self._tau, h / n, n)
+        u = self.real[self._u_at]
+        tau, f_ext = u[:2], u[2:]
+        err = self.plant.step(self.x, tau, h / n, n, f_ext=f_ext)
         self.flags[0] = 1                     # outputs are computed when a host reads them
         if err:
+            ext = f", f_ext = {f_ext.tolist()} N" if f_ext.any() else ""
             self.log(f"the simulation diverged in the step from t = {t:.9g} s "
-                     f"(tau = {self._tau.tolist()} N.m): "
-                     f"{self.plant.why(err, self.x, self._tau, h / n, n)}", DISCARD)
+                     f"(tau = {tau.tolist()} N.m{ext}): "
+                     f"{self.plant.why(err, self.x, tau, h / n, n, f_ext)}", DISCARD)
             return DISCARD
         return None
 
@@ -115,7 +119,7 @@ class FlexArmPlant(Slave):
         """The kernel's stepper on self.x as doStep's native fast path, with the outputs
         computed by the kernel after each step (no Python on the fast path; :meth:`step`
         and :meth:`publish` are the Python path)."""
-        self.set_native_stepper(self.plant.native_stepper(), self.x, self._tau,
+        self.set_native_stepper(self.plant.native_stepper(), self.x, self._u_at,
                                 self._h_int, MAX_SUBSTEPS, keep=self.plant,
                                 observe=self.plant.native_observer(),
                                 x_outputs=np.c_[self._out[:12], self._out_x],
