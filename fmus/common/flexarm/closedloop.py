@@ -8,7 +8,9 @@ FMU co-simulation must reproduce.
 """
 from __future__ import annotations
 
-from typing import NamedTuple
+import math
+from dataclasses import dataclass
+from typing import NamedTuple, Sequence
 
 import numpy as np
 
@@ -20,7 +22,7 @@ __all__ = ["ClosedLoopResult", "simulate_closed_loop", "initial_plant_state",
            "SampledLoop", "contact_equilibrium", "sample_advance", "equilibrium_eqn25",
            "SteadyState", "steady_state", "settled", "SETTLE_WINDOW", "SETTLE_FORCE",
            "SETTLE_POSITION", "measured_modes", "above", "sample_steps", "central_jacobian",
-           "newton_fixed_point"]
+           "newton_fixed_point", "TipForce", "tip_force_schedule", "Recovery", "recovery"]
 
 #: The settling criterion, "settled" (:func:`settled`; the orchestrator's summary and
 #: sweep, the envelope and the tests): over the last SETTLE_WINDOW [s] of a run, every
@@ -54,6 +56,138 @@ def settled(force_error: float, position_error: float, f_inf) -> bool:
                 and position_error < SETTLE_POSITION)
 
 
+@dataclass(frozen=True)
+class TipForce:
+    """A disturbance: an external force on the tip, f (2,) [N] in the base frame (the
+    plant's input f_ext, entering eqn 5 as +J^T f_ext like the contact force), applied
+    from t [s] on for dt [s] (a pulse) or for good (dt = inf: a step).  It acts on whole
+    plant steps: t and dt must be multiples of the plant step (:meth:`steps`)."""
+    t: float
+    f: tuple
+    dt: float = math.inf
+
+    def __post_init__(self) -> None:
+        f = tuple(float(v) for v in self.f)
+        object.__setattr__(self, "f", f)
+        if len(f) != 2 or not all(math.isfinite(v) for v in f):
+            raise ValueError(f"the force f = {self.f!r} must be two finite values [N]")
+        if not (math.isfinite(self.t) and self.t >= 0.0):
+            raise ValueError(f"t = {self.t!r} s must be finite and >= 0")
+        if not self.dt > 0.0:
+            raise ValueError(f"dt = {self.dt!r} s must be > 0")
+
+    @property
+    def kind(self) -> str:
+        """'pulse' or 'step'."""
+        return "step" if math.isinf(self.dt) else "pulse"
+
+    @property
+    def t_end(self) -> float:
+        """When the force ends [s] (inf for a step)."""
+        return self.t + self.dt
+
+    @classmethod
+    def parse(cls, spec: str) -> "TipForce":
+        """``pulse:t=T,dt=DT,fx=FX,fy=FY`` or ``step:t=T,fx=FX,fy=FY`` (s, s, N, N; fx, fy
+        default 0).  Raises ValueError with one line naming what is wrong."""
+        kind, colon, rest = spec.partition(":")
+        form = "pulse:t=T,dt=DT,fx=FX,fy=FY or step:t=T,fx=FX,fy=FY"
+        if kind not in ("pulse", "step") or not colon:
+            raise ValueError(f"{spec!r}: expected {form}")
+        allowed = ("t", "dt", "fx", "fy") if kind == "pulse" else ("t", "fx", "fy")
+        vals = {}
+        for item in rest.split(","):
+            key, eq, text = item.partition("=")
+            key = key.strip()
+            if not eq or key not in allowed or key in vals:
+                what = ("expected KEY=VALUE" if not eq else "repeated" if key in vals
+                        else f"a {kind} takes {', '.join(allowed)}")
+                raise ValueError(f"{spec!r}: {item!r}: {what}")
+            try:
+                vals[key] = float(text)
+            except ValueError:
+                raise ValueError(f"{spec!r}: {key} = {text!r} is not a number") from None
+            if not math.isfinite(vals[key]):
+                raise ValueError(f"{spec!r}: {key} = {text!r} must be finite")
+        need = ("t", "dt") if kind == "pulse" else ("t",)
+        missing = [k for k in need if k not in vals]
+        if missing:
+            raise ValueError(f"{spec!r}: {kind} needs {', '.join(missing)} ({form})")
+        try:
+            return cls(vals["t"], (vals.get("fx", 0.0), vals.get("fy", 0.0)),
+                       vals.get("dt", math.inf))
+        except ValueError as exc:
+            raise ValueError(f"{spec!r}: {exc}") from None
+
+    def spec(self) -> str:
+        """The text :meth:`parse` reads."""
+        dt = "" if self.kind == "step" else f",dt={self.dt:g}"
+        return f"{self.kind}:t={self.t:g}{dt},fx={self.f[0]:g},fy={self.f[1]:g}"
+
+    def steps(self, h: float):
+        """(i_on, i_off): the plant steps i, each from t_i = i h [s], that the force acts
+        on, i_on <= i < i_off (i_off inf for a step).  Raises ValueError unless t and dt
+        are whole multiples of h (to 1e-9 relative)."""
+        out = []
+        for name, v in (("t", self.t), ("dt", self.dt)):
+            if math.isinf(v):
+                out.append(math.inf)
+                continue
+            i = round(v / h)
+            if abs(i * h - v) > 1e-9 * max(v, h):
+                raise ValueError(f"{self.spec()}: {name} = {v:g} s is not a multiple of the "
+                                 f"plant step {h:g} s")
+            out.append(i)
+        return out[0], out[0] + out[1]
+
+
+def tip_force_schedule(forces: Sequence[TipForce], h: float, n_steps: int) -> np.ndarray:
+    """f_ext held over each plant step i = 0 .. n_steps - 1 (from t_i = i h [s]): the sum
+    of the ``forces`` acting on it, (n_steps, 2) [N].  The one rule of the in-process
+    loop (:func:`simulate_closed_loop`) and the co-simulation master, so both apply the
+    same values to the same steps."""
+    F = np.zeros((n_steps, 2))
+    for d in forces:
+        i_on, i_off = d.steps(h)
+        if i_on < n_steps:
+            F[i_on:n_steps if math.isinf(i_off) else min(i_off, n_steps)] += d.f
+    return F
+
+
+class Recovery(NamedTuple):
+    """After a disturbance acting from t_on to t_from: the largest component of
+    |f - f_inf| [N] and of |p - p_inf| [m] from t_on on, and the time [s] from t_from
+    after which every sample is :func:`settled` against eqn 25 (0: it never left; None:
+    not by the end of the window), both in the window up to t_until (the run's end or
+    the next disturbance)."""
+    peak_force: float
+    peak_position: float
+    time: float | None
+
+
+def recovery(t, f, p, p_inf, f_inf, t_on: float, t_from: float,
+             t_until: float = math.inf) -> Recovery:
+    """:class:`Recovery` of samples t (N,) [s], f, p (N, 2) against eqn 25's p_inf,
+    f_inf (2,), for a disturbance acting from t_on [s] to t_from [s], over the samples
+    before t_until [s]."""
+    t = np.asarray(t, float)
+    win = t < t_until - 1e-9
+    t, f, p = t[win], np.asarray(f)[win], np.asarray(p)[win]
+    ef = np.abs(f - f_inf).max(axis=1)
+    ep = np.abs(p - p_inf).max(axis=1)
+    after = t >= t_on - 1e-9
+    if not after.any():
+        return Recovery(0.0, 0.0, None)
+    ok = np.array([settled(a, b, f_inf) for a, b in zip(ef, ep)])
+    late = t >= t_from - 1e-9
+    bad = np.nonzero(late & ~ok)[0]
+    if not late.any() or (bad.size and bad[-1] == len(t) - 1):
+        rec = None
+    else:
+        rec = 0.0 if bad.size == 0 else float(t[bad[-1] + 1] - t_from)
+    return Recovery(float(ef[after].max()), float(ep[after].max()), rec)
+
+
 class SteadyState(NamedTuple):
     """Largest |f - f_inf| [N] and |p - p_inf| [m] (over components) in the window, and
     whether the run is :func:`settled`."""
@@ -85,7 +219,9 @@ def above(u, T_s: float, f_c: float = 1.0) -> np.ndarray:
 class ClosedLoopResult(NamedTuple):
     """Samples at t_k, k = 0..N: t (N+1,); x (N+1, 2n) plant state; f, p (N+1, 2);
     tau, u_s, u_f, p_d, f_d (N+1, 2) controller outputs computed at t_k.
-    ``error`` is None, or the message of the failure that ended the run early."""
+    ``error`` is None, or the message of the failure that ended the run early.
+    ``f_ext`` (N+1, 2) [N]: the external tip force held over the plant step from t_k
+    (None without a disturbance)."""
     t: np.ndarray
     x: np.ndarray
     f: np.ndarray
@@ -96,6 +232,7 @@ class ClosedLoopResult(NamedTuple):
     p_d: np.ndarray
     f_d: np.ndarray
     error: str | None
+    f_ext: np.ndarray | None = None
 
     def steady_state(self, contact, window: float = SETTLE_WINDOW):
         """:func:`steady_state` against eqn 25 for the plane ``contact`` and the run's
@@ -121,23 +258,42 @@ def sample_steps(T_s: float, h_int: float):
     return n, (h_int if abs(n * h_int - T_s) <= 1e-9 * T_s else T_s / n)
 
 
-def sample_advance(plant: Plant, h_int: float, nsub: int, delay: int = 0):
-    """``advance(x, tau_prev, tau_new)``: the plant over one sample of nsub RK4 steps
+def sample_advance(plant: Plant, h_int: float, nsub: int, delay: int = 0,
+                   f_ext: np.ndarray | None = None):
+    """``advance(x, tau_prev, tau_new, k=0)``: the plant over sample k, nsub RK4 steps
     of h_int, receiving the new torque ``delay`` steps late (tau_prev before).
 
     delay = 0 is a controller-first master; a master that steps the FMUs in parallel
     and exchanges values afterwards (OSP libcosim) gives one plant step (1 ms base
     step) or a whole sample (controller stepped at T_s).
+
+    ``f_ext`` (a :func:`tip_force_schedule`, (n_steps, 2) [N]): the external tip force
+    held over plant step i = k nsub + j of the sample (steps with equal inputs in one
+    call: the same bits as one call per step, as the plant FMU takes them).
     """
     if not 0 <= delay <= nsub:
         raise ValueError(f"delay = {delay} plant steps must be in [0, {nsub}]")
 
-    def advance(x, tau_prev, tau_new):
+    def advance(x, tau_prev, tau_new, k=0):
         if delay:
             x = plant.advance(x, tau_prev, h_int, delay)
         return plant.advance(x, tau_new, h_int, nsub - delay) if delay < nsub else x
 
-    return advance
+    if f_ext is None:
+        return advance
+
+    def advance_disturbed(x, tau_prev, tau_new, k=0):
+        F = f_ext[k * nsub:(k + 1) * nsub]
+        j = 0
+        while j < nsub:
+            e = j + 1
+            while e < nsub and (e < delay) == (j < delay) and (F[e] == F[j]).all():
+                e += 1
+            x = plant.advance(x, tau_prev if j < delay else tau_new, h_int, e - j, F[j])
+            j = e
+        return x
+
+    return advance_disturbed
 
 
 def measured_modes(plant_arm, ctrl_arm) -> np.ndarray:
@@ -160,7 +316,8 @@ def _measure(x, n: int, modes):
 def simulate_closed_loop(plant: Plant, ctrl: CompositeController, t_end: float,
                          h_int: float = 1e-3, x0=None, advance=None,
                          delay: int = 0, first_inputs=None,
-                         tau_pulse=None, guard: bool = True) -> ClosedLoopResult:
+                         tau_pulse=None, guard: bool = True,
+                         disturbance: Sequence[TipForce] = ()) -> ClosedLoopResult:
     """Run the sampled closed loop for t_end [s]; stops early (``error`` set) if the
     plant diverges or, with ``guard`` (default), if at a sample its state leaves the
     model's validity (:meth:`Plant.invalid_state`: a link tip deflected by more than 0.3
@@ -185,21 +342,27 @@ def simulate_closed_loop(plant: Plant, ctrl: CompositeController, t_end: float,
     ``first_inputs`` = (theta, dtheta, delta, ddelta, f), shapes (2,), (2,), (m,), (m,),
     (2,), replaces the first sample's measurements (a master that starts every
     connector at 0 passes zeros); ``tau_pulse`` = (tau (2,) [N m], n) holds tau instead
-    of the controller's torque over the first n samples (the controller still runs).
+    of the controller's torque over the first n samples (the controller still runs);
+    ``disturbance``: a sequence of :class:`TipForce`, the external tip force f_ext of the plant
+    FMU, applied to the plant steps of :func:`tip_force_schedule` (as the co-simulation
+    master applies them: the same bits) and returned as ``f_ext``.
     """
     T_s = ctrl.params.T_s
     nsub, h = sample_steps(T_s, h_int)
+    N = int(round(t_end / T_s))
+    F = tip_force_schedule(disturbance, h, N * nsub + 1) if disturbance else None
     if advance is None:
-        late = sample_advance(plant, h, nsub, delay)
-        held = {}
+        late = sample_advance(plant, h, nsub, delay, F)
+        held = {"k": 0}
 
         def advance(x, tau):
-            x = late(x, held.get("tau", tau), tau)
+            x = late(x, held.get("tau", tau), tau, held["k"])
             held["tau"] = tau
+            held["k"] += 1
             return x
-    elif delay:
-        raise ValueError("delay applies to the default integrator, not to advance")
-    N = int(round(t_end / T_s))
+    elif delay or disturbance:
+        raise ValueError("delay and disturbance apply to the default integrator, not to "
+                         "advance")
     x = initial_plant_state(plant, ctrl.params.trajectory.p_start) if x0 is None \
         else np.array(x0, dtype=float)
     cs = ctrl.initial_state()
@@ -235,7 +398,7 @@ def simulate_closed_loop(plant: Plant, ctrl: CompositeController, t_end: float,
     cut = slice(0, N + 1)
     return ClosedLoopResult(t, xs[cut], *(rec[k][cut] for k in
                                           ("f", "p", "tau", "u_s", "u_f", "p_d", "f_d")),
-                            error)
+                            error, None if F is None else F[:(N + 1) * nsub:nsub].copy())
 
 
 def central_jacobian(phi, X, steps) -> np.ndarray:
