@@ -159,7 +159,7 @@ def _cosim(args, fast_control=True):
         used = dict(cv, **sim.controller.get(_GAINS), fast_gains=0)
         res = sim.run(args.t_end, output_interval=getattr(args, "output_interval", None),
                       progress=_Progress(args.case) if getattr(args, "progress", False)
-                      else None)
+                      else None, disturbance=getattr(args, "disturbance", ()))
     finally:
         sim.free()
     return res, pv, cv, used
@@ -169,6 +169,8 @@ def cmd_run(args) -> int:
     from .results import plot_case, summarize, write_csv, write_summary
 
     args.progress = True
+    for d in args.disturbance:                      # refused before anything is built
+        d.steps(args.h_plant)
     res, pv, cv, _ = _cosim(args, not args.no_fast_control)
     for m in dict.fromkeys(m for m in res.log if "[WARNING]" in m):     # e.g. rho_goal > 1
         name, _, text = m.partition(" [WARNING] ")
@@ -195,6 +197,12 @@ def cmd_run(args) -> int:
              if summary["equilibrium_eqn25"] else "none (k_e = 0: the plane exerts no force)")
           + (f"; max errors in the last second: force {ss['max_force_error']:.2e} N, "
              f"position {ss['max_position_error']:.2e} m" if ss else ""))
+    for d, r in zip(args.disturbance, summary["disturbance"]):
+        if r["peak_force_deviation"] is not None:
+            back = (f"{r['recovered_after']:.3f} s after it" if r["recovered_after"]
+                    is not None else "not by the end")
+            print(f"{d.spec()}: peak deviation from eqn 25 {r['peak_force_deviation']:.3g} N, "
+                  f"{r['peak_position_deviation'] * 1e3:.3g} mm; settled again {back}")
     print(f"outputs in {out}/: " + ", ".join(f.name for f in files))
     if res.error:
         print(f"error: {args.case} {res.error}", file=sys.stderr)
@@ -404,6 +412,14 @@ def _positive(kind):
     return conv
 
 
+def _tip_force(text):
+    from flexarm.closedloop import TipForce
+    try:
+        return TipForce.parse(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def _program() -> str:
     """How the user called us: ``flexarm`` (the installed command) or ``python -m
     orchestrator``."""
@@ -444,6 +460,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--output-interval", type=_positive(float), default=None,
                    help="recording interval [s], a multiple of the plant step (default "
                    "the controller's T_s)")
+    p.add_argument("--disturbance", action="append", default=[], type=_tip_force,
+                   metavar="pulse:t=T,dt=DT,fx=FX,fy=FY|step:t=T,fx=FX,fy=FY",
+                   help="external force on the tip [N, base frame] from t [s], for dt [s] "
+                   "or for good (the plant's input f_ext; times multiples of the plant "
+                   "step); repeatable")
     p.set_defaults(func=cmd_run)
     p = sub.add_parser("compare", help="co-simulation vs in-process vs high accuracy")
     common(p)

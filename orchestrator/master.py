@@ -7,7 +7,8 @@ At every controller sample t_k = k T_s (controller first):
 1. copy the plant outputs at t_k to the controller inputs (name to name),
 2. step the controller over [t_k, t_k + T_s): it samples its inputs at t_k,
 3. copy its output tau to the plant input, held over the sample,
-4. step the plant T_s / h_plant times with h_plant,
+4. step the plant T_s / h_plant times with h_plant (before each step a :class:`Source`
+   sets the plant's f_ext, the external tip force of a disturbance, when it changes),
 5. record the outputs every output interval (default T_s; any multiple of h_plant).
 
 Times are counted in integer plant steps (t = i h_plant), never accumulated.  Both
@@ -30,12 +31,13 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2ValueReference)
 
+from flexarm.closedloop import TipForce, tip_force_schedule
 from flexarm.plant import substeps
 
 from .values import SimulationError, parse_value
 
 __all__ = ["FmuInstance", "CoSimulation", "CoSimResult", "connections", "Connection",
-           "RealBlock", "Recorder", "SimulationError", "parse_value"]
+           "Source", "RealBlock", "Recorder", "SimulationError", "parse_value"]
 
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 
@@ -166,6 +168,25 @@ class Connection:
         self._write()
 
 
+class Source:
+    """A :class:`Connection` from a source function instead of another instance's
+    outputs: ``transfer(i)`` sets the inputs ``names`` of ``target`` to ``values[i]``
+    (row i of an (n, len(names)) array, e.g. by plant step), in one fmi2SetReal, only
+    when they differ from the values last set."""
+
+    def __init__(self, values: np.ndarray, target: FmuInstance, names: Sequence[str]):
+        self.inputs = RealBlock(target, names)
+        self._values = np.asarray(values, dtype=float)
+        self._last = None
+
+    def transfer(self, i: int) -> None:
+        v = self._values[i]
+        if self._last is None or not np.array_equal(v, self._last):
+            self.inputs.values[:] = v
+            self.inputs.write()
+            self._last = v
+
+
 class Recorder:
     """The outputs of the plant and the controller (two :class:`RealBlock`) on the grid
     t_r = r every h, r = 0 .. n_steps // every (fmpy.simulation's Recorder on the
@@ -219,6 +240,8 @@ class CoSimResult:
     units: Dict[str, str] = field(default_factory=dict)
     failed_at: Optional[float] = None
     diverged: bool = False
+    #: the disturbances applied (:class:`flexarm.closedloop.TipForce`), if any
+    disturbance: Tuple[TipForce, ...] = ()
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.columns[name]
@@ -291,9 +314,14 @@ class CoSimulation:
         return f"{who}: {exc}" if who else str(exc)
 
     def run(self, t_end: float, output_interval: Optional[float] = None,
-            progress: Optional[Callable[[float], None]] = None) -> CoSimResult:
+            progress: Optional[Callable[[float], None]] = None,
+            disturbance: Sequence[TipForce] = ()) -> CoSimResult:
         """Simulate [0, t_end]; record every ``output_interval`` s (a multiple of
-        h_plant; default the controller's T_s)."""
+        h_plant; default the controller's T_s).  ``disturbance``: external tip forces
+        (:class:`~flexarm.closedloop.TipForce`, times multiples of h_plant) on the
+        plant's input f_ext, by :func:`~flexarm.closedloop.tip_force_schedule` (the
+        in-process loop's rule), recorded as the columns plant.f_ext[1..2] (the force
+        held over the plant step from each row's time)."""
         h, n_sub = self.h_plant, self.n_sub
         oi = n_sub * h if output_interval is None else float(output_interval)
         every = substeps(oi, h)
@@ -301,12 +329,19 @@ class CoSimulation:
             raise SimulationError(f"output interval {oi} s must be a multiple of the plant "
                                   f"step {h} s")
         n_samples = int(round(t_end / (n_sub * h)))
+        disturbance = tuple(disturbance)
+        try:
+            F = tip_force_schedule(disturbance, h, n_samples * n_sub + 1) if disturbance \
+                else None
+        except ValueError as exc:
+            raise SimulationError(f"disturbance {exc}") from None
         # the wiring: both instances' outputs, read in one call each, to the other's inputs
         p_out = RealBlock(self.plant, self.plant.names("output"))
         c_out = RealBlock(self.controller, self.controller.names("output"))
         to_controller, to_plant = Connection(p_out, self.controller), Connection(c_out,
                                                                                  self.plant)
         rec = Recorder(p_out, c_out, n_samples * n_sub, every, h)
+        f_ext = None if F is None else Source(F, self.plant, ["f_ext[1]", "f_ext[2]"])
         # doStep straight into the binaries (fmpy's argument types), statuses checked here
         p_step = partial(self.plant.slave.dll.fmi2DoStep, self.plant.slave.component)
         c_step = partial(self.controller.slave.dll.fmi2DoStep, self.controller.slave.component)
@@ -330,6 +365,8 @@ class CoSimulation:
                     rec.controller(i0 // every)
                 for i in range(i0 + 1, i0 + n_sub + 1):    # 4. the plant in steps of h
                     t = (i - 1) * h
+                    if f_ext is not None:
+                        f_ext.transfer(i - 1)         # the force held over this step
                     status = p_step(t, h, 1)
                     if status > 1:
                         raise FMICallException(function="fmi2DoStep", status=status)
@@ -347,8 +384,12 @@ class CoSimulation:
             error = text + ("" if "t = " in text else f" (in the step from t = {t:.6g} s)")
         wall = time.perf_counter() - wall
         times, cols, units = rec.result(last)
+        if F is not None:
+            for j in (0, 1):
+                name = f"plant.f_ext[{j + 1}]"
+                cols[name], units[name] = F[:last + 1:every, j].copy(), "N"
         return CoSimResult(times, cols, error, wall, list(self.log), units,
-                           t if error else None, bool(error) and diverged)
+                           t if error else None, bool(error) and diverged, disturbance)
 
     def free(self) -> None:
         """Terminate and free both FMUs (together, also after a failure)."""

@@ -60,6 +60,9 @@ SUMMARY_UNITS = {
     "force_within_0.1pct_from": "s", "position_within_2mm_from": "s",
     "peak_abs_u_f": "N.m", "t_peak_u_f": "s", "u_f_below_1pct_of_peak_from": "s",
     "wall_time_s": "s", "real_time_factor": "1",
+    "disturbance.t": "s", "disturbance.dt": "s", "disturbance.f": "N",
+    "disturbance.peak_force_deviation": "N", "disturbance.peak_position_deviation": "m",
+    "disturbance.recovered_after": "s",
 }
 
 
@@ -84,7 +87,7 @@ def _changed(values: Dict, table) -> Dict:
 def summarize(result, plant_vals: Dict, ctrl_vals: Dict, case: str) -> Dict:
     """Figures of merit of a run (SI units, see SUMMARY_UNITS); on a run that stopped
     early the figures that need the whole run are None."""
-    from flexarm.closedloop import steady_state
+    from flexarm.closedloop import recovery, steady_state
     from flexarm_fmi.tables import CONTROLLER_TABLE, PLANT_TABLE
 
     t = result.time
@@ -108,6 +111,20 @@ def summarize(result, plant_vals: Dict, ctrl_vals: Dict, case: str) -> Dict:
 
     def whole(x):
         return x if done else None
+
+    starts = sorted(d.t for d in getattr(result, "disturbance", ()))
+
+    def disturbed(d):
+        """A disturbance and the run after it against eqn 25, up to the next disturbance
+        (recovered_after: from its end until settled for good,
+        :func:`flexarm.closedloop.recovery`)."""
+        until = min([s for s in starts if s > d.t] + [np.inf])
+        r = recovery(t, f, p, p_inf, f_inf, d.t, d.t_end, until) if done else None
+        return {"kind": d.kind, "t": d.t, "dt": None if d.kind == "step" else d.dt,
+                "f": list(d.f),
+                "peak_force_deviation": r.peak_force if r else None,
+                "peak_position_deviation": r.peak_position if r else None,
+                "recovered_after": r.time if r else None}
 
     return {
         "case": case,
@@ -144,6 +161,7 @@ def summarize(result, plant_vals: Dict, ctrl_vals: Dict, case: str) -> Dict:
                                              if peak > 0 else 0.0),
         "wall_time_s": wall,
         "real_time_factor": t_end / wall if wall > 0 else None,
+        "disturbance": [disturbed(d) for d in getattr(result, "disturbance", ())],
         "units": SUMMARY_UNITS,
     }
 
@@ -200,7 +218,13 @@ def case_figures(result, case: str, fast_control: bool = True) -> list:
     ax.plot(t, f[:, 0], label="f_x")
     ax.plot(t, f_d[:, 0], "--", label="f_d,x")
     ax.plot(t, f[:, 1], label="f_y")
-    ax.set(xlabel=T, ylabel="contact force f [N]")
+    ext = "plant.f_ext[1]" in result.columns
+    if ext:                                            # the disturbance, on its own scale
+        f_ext = v("plant.f_ext", 2)
+        for i, c in enumerate("xy"):
+            ax.plot(t, f_ext[:, i], ":", color=f"C{3 + i}", label=f"f_ext,{c}")
+    ax.set(xlabel=T, ylabel="contact force f, external force f_ext [N]" if ext
+           else "contact force f [N]")
     ax.legend(); ax.grid(alpha=0.3)
     save(fig, "fig_force.png", f"Fig {first}: contact force")
 
@@ -209,6 +233,12 @@ def case_figures(result, case: str, fast_control: bool = True) -> list:
         ax.plot(t, (p - p_d)[:, i] * 1e3, color=f"C{i}")
         ax.set(ylabel=f"{c} error p_{c} - p_d,{c} [mm]")
         ax.grid(alpha=0.3)
+        for d in getattr(result, "disturbance", ()):       # when the tip force acts
+            ax.axvspan(d.t, min(d.t_end, t[-1]) if d.kind == "pulse" else t[-1],
+                       color="C3", alpha=0.3, lw=0,
+                       label="f_ext acting" if d is result.disturbance[0] else None)
+    if getattr(result, "disturbance", ()):
+        axs[0].legend(loc="best", fontsize=8)
     axs[-1].set_xlabel(T)
     save(fig, "fig_position_error.png", f"Fig {first + 1}: position error p - p_d")
 
