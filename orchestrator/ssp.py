@@ -1,6 +1,7 @@
 """SSP 1.0 export of a case study: ``SystemStructure.ssd`` + both FMUs in one zip.
 
-The .ssd has the two components with their connectors, the name-to-name connections,
+The .ssd has the two components with their connectors (an input nothing drives, the
+plant's f_ext, left out: it holds its start 0), the name-to-name connections,
 the case's parameter bindings, an OSP ``StepSizeHint`` of T_s for the controller over a
 ``FixedStepAlgorithm`` base step of h_plant (OSP libcosim), and an OMSimulator
 ``FixedStepMaster`` annotation.  A master that steps the components in parallel and
@@ -37,12 +38,15 @@ def _q(tag: str) -> str:
     return f"{{{NS[prefix]}}}{name}"
 
 
-def _component(parent, name, source, md, params: Dict[str, object], step_hint=None):
+def _component(parent, name, source, md, params: Dict[str, object], step_hint=None,
+               driven=()):
+    """The component ``name`` with its outputs and the inputs in ``driven`` (those a
+    connection drives) as connectors."""
     comp = ET.SubElement(parent, _q("ssd:Component"), name=name, source=source,
                          type="application/x-fmu-sharedlibrary")
     conns = ET.SubElement(comp, _q("ssd:Connectors"))
     for v in md.modelVariables:
-        if v.causality in ("input", "output"):
+        if v.causality == "output" or (v.causality == "input" and v.name in driven):
             c = ET.SubElement(conns, _q("ssd:Connector"), name=v.name, kind=v.causality)
             ET.SubElement(c, _q(f"ssc:{v.type}"))
     if params:
@@ -76,12 +80,17 @@ def export_ssp(out_file: Path, plant_fmu: Path, controller_fmu: Path,
                            description="flexible two-link arm with the composite "
                            "force/position controller (Siciliano & Villani 2000)")
     elements = ET.SubElement(system, _q("ssd:Elements"))
-    _component(elements, "plant", "resources/FlexArmPlant.fmu", mp, plant_params)
-    _component(elements, "controller", "resources/CompositeController.fmu", mc,
-               controller_params, step_hint=T_s)
-    connections = ET.SubElement(system, _q("ssd:Connections"))
     outs_p = {v.name for v in mp.modelVariables if v.causality == "output"}
     outs_c = {v.name for v in mc.modelVariables if v.causality == "output"}
+    # an input no connection drives (the plant's f_ext, a disturbance) is left out: the
+    # FMU holds its start value 0, and fmpy's simulate_ssp would wire an unconnected
+    # input connector to the source of the input listed before it (measured: f_ext got
+    # tau[2]); libcosim refuses connections from a system-level connector
+    _component(elements, "plant", "resources/FlexArmPlant.fmu", mp, plant_params,
+               driven=outs_c)
+    _component(elements, "controller", "resources/CompositeController.fmu", mc,
+               controller_params, step_hint=T_s, driven=outs_p)
+    connections = ET.SubElement(system, _q("ssd:Connections"))
     for src, dst, md, outs in (("plant", "controller", mc, outs_p),
                                ("controller", "plant", mp, outs_c)):
         for v in md.modelVariables:

@@ -7,7 +7,6 @@ import json
 import os
 import subprocess
 import sys
-import zipfile
 
 import numpy as np
 import pytest
@@ -283,7 +282,9 @@ def test_cli_run_with_a_pulse(tmp_path, fmu_dir):
 
 
 @pytest.mark.integration
-def test_ssp_lists_f_ext_unconnected(tmp_path, plant_fmu, controller_fmu):
+def test_ssp_leaves_the_undriven_f_ext_out(tmp_path, plant_fmu, controller_fmu):
+    """f_ext is no connector of the exported plant (it holds its start 0): fmpy's
+    simulate_ssp wires an unconnected input to the source of the input before it."""
     from fmpy.ssp.ssd import read_ssd
     from orchestrator.scenarios import scenario
     from orchestrator.ssp import export_ssp
@@ -291,10 +292,6 @@ def test_ssp_lists_f_ext_unconnected(tmp_path, plant_fmu, controller_fmu):
     out = export_ssp(tmp_path / "c1.ssp", plant_fmu, controller_fmu, p, c)
     ssd = read_ssd(str(out), validate=True)
     plant = next(e for e in ssd.system.elements if e.name == "plant")
-    assert {(k.name, k.kind) for k in plant.connectors} >= {("f_ext[1]", "input"),
-                                                            ("f_ext[2]", "input")}
-    ends = {(x.endElement, x.endConnector) for x in ssd.system.connections}
-    assert not {("plant", "f_ext[1]"), ("plant", "f_ext[2]")} & ends
+    names = {k.name for k in plant.connectors}
+    assert {"tau[1]", "tau[2]", "p[1]"} <= names and not {"f_ext[1]", "f_ext[2]"} & names
     assert len(ssd.system.connections) == 16
-    with zipfile.ZipFile(out) as z:
-        assert 'name="f_ext[1]" kind="input"' in z.read("SystemStructure.ssd").decode()
