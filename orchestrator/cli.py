@@ -205,7 +205,7 @@ def _cosim(args, fast_control=True, published=None, interrupt=None, prepared=Non
                 stack.enter_context(interrupt.soft())
             res = sim.run(args.t_end,
                           output_interval=getattr(args, "output_interval", None),
-                          progress=bar)
+                          progress=bar, disturbance=getattr(args, "disturbance", ()))
     finally:
         sim.free()
     if interrupt is not None and interrupt.pressed and not res.interrupted:
@@ -277,6 +277,8 @@ def cmd_run(args) -> int:
     published: dict = {}
     folder = OutputFolder(out_text)
     folder.check()                                       # before anything runs
+    for d in args.disturbance:                           # refused before anything is built
+        d.steps(args.h_plant)
     prepared = _prepare(args, not args.no_fast_control)
     with Interrupt() as intr, folder:
         res, pv, cv, _ = _cosim(args, not args.no_fast_control, published, intr, prepared)
@@ -296,6 +298,12 @@ def cmd_run(args) -> int:
              else "none (k_e = 0: the plane exerts no force)")
           + (f"; max errors in the last second: force {ss['max_force_error']:.2e} N, "
              f"position {ss['max_position_error']:.2e} m" if ss else ""))
+    for d, r in zip(args.disturbance, summary["disturbance"]):
+        if r["peak_force_deviation"] is not None:
+            back = (f"{r['recovered_after']:.3f} s after it" if r["recovered_after"]
+                    is not None else "not by the end")
+            print(f"{d.spec()}: peak deviation from eqn 25 {r['peak_force_deviation']:.3g} N, "
+                  f"{r['peak_position_deviation'] * 1e3:.3g} mm; settled again {back}")
     print(f"outputs in {out}/: " + ", ".join(f.name for f in files))
     if summary["interrupted"]:
         print(f"error: {args.case} {summary['error']} (Ctrl-C); what was computed is in "
@@ -556,6 +564,14 @@ def _positive(kind):
     return conv
 
 
+def _tip_force(text):
+    from flexarm.closedloop import TipForce
+    try:
+        return TipForce.parse(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def _program() -> str:
     """How the user called us: ``flexarm`` (the installed command) or ``python -m
     orchestrator``."""
@@ -596,6 +612,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--output-interval", type=_positive(float), default=None,
                    help="recording interval [s], a multiple of the plant step (default "
                    "the controller's T_s)")
+    p.add_argument("--disturbance", action="append", default=[], type=_tip_force,
+                   metavar="pulse:t=T,dt=DT,fx=FX,fy=FY|step:t=T,fx=FX,fy=FY",
+                   help="external force on the tip [N, base frame] from t [s], for dt [s] "
+                   "or for good (the plant's input f_ext; times multiples of the plant "
+                   "step); repeatable")
     p.set_defaults(func=cmd_run)
     p = sub.add_parser("compare", help="co-simulation vs in-process vs high accuracy")
     common(p)

@@ -100,6 +100,10 @@ typedef struct {
      * marked stale instead, for the slave to compute on the next read */
     uint64_t observe, map;
     int32_t n_map, obs_offset;
+    /* optional: n_u > 0 (at most 16): advance gets u[i] = real[u_map[i]] (int32 offsets:
+     * inputs that are not adjacent in real) instead of the buffer u */
+    uint64_t u_map;
+    int32_t n_u, reserved;
 } NativeStepper;
 
 /* A sampled slave's native law (flexarm_fmi.slave.NativeSampler): fmi2DoStep takes every
