@@ -376,7 +376,10 @@ def cmd_export_ssp(args) -> int:
 
     from .outputs import check_out_file
 
-    out = Path(args.out or Path(args.fmu_dir) / f"flexarm_{args.case}.ssp")
+    # default: beside the FMUs in a checkout (dist/), else in the current folder (never
+    # into the installed package's cache of FMUs)
+    default = Path(args.fmu_dir) if _checkout() else Path.cwd()
+    out = Path(args.out or default / f"flexarm_{args.case}.ssp")
     check_out_file(out)                                  # before anything is built
     plant_set, ctrl_set, _, cv = _case(args, not args.no_fast_control)
     plant_fmu, ctrl_fmu = ensure_fmus(Path(args.fmu_dir))

@@ -56,6 +56,11 @@ def test_wheel_installs_and_runs_case1_from_anywhere(tmp_path):
     assert s["completed"] and s["versions"]["flexarm"]
     fmus = list((tmp_path / "cache" / "fmus").glob("*/FlexArmPlant.fmu"))
     assert len(fmus) == 1                              # built into the cache
+    res = subprocess.run([str(venv / "bin" / "flexarm"), "export-ssp", "case1"], cwd=run_dir,
+                         env=env, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr                # into the user's folder, not the
+    assert (run_dir / "flexarm_case1.ssp").is_file()      # cache of FMUs
+    assert not list((tmp_path / "cache").rglob("*.ssp"))
     res = subprocess.run([str(venv / "bin" / "flexarm"), "params", "plant"], cwd=run_dir,
                          env=env, capture_output=True, text=True, timeout=120)
     assert res.returncode == 0 and "k_e" in res.stdout, res.stderr
