@@ -97,6 +97,8 @@ class ControllerParams:
       (:func:`flexarm.design.quick_design`, a few seconds, warm-started from the
       presets, on the plane the controller assumes: ``k_e_nominal``); build such a
       controller with :func:`flexarm.gains.controller_for`;
+    - ``"auto"``: ``"designed"`` at the presets' design point, ``"quick"`` off it
+      (:func:`flexarm.gains.fast_gains`; the controller FMU's default);
     - explicit ``K1``, ``K2`` (2 x m tuples) override all of these.
     """
 
@@ -155,9 +157,9 @@ class ControllerParams:
         if self.slow_kinematics not in ("exact", "rigid", "first_order"):
             raise ValueError(f"slow_kinematics = {self.slow_kinematics!r} must be 'exact', "
                              "'rigid' or 'first_order'")
-        if self.fast_gains not in ("designed", "paper", "lq", "quick"):
+        if self.fast_gains not in ("designed", "paper", "lq", "quick", "auto"):
             raise ValueError(f"fast_gains = {self.fast_gains!r} must be 'designed', 'paper', "
-                             "'lq' or 'quick'")
+                             "'lq', 'quick' or 'auto'")
 
 
 class ControllerState(NamedTuple):
@@ -254,7 +256,7 @@ def law_gains(arm: FlexibleArm, prm: ControllerParams) -> Tuple[np.ndarray, np.n
     the given ``prm.K1``, ``prm.K2``; the presets' designed gains of the scheme
     (``"designed"``) or the paper's printed ones (``"paper"``), both for 2 + 2 modes;
     or LQ on eqn 15 at the initial configuration (``"lq"``, :func:`design_fast_gains`).
-    ``fast_gains = "quick"`` raises ValueError: that design is
+    ``fast_gains = "quick"`` or ``"auto"`` raises ValueError: that design is
     :func:`flexarm.gains.fast_gains`."""
     shape = (2, arm.n_delta)
     if prm.K1 is not None:
@@ -262,9 +264,9 @@ def law_gains(arm: FlexibleArm, prm: ControllerParams) -> Tuple[np.ndarray, np.n
         K2 = np.array(prm.K2, dtype=float)
         if K1.shape != shape or K2.shape != shape:
             raise ValueError(f"K1 and K2 must be {shape[0]} x {shape[1]}")
-    elif prm.fast_gains == "quick":
-        raise ValueError("fast_gains = 'quick' is designed on the sampled loop: build the "
-                         "controller with flexarm.gains.controller_for(arm, params), or "
+    elif prm.fast_gains in ("quick", "auto"):
+        raise ValueError(f"fast_gains = {prm.fast_gains!r} is designed on the sampled loop: "
+                         "build the controller with flexarm.gains.controller_for(arm, params), or "
                          "give K1, K2")
     elif prm.fast_gains == "lq":
         theta0 = static_equilibrium(arm, prm.trajectory.p_start).theta

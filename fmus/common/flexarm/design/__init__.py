@@ -12,6 +12,7 @@ linearized at in-contact equilibria along the task.  One job per module:
 - :mod:`~flexarm.design.optimize`: the spectral radius and its minimization over the
   structured gains (the full design and the few-seconds quick design);
 - :mod:`~flexarm.design.checks`: the controller's self-checks at initialization;
+- :mod:`~flexarm.design.cache`: quick designs kept on disk by their parameters' content;
 - :mod:`~flexarm.design.cli`: the command ``python -m flexarm.design``.
 
 The resolution of a controller's ``fast_gains`` into K1, K2 (including the quick
@@ -23,8 +24,9 @@ from .cli import main
 from .linearize import (GAIN_MARGIN, QUICK_PATH_START, LoopMatrices, RigidEquivalent,
                         loop_matrices, robust_matrices, slow_system_eigenvalues,
                         unmodelled_matrices)
-from .optimize import (QUICK_ZERO_FALLBACK, _lse, design_for, design_structured_gains,
-                       nominal_lead, quick_design, spectral_radius)
+from .optimize import (QUICK, QUICK_BEFORE, QUICK_ZERO_FALLBACK, QuickSettings, _lse,
+                       design_for, design_structured_gains, nominal_lead, quick_design,
+                       spectral_radius)
 from .points import (BEYOND_REACH, K_E_SET, DesignPoint, goal_point, nominal_plant,
                      path_equilibria, task_validity)
 
@@ -35,4 +37,4 @@ __all__ = ["DesignPoint", "LoopMatrices", "loop_matrices", "spectral_radius",
            "goal_point", "BEYOND_REACH", "QUICK_PATH_START", "QUICK_ZERO_FALLBACK",
            "goal_spectral_radius", "instability_cause", "nominal_plant", "quick_design",
            "RigidEquivalent", "main", "SelfChecks", "self_checks", "task_check",
-           "at_preset_point"]
+           "at_preset_point", "QuickSettings", "QUICK", "QUICK_BEFORE"]

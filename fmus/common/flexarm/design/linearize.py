@@ -56,11 +56,16 @@ class LoopMatrices(NamedTuple):
 
 
 def loop_matrices(plant: Plant, prm: ControllerParams, point: DesignPoint,
-                  h_int: float = 1e-3, ctrl_arm=None) -> LoopMatrices:
+                  h_int: float = 1e-3, ctrl_arm=None, shared=None) -> LoopMatrices:
     """A0, B_u, C of the sampled loop at a design point; the controller's arm model is
     ``ctrl_arm`` (default the plant's; it may have fewer modes per link).  The plant
     takes the RK4 steps of :func:`flexarm.closedloop.sample_steps` (T_s, h_int) per
     sample.
+
+    ``shared``: an optional dict, the same for the points of one plant and controller:
+    what does not depend on the delay (the undelayed fixed point and C, which does not
+    depend on the previous torque) is computed at the first delay of an equilibrium and
+    reused at the others; the matrices are the same as without it.
 
     The controller's trajectory is set to end at that equilibrium: in contact, p_d is
     the point of the undeformed plane below p (eqn 25) and f_d = f (eqn 26); in free
@@ -76,7 +81,15 @@ def loop_matrices(plant: Plant, prm: ControllerParams, point: DesignPoint,
                                                  trajectory=ending_at(prm, plant.contact,
                                                                       point)))
     L = SampledLoop(plant, ctrl, h_int=h_int, delay=point.delay)
-    X = L.case_fixed_point(p_eq, f_eq)        # with a delay, the torque is appended
+    key = (point.p, point.f, point.contact)
+    memo = None if shared is None else shared.get(key)
+    if memo is None:
+        X = L.case_fixed_point(p_eq, f_eq)    # with a delay, the torque is appended
+    elif L.delay:                             # as case_fixed_point appends the torque
+        x, cs = L.unpack(memo[0])
+        X = np.concatenate([memo[0], L._control(cs, x)[0].tau])
+    else:
+        X = memo[0]
     T, keep = L.reduction()
     A = T @ L.jacobian(X) @ T.T
     nx = plant.n_x
@@ -95,14 +108,20 @@ def loop_matrices(plant: Plant, prm: ControllerParams, point: DesignPoint,
         xx, cc = L.unpack(T.T @ Xr)
         return np.concatenate(ctrl.fast_variables(cc, *L.measure(xx), plant.outputs(xx)[2]))
 
-    Xr = T @ X
-    C = np.column_stack([(fast_vars(Xr + eps * e) - fast_vars(Xr - eps * e)) / (2 * eps)
-                         for e in np.eye(X.size)])
+    if memo is None:
+        Xr = T @ X
+        C = np.column_stack([(fast_vars(Xr + eps * e) - fast_vars(Xr - eps * e)) / (2 * eps)
+                             for e in np.eye(X.size)])
+        n0 = X.size - (2 if L.delay else 0)   # fast_vars ignores the previous torque
+        if shared is not None:
+            shared[key] = (X[:n0], C[:, :n0])
+    else:
+        C = np.hstack([memo[1], np.zeros((memo[1].shape[0], X.size - memo[0].size))])
     return LoopMatrices(A[np.ix_(keep, keep)], point.gain * B[keep], C[:, keep], X)
 
 
 def robust_matrices(arm, prm: ControllerParams, k_e_set=K_E_SET, h_int: float = 1e-3,
-                    quick: bool = False, gains=None, progress=None):
+                    quick: bool = False, gains=None, progress=None, shared: bool = True):
     """Loop matrices and design points over a set of environments and a gain margin:
     for each k_e in ``k_e_set`` the :func:`nominal_plant` with that stiffness and the
     task's :func:`path_equilibria` (torque at once, 1 ms and one sample late), each
@@ -111,7 +130,9 @@ def robust_matrices(arm, prm: ControllerParams, k_e_set=K_E_SET, h_int: float = 
     and for the other k_e the goal (and the path's start with the goal's force, where
     :data:`QUICK_PATH_START`), and the other gains only at the goal on k_e_nominal.
     Points without an equilibrium (beyond the arm's reach) are left out, except for
-    k_e_nominal.  Returns (mats, [(k_e, DesignPoint)])."""
+    k_e_nominal.  ``shared``: each equilibrium's fixed point and C are computed once for
+    its three delays (``loop_matrices``' ``shared``; the same matrices, a third of the
+    work for those parts).  Returns (mats, [(k_e, DesignPoint)])."""
     nsub = substeps(prm.T_s, h_int)
     gains = GAIN_MARGIN[prm.scheme] if gains is None else tuple(gains)
     tr = prm.trajectory
@@ -128,13 +149,14 @@ def robust_matrices(arm, prm: ControllerParams, k_e_set=K_E_SET, h_int: float = 
         pts = path_equilibria(tr.p_start, tr.p_goal, tr.f_goal, plant.contact,
                               delays=(0, 1, nsub))   # pts[4]: the goal, pts[0]: the start
         n0 = len(mats)
+        memo = {} if shared else None
         for pt in pts:
             at_goal = at(pt, pts[4])
             if quick and ke != prm.k_e_nominal and not (
                     at_goal or (QUICK_PATH_START[prm.scheme] and at(pt, pts[0]))):
                 continue
             try:
-                M = loop_matrices(plant, prm, pt, h_int)
+                M = loop_matrices(plant, prm, pt, h_int, shared=memo)
             except (RuntimeError, ValueError, np.linalg.LinAlgError):
                 if ke == prm.k_e_nominal:
                     raise
@@ -150,14 +172,15 @@ def robust_matrices(arm, prm: ControllerParams, k_e_set=K_E_SET, h_int: float = 
 
 
 def unmodelled_matrices(arm, prm: ControllerParams, k_e_set, delays=(0, 1),
-                        h_int: float = 1e-3):
+                        h_int: float = 1e-3, progress=None):
     """Loop matrices with unmodelled dynamics: the plant has one more mode per link
     than ``arm`` (undamped, as the paper's links), the controller models ``arm`` and
     measures the first modes of each link; the task's :func:`path_equilibria` on each
     plane of stiffness k_e in ``k_e_set`` with each plant-step delay in ``delays``
     (default: the torque at once and one plant step late; one whole sample late both
     schemes' presets lose undamped third modes, 1.0065-1.0212, docs/controller.md).
-    Returns (mats, [(k_e, DesignPoint, "unmodelled mode")])."""
+    Each equilibrium's fixed point and C are shared by its delays (``loop_matrices``'
+    ``shared``).  Returns (mats, [(k_e, DesignPoint, "unmodelled mode")])."""
     ap = arm.params
     bigger = FlexibleArm(replace(ap, link1=replace(ap.link1, n_modes=ap.link1.n_modes + 1,
                                                    damping=ap.link1.damping + (0.0,)),
@@ -167,10 +190,14 @@ def unmodelled_matrices(arm, prm: ControllerParams, k_e_set, delays=(0, 1),
     mats, tags = [], []
     for ke in k_e_set:
         plant = nominal_plant(bigger, replace(prm, k_e_nominal=float(ke)))
+        memo = {}
         for pt in path_equilibria(tr.p_start, tr.p_goal, tr.f_goal, plant.contact,
                                   delays=tuple(delays)):
-            mats.append(loop_matrices(plant, prm, pt, h_int, ctrl_arm=arm))
+            mats.append(loop_matrices(plant, prm, pt, h_int, ctrl_arm=arm, shared=memo))
             tags.append((float(ke), pt, "unmodelled mode"))
+        if progress is not None:
+            progress(f"linearized the sampled loop at {len(memo) * len(delays)} design "
+                     f"points with one undamped mode more per link, k_e = {ke:g} N/m")
     return mats, tags
 
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import functools
 import threading
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 import numpy as np
 from scipy.optimize import minimize
@@ -23,12 +23,13 @@ from scipy.optimize import minimize
 from ..control import ControllerParams
 from ..model import FlexibleArm
 from ..params import ArmParams
+from ..plant import substeps
 from ..presets import DESIGNED_GAINS
 from .linearize import LoopMatrices, robust_matrices, unmodelled_matrices
 from .points import K_E_SET
 
 __all__ = ["spectral_radius", "design_structured_gains", "nominal_lead", "quick_design",
-           "design_for", "QUICK_ZERO_FALLBACK"]
+           "design_for", "QUICK_ZERO_FALLBACK", "QuickSettings", "QUICK", "QUICK_BEFORE"]
 
 #: whether a quick design that ends unstable from the warm start runs again from zero
 #: gains, per scheme.  Measured (python -m flexarm.design --scheme N --quick --set
@@ -66,11 +67,25 @@ def spectral_radius(mats: Sequence[LoopMatrices], K1, K2) -> np.ndarray:
     return np.array([np.abs(np.linalg.eigvals(M.A0 + M.B_u @ K @ M.C)).max() for M in mats])
 
 
-def _lse(Kv, mats, beta, mu, m, lead):
-    """Smooth maximum (log-sum-exp, sharpness beta) of |lambda| + lead[j] over every
-    eigenvalue of every loop matrix j, plus mu |K|^2, and its gradient in K (flattened
-    2 x 2m)."""
-    K = Kv.reshape(2, 2 * m)
+class _Stack(tuple):
+    """Loop matrices grouped by size for batched LAPACK calls: (index (g,), A0 (g, N, N),
+    B_u (g, N, 2), C (g, 2m, N)) per size N (the delayed points have two states more)."""
+
+
+def _stack(mats) -> _Stack:
+    """:class:`_Stack` of ``mats`` (a list of :class:`LoopMatrices`, or already stacked)."""
+    if isinstance(mats, _Stack):
+        return mats
+    groups = {}
+    for j, M in enumerate(mats):
+        groups.setdefault(M.A0.shape[0], []).append(j)
+    return _Stack((np.array(ix), np.array([mats[j].A0 for j in ix]),
+                   np.array([mats[j].B_u for j in ix]), np.array([mats[j].C for j in ix]))
+                  for ix in groups.values())
+
+
+def _lse_each(K, Kv, mats, beta, mu, m, lead):
+    """:func:`_lse` one loop matrix at a time."""
     eig = []
     for M in mats:
         w, V = np.linalg.eig(M.A0 + M.B_u @ K @ M.C)
@@ -82,8 +97,33 @@ def _lse(Kv, mats, beta, mu, m, lead):
     for (w, WB, CV), a, c in zip(eig, mods, lead):
         e = np.exp(beta * (a + c - top))
         total += e.sum()
-        coef = e * np.conj(w) / a                    # weight of d|lambda_i| = Re(...)
+        coef = e * np.conj(w) / a
         g += np.real((WB.T * coef) @ CV.T)
+    return top + np.log(total) / beta + mu * Kv @ Kv, g.ravel() / total + 2 * mu * Kv
+
+
+def _lse(Kv, mats, beta, mu, m, lead):
+    """Smooth maximum (log-sum-exp, sharpness beta) of |lambda| + lead[j] over every
+    eigenvalue of every loop matrix j, plus mu |K|^2, and its gradient in K (flattened
+    2 x 2m).  ``mats``: their :func:`_stack` (batched), or a list of
+    :class:`LoopMatrices` (one matrix at a time: :data:`QUICK_BEFORE`)."""
+    K = Kv.reshape(2, 2 * m)
+    lead = np.asarray(lead, float)
+    if not isinstance(mats, _Stack):
+        return _lse_each(K, Kv, mats, beta, mu, m, lead)
+    parts = []
+    for ix, A0, B, C in mats:
+        w, V = np.linalg.eig(A0 + B @ K @ C)
+        WB = np.linalg.solve(V, B.astype(complex))   # rows: left eigenvectors times B
+        mod = np.maximum(np.abs(w), 1e-300)
+        parts.append((w, mod, mod + lead[ix][:, None], WB, C @ V))
+    top = max(p[2].max() for p in parts)
+    total, g = 0.0, np.zeros((2, 2 * m))
+    for w, mod, a, WB, CV in parts:          # d lambda_i / dK = WB[i] (x) CV[:, i]
+        e = np.exp(beta * (a - top))
+        total += e.sum()
+        coef = e * np.conj(w) / mod                  # weight of d|lambda_i| = Re(...)
+        g += np.real(np.einsum("gni,gn,gjn->ij", WB, coef, CV))
     return top + np.log(total) / beta + mu * Kv @ Kv, g.ravel() / total + 2 * mu * Kv
 
 
@@ -116,9 +156,10 @@ def design_structured_gains(mats: Sequence[LoopMatrices], n_starts: int = 8,
         starts.append(np.hstack([np.asarray(K0[0], float), np.asarray(K0[1], float)]).ravel())
     starts += [rng.normal(0.0, 0.3, 4 * m) for _ in range(n_starts)]
     best = (np.inf, None)
+    stack = _stack(mats)
     for i, K in enumerate(starts, 1):
         for beta in (30.0, 100.0, 300.0, 1000.0, 3000.0):
-            K = minimize(_lse, K, args=(mats, beta, mu, m, lead), jac=True,
+            K = minimize(_lse, K, args=(stack, beta, mu, m, lead), jac=True,
                          method="L-BFGS-B", options={"maxiter": 3000}).x
         Kr = K.reshape(2, 2 * m)
         r = (spectral_radius(mats, Kr[:, :m], Kr[:, m:]) + lead).max()
@@ -167,37 +208,85 @@ def design_for(prm: ControllerParams, arm=None, k_e_set=K_E_SET, gains=None,
     return K1, K2, rho, tags
 
 
+class QuickSettings(NamedTuple):
+    """How :func:`quick_design` optimizes (part of its cache key,
+    :func:`flexarm.design.cache.design_key`): ``method`` of scipy's ``minimize`` on the
+    smooth maximum :func:`_lse`, its sharpness ``betas`` in a continuation from the warm
+    start, ``iterations`` per stage (BFGS: iterations; L-BFGS-B: evaluations), the
+    stages ``fallback_betas`` from zero gains (:data:`QUICK_ZERO_FALLBACK`), and
+    ``shared``: the linearization computes each equilibrium once for its three delays
+    (:func:`robust_matrices`) and the objective is batched over the points (the same
+    matrices; the objective to round-off); ``unmodelled_delays``: the design also holds
+    the task's path on k_e_nominal with one undamped mode more per link in the plant,
+    the torque at once and these plant steps late (:func:`unmodelled_matrices`; empty:
+    none).  Without them a quick design lost the presets' hold on undamped third modes
+    (docs/design.md, "The quick design")."""
+    method: str = "BFGS"
+    betas: tuple = (100.0, 1000.0, 3000.0)
+    iterations: int = 60
+    fallback_betas: tuple = (30.0, 300.0, 1000.0)
+    shared: bool = True
+    unmodelled_delays: tuple = (0, 1, 5)
+    #: the unmodelled points one whole sample late are held this much above the others
+    #: (the presets themselves give 1.0084 there on k_e = 50, docs/robustness.md)
+    late_allowance: float = 0.012
+
+
+#: the quick design's settings: full BFGS (16 gains) reaches the radius of
+#: :data:`QUICK_BEFORE` in about a third of its evaluations (benchmarks/design_speed.py)
+QUICK = QuickSettings()
+
+#: the quick design until version 2 (L-BFGS-B, 4 stages of 250 evaluations, each
+#: delay linearized on its own, one matrix at a time): benchmarks/design_speed.py's
+#: "before"
+QUICK_BEFORE = QuickSettings("L-BFGS-B", (100.0, 300.0, 1000.0, 3000.0), 250,
+                             (30.0, 100.0, 300.0, 1000.0), False, (), 0.0)
+
+
 @one_blas_thread
 def quick_design(arm, prm: ControllerParams, K0=None, progress=None,
-                 k_e_set=K_E_SET, lead: float = 0.0):
+                 k_e_set=K_E_SET, lead: float = 0.0, settings: QuickSettings = QUICK):
     """Fast gains for the controller parameters ``prm`` on ``arm`` in a few seconds:
     the structured design of :func:`design_structured_gains` over the task's design
     points on the :func:`flexarm.design.nominal_plant` and the goal (and, per
     :data:`flexarm.design.QUICK_PATH_START`, the path's start) in each environment of
     ``k_e_set`` (:func:`robust_matrices` with ``quick``), warm-started from ``K0``
-    (default: the preset gains of the scheme) with a short continuation; when that ends
+    (default: the preset gains of the scheme) with a short continuation (``settings``,
+    :class:`QuickSettings`); when that ends
     unstable (worst radius >= 1) and :data:`QUICK_ZERO_FALLBACK` says so for the
     scheme, the continuation is run again from zero gains (the first start of
     :func:`design_structured_gains`) and the better result kept, which doubles the time
     of such a design.
     ``lead``: the design points on k_e_nominal are held that much below the others
-    (:func:`nominal_lead`).
-    Deterministic.  Returns (K1, K2, rho per design point); the start is kept when the
+    (:func:`nominal_lead`).  ``progress(message)`` receives one line per stage.
+    Deterministic.  Returns (K1, K2, rho per design point, less the unmodelled points
+    one sample late, which ``progress`` reports); the start is kept when the
     optimization does not improve on it."""
 
-    mats, tags = robust_matrices(arm, prm, k_e_set, quick=True)
-    offsets = nominal_lead(prm, tags, lead)
+    mats, tags = robust_matrices(arm, prm, k_e_set, quick=True, progress=progress,
+                                 shared=settings.shared)
+    nsub = substeps(prm.T_s, 1e-3)
+    delays = tuple(dict.fromkeys(min(d, nsub) for d in settings.unmodelled_delays))
+    if delays:
+        more, more_tags = unmodelled_matrices(arm, prm, (prm.k_e_nominal,), delays,
+                                              progress=progress)
+        mats, tags = mats + more, tags + more_tags
+    objective = _stack(mats) if settings.shared else mats
+    late = np.array([len(t) == 3 and t[1].delay == nsub for t in tags])
+    offsets = nominal_lead(prm, tags, lead) - settings.late_allowance * late
     m = arm.n_delta
     K0 = DESIGNED_GAINS[prm.scheme] if K0 is None else K0
     K0 = (np.asarray(K0[0], float), np.asarray(K0[1], float))
     if K0[0].shape != (2, m):
         K0 = (np.zeros((2, m)), np.zeros((2, m)))         # another number of modes
     best = [(spectral_radius(mats, *K0) + offsets).max(), K0]
+    limit = {"maxiter": settings.iterations, "gtol": 1e-9} if settings.method == "BFGS" \
+        else {"maxiter": 1000, "maxfun": settings.iterations}
 
     def continuation(label, K, betas):
-        for i, beta in enumerate(betas, 1):      # 250 evaluations each: 3-10 s in all
-            K = minimize(_lse, K, args=(mats, beta, 1e-5, m, offsets), jac=True,
-                         method="L-BFGS-B", options={"maxiter": 1000, "maxfun": 250}).x
+        for i, beta in enumerate(betas, 1):
+            K = minimize(_lse, K, args=(objective, beta, 1e-5, m, offsets), jac=True,
+                         method=settings.method, options=limit).x
             Kr = K.reshape(2, 2 * m)
             r = (spectral_radius(mats, Kr[:, :m], Kr[:, m:]) + offsets).max()
             if r < best[0]:
@@ -207,8 +296,14 @@ def quick_design(arm, prm: ControllerParams, K0=None, progress=None,
                          f"radius {best[0]:.5f}" + (f" (with the nominal lead {lead:g})"
                                                     if lead else ""))
 
-    continuation("warm start", np.hstack(K0).ravel(), (100.0, 300.0, 1000.0, 3000.0))
-    if spectral_radius(mats, *best[1]).max() >= 1.0 and QUICK_ZERO_FALLBACK[prm.scheme]:
-        continuation("from zero gains", np.zeros(4 * m), (30.0, 100.0, 300.0, 1000.0))
+    continuation("warm start", np.hstack(K0).ravel(), settings.betas)
+    if spectral_radius(mats, *best[1])[~late].max() >= 1.0 and \
+            QUICK_ZERO_FALLBACK[prm.scheme]:
+        continuation("from zero gains", np.zeros(4 * m), settings.fallback_betas)
     K1, K2 = best[1]
-    return K1, K2, spectral_radius(mats, K1, K2)
+    rho = spectral_radius(mats, K1, K2)
+    if progress is not None and late.any():
+        progress(f"quick design: with one undamped mode more per link, one sample late "
+                 f"{rho[late].max():.5f} (held within {settings.late_allowance:g} of the "
+                 "others)")
+    return K1, K2, rho[~late]

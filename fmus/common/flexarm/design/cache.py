@@ -1,0 +1,87 @@
+"""A cache of quick designs on disk, by the content of what they are designed for.
+
+An entry is the result of :func:`flexarm.design.quick_design` (K1, K2 and the radius at
+each design point) for one arm model, one set of controller parameters and the
+design's own settings (:class:`flexarm.design.QuickSettings`, :data:`DESIGN_VERSION`):
+its name is a digest of all of them (:func:`design_key`), so a second run, or a sweep's
+next point with the same controller, designs nothing.  Safe under concurrent workers:
+an entry is written to a temporary file in the same folder and renamed over its name
+(``os.replace``, atomic), so a reader sees a whole entry or none; two workers that
+design the same entry both write the same content.  An entry that cannot be read (cut
+short, edited, of another shape) is ignored, designed again and overwritten.  The
+folder is an argument: this module knows nothing of where a host keeps it.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from dataclasses import asdict, replace
+from pathlib import Path
+from typing import Optional, Tuple
+
+import numpy as np
+
+from ..control import ControllerParams
+from ..params import ArmParams
+
+__all__ = ["DESIGN_VERSION", "design_key", "load", "store"]
+
+#: version of the quick design's method, part of every key: raise it when the design
+#: (points, linearization, optimizer) changes its results, so old entries are not used
+DESIGN_VERSION = 2
+
+
+def design_key(arm_params: ArmParams, prm: ControllerParams, settings) -> str:
+    """Hex digest (64 characters) naming the design for ``arm_params``, ``prm`` and the
+    design's ``settings`` (a NamedTuple) at :data:`DESIGN_VERSION`.  ``prm``'s
+    fast_gains, K1, K2 are not part of it (they say whether to design, not what)."""
+    prm = replace(prm, fast_gains="quick", K1=None, K2=None)
+    content = {"version": DESIGN_VERSION, "arm": asdict(arm_params), "controller": asdict(prm),
+               "settings": settings._asdict()}
+    text = json.dumps(content, sort_keys=True, default=repr)   # floats as repr: exact
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _path(directory, key: str) -> Path:
+    return Path(directory) / f"{key}.json"
+
+
+def load(directory, key: str, m: int) -> Optional[Tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """(K1 (2, m), K2 (2, m), rho (n,)) of the entry ``key`` in ``directory``, or None
+    when there is none or it cannot be read as one (then it is designed again)."""
+    try:
+        data = json.loads(_path(directory, key).read_text())
+        K1, K2 = (np.array(data[k], dtype=float) for k in ("K1", "K2"))
+        rho = np.array(data["rho"], dtype=float)
+        ok = (data["key"] == key and K1.shape == K2.shape == (2, m) and rho.ndim == 1
+              and rho.size > 0 and np.all(np.isfinite(K1)) and np.all(np.isfinite(K2))
+              and np.all(np.isfinite(rho)))
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return (K1, K2, rho) if ok else None
+
+
+def store(directory, key: str, K1, K2, rho) -> bool:
+    """Write the entry ``key`` (gains (2, m), radius per design point (n,)) into
+    ``directory`` (made if need be), atomically.  False when it cannot be written (a
+    read-only folder, a full disk): the design is then used without being kept."""
+    text = json.dumps({"key": key, "K1": np.asarray(K1, float).tolist(),
+                       "K2": np.asarray(K2, float).tolist(),
+                       "rho": np.asarray(rho, float).tolist()})
+    tmp = None
+    try:
+        Path(directory).mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{key[:16]}.", suffix=".tmp")
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, _path(directory, key))
+        return True
+    except OSError:
+        if tmp is not None:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+        return False
