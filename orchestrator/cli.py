@@ -84,11 +84,6 @@ class _Progress:
             sys.stderr.flush()
 
 
-#: controller parameters that do not change the conditions the fast gains are designed for
-_NOT_DESIGN = ("fast_control", "fast_gains", "tau_max[1]", "tau_max[2]", "u_f_share",
-               "z_s_at_state", "q_z", "q_dz", "r")
-
-
 def _gains_file(path) -> dict:
     """Controller parameters fast_gains = 0, K1[i,j], K2[i,j] from a gains file written
     by ``python -m flexarm.design --out FILE``."""
@@ -112,10 +107,9 @@ def _gains_file(path) -> dict:
 def _case(args, fast_control=True):
     """(plant parameters, controller parameters, plant values, controller values) of
     the case with the --set overrides, every value checked as the FMUs check it
-    (:func:`~orchestrator.scenarios.checked_values`; no model is built).  When a
-    controller or arm parameter moves the controller off the conditions its preset fast
-    gains were designed for, and no fast_gains was chosen, the controller designs its
-    gains for the new parameters (fast_gains = 4), as a note says."""
+    (:func:`~orchestrator.scenarios.checked_values`; no model is built).  When the
+    controller is off the point its preset fast gains were designed for, a note says
+    that it designs its gains (the controller FMU's own default, fast_gains = 5)."""
     from .scenarios import checked_values, model_mismatch, parse_overrides, scenario
 
     plant_set, ctrl_set = scenario(args.case, fast_control)
@@ -126,19 +120,21 @@ def _case(args, fast_control=True):
         if "fast_gains" in over_c:
             raise ValueError("--gains and --set controller.fast_gains exclude each other")
         ctrl_set.update(_gains_file(args.gains))
-    elif fast_control and "fast_gains" not in over_c and \
-            [k for k in over_c if k not in _NOT_DESIGN]:
-        ctrl_set["fast_gains"] = 4
     pv, cv = checked_values(plant_set, ctrl_set)                   # validates first
     differ = model_mismatch(plant_set, ctrl_set)
     if differ:
         print(f"note: {', '.join(differ)} set on one FMU only: the controller's model of "
               "the arm now differs from the plant (arm.NAME=VALUE sets both)",
               file=sys.stderr)
-    if ctrl_set.get("fast_gains") == 4 and "fast_gains" not in over_c:
-        print("note: the preset fast gains are designed for the case's parameters: the "
-              "controller designs K1, K2 for these (fast_gains = 4, a few seconds); "
-              "--set controller.fast_gains=1 keeps the presets", file=sys.stderr)
+    if cv["fast_gains"] == 5 and cv["fast_control"]:
+        from flexarm.gains import off_preset_point
+        from flexarm_fmi.convert import arm_params, controller_params
+        off = off_preset_point(arm_params(cv), controller_params(cv))
+        if off:
+            print(f"note: the preset fast gains are designed for the case's parameters "
+                  f"({', '.join(off)} differ): the controller designs K1, K2 for these "
+                  "(fast_gains = 5, its default; a few seconds, then cached); --set "
+                  "controller.fast_gains=1 keeps the presets", file=sys.stderr)
     return plant_set, ctrl_set, pv, cv
 
 

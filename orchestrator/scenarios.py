@@ -25,7 +25,7 @@ def scenario(case: str, fast_control: bool = True) -> Tuple[Dict[str, object], D
     if case not in CASES:
         raise ValueError(f"unknown case '{case}' (cases: {', '.join(CASES)})")
     scheme = 1 if case == "case1" else 2
-    ctrl: Dict[str, object] = {"scheme": scheme, "fast_gains": 1, **scheme_defaults(scheme)}
+    ctrl: Dict[str, object] = {"scheme": scheme, **scheme_defaults(scheme)}
     if not fast_control:
         ctrl["fast_control"] = False
     return {}, ctrl

@@ -1,3 +1,4 @@
+import os
 import shutil
 import subprocess
 import sys
@@ -8,6 +9,19 @@ import numpy as np
 import pytest
 
 from flexarm import ArmParams, FlexibleArm, Plant
+
+
+@pytest.fixture(scope="session", autouse=True)
+def design_cache(tmp_path_factory):
+    """The controller FMU's design cache ($FLEXARM_CACHE, inherited by subprocesses) in
+    a folder of this session, empty at its start: tests never read the user's cache."""
+    old = os.environ.get("FLEXARM_CACHE")
+    os.environ["FLEXARM_CACHE"] = str(tmp_path_factory.mktemp("designs"))
+    yield Path(os.environ["FLEXARM_CACHE"])
+    if old is None:
+        os.environ.pop("FLEXARM_CACHE", None)
+    else:
+        os.environ["FLEXARM_CACHE"] = old
 
 
 @pytest.fixture(scope="session")

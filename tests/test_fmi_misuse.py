@@ -328,7 +328,7 @@ def test_declared_bounds_are_the_ones_enforced(kind, host_binary, extracted, pla
         if st[1] != expect:
             wrong.append(f"{name} = {value!r} ({what} {key}): status {st[1]}\n{err}")
         # h_int and zeta_unmodelled are the adapter's alone; Integers are mapped by the
-        # tables (fast_gains = 5 there is a KeyError, not a ValueError)
+        # tables (fast_gains = 6 there is a KeyError, not a ValueError)
         if what == "outside" and isinstance(value, float) \
                 and name not in ("h_int", "zeta_unmodelled"):
             try:

@@ -72,7 +72,7 @@ def test_validate_and_model_description(request, name):
     else:
         assert bounds["T_s"]["min"] == "0.0001" and bounds["T_s"]["max"] == "0.1"
         assert (bounds["scheme"]["min"], bounds["scheme"]["max"]) == ("1", "2")
-        assert (bounds["fast_gains"]["min"], bounds["fast_gains"]["max"]) == ("0", "4")
+        assert (bounds["fast_gains"]["min"], bounds["fast_gains"]["max"]) == ("0", "5")
     # every output and calculated parameter is an initial unknown, computed by the FMU
     svs = list(root.iter("ScalarVariable"))
     computed = [i + 1 for i, sv in enumerate(svs)

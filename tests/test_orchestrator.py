@@ -186,15 +186,16 @@ def test_readme_fmpy_example_runs(tmp_path, fmu_dir):
 
 
 def test_cli_designs_gains_when_the_arm_changes(tmp_path, fmu_dir):
-    """arm.m_p = 0.3 told to both FMUs diverged with the preset gains (2.05 s); the CLI
-    now has the controller design its gains for it (fast_gains = 4) and the run settles.
+    """arm.m_p = 0.3 told to both FMUs diverged with the preset gains (2.05 s); the
+    controller designs its gains for it by default (fast_gains = 5: the CLI sets nothing,
+    its note says so) and the run settles.
     The same design written to a file by python -m flexarm.design is taken by --gains."""
     res = _cli(["run", "case1", "--set", "arm.m_p=0.3", "--out", "heavy"], tmp_path, fmu_dir)
     assert res.returncode == 0, res.stderr
-    assert "designs K1, K2 for these (fast_gains = 4" in res.stderr
+    assert "(arm differ): the controller designs K1, K2 for these (fast_gains = 5" in res.stderr
     s = json.loads((tmp_path / "heavy" / "summary.json").read_text())
     assert s["steady_state_last_1s"]["settled"]
-    assert s["parameters"]["controller"]["fast_gains"] == 4
+    assert s["parameters"]["controller"]["fast_gains"] == 5
     gains = tmp_path / "g.json"
     res = subprocess.run([sys.executable, "-m", "flexarm.design", "--scheme", "1", "--arm",
                           "m_p=0.3", "--quick", "--out", str(gains)], capture_output=True,

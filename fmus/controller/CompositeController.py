@@ -3,6 +3,9 @@ Siciliano & Villani (2000), sampled at T_s.  A thin adapter over
 flexarm.control.CompositeController; the FMI state machine and value access are in the
 native layer (flexarm_fmi/fmi2native.c), the common lifecycle in flexarm_fmi.slave.Slave."""
 import math
+import os
+import time
+from pathlib import Path
 
 import numpy as np
 
@@ -11,12 +14,19 @@ from flexarm.cases import scheme_defaults
 from flexarm.control import ControllerState
 from flexarm.design import (BEYOND_REACH, instability_cause, nominal_plant, self_checks,
                             task_check)
-from flexarm.gains import controller_for
+from flexarm.gains import controller_for, off_preset_point, resolved
 from flexarm_fmi import convert, tables
 from flexarm_fmi.slave import DISCARD, WARNING, FmiError, Slave
 
 #: Most samples one doStep may take (bounds the work of a call).
 MAX_SAMPLES = 20_000
+
+
+def design_cache() -> str:
+    """The folder of the fast-gain design cache (flexarm.design.cache): $FLEXARM_CACHE
+    when set, else ~/.cache/flexarm/designs; never inside the FMU."""
+    return os.environ.get("FLEXARM_CACHE") or str(Path.home() / ".cache" / "flexarm"
+                                                   / "designs")
 
 _IN = tuple(f"{n}[{i}]" for n, k in (("theta", 2), ("dtheta", 2), ("delta", 4),
                                      ("ddelta", 4), ("f", 2)) for i in range(1, k + 1))
@@ -102,7 +112,9 @@ class CompositeController(Slave):
 
     def _make(self, arm_params, prm):
         """(law, task check, where, self-checks) for these parameters: the gains (the
-        quick design for fast_gains = 4) and the checks, the costly part of configure."""
+        quick design for fast_gains = 4, and for 5, the default, off the presets' design
+        point; from the design cache when it has them) and the checks, the costly part
+        of configure.  A design logs each stage (status OK: category logAll)."""
         arm = FlexibleArm(arm_params)
         convert.check_reach(arm, prm.trajectory)
         plane = nominal_plant(arm, prm)
@@ -112,7 +124,17 @@ class CompositeController(Slave):
         if why is not None and why.endswith(BEYOND_REACH):   # nothing to design or check
             raise ValueError(f"{where}, {why}: no controller can hold this task (a smaller "
                              "f_goal, a stiffer k_e_nominal or a path further inside)")
-        law = controller_for(arm, prm)
+        t0 = time.perf_counter()
+
+        def progress(message):
+            self.log(f"[{time.perf_counter() - t0:5.1f} s] designing K1, K2: {message}")
+
+        if prm.fast_gains == "auto" and resolved(arm, prm).fast_gains == "quick":
+            off = off_preset_point(arm_params, prm)
+            self.log("fast_gains = 5: the preset K1, K2 are designed for another point "
+                     f"(here {', '.join(off)} differ from it): designing K1, K2 for these "
+                     "parameters")
+        law = controller_for(arm, prm, cache_dir=design_cache(), progress=progress)
         return law, why, where, self_checks(law)
 
     def _inputs(self):

@@ -121,7 +121,7 @@ PLANT_TABLE: Tuple[Var, ...] = (
 )
 
 #: fast_gains codes of the controller FMU
-FAST_GAINS = {0: "custom", 1: "designed", 2: "paper", 3: "lq", 4: "quick"}
+FAST_GAINS = {0: "custom", 1: "designed", 2: "paper", 3: "lq", 4: "quick", 5: "auto"}
 
 _S1 = SLOW[1]
 _T = Trajectory()
@@ -173,10 +173,13 @@ CONTROLLER_TABLE: Tuple[Var, ...] = (
             **_rng(Trajectory, "f_goal")),
     Var("t_force", "parameter", _T.t_force, "duration of the quintic f_d",
         **_rng(Trajectory, "t_force")),
-    Var("fast_gains", "parameter", 1, "source of K1, K2: 0 the K1, K2 parameters; 1 "
+    Var("fast_gains", "parameter", 5, "source of K1, K2: 0 the K1, K2 parameters; 1 "
         "designed for the scheme's preset slow gains; 2 the paper's; 3 LQ on eqn 15 with "
         "q_z, q_dz, r; 4 designed at initialization for the present parameters (a few "
-        "seconds; the gains are published in K1, K2)", type="Integer", min=0, max=4),
+        "seconds, kept in $FLEXARM_CACHE or ~/.cache/flexarm/designs; the gains are "
+        "published in K1, K2); 5 (default) 1 at the presets' design point (the default "
+        "arm, the scheme's slow gains, T_s, task, k_e_nominal), 4 off it",
+        type="Integer", min=0, max=5),
     *(Var(f"K1[{i},{j}]", "parameter", _K1[i - 1][j - 1], f"K1, fast gain on dz_f/dt_f, "
           f"row {i} column {j} (eqn 19; used when fast_gains = 0)", unit="1")
       for i in (1, 2) for j in (1, 2, 3, 4)),
