@@ -147,7 +147,7 @@ def test_quick_design_repairs_stiffer_links():
     t0 = time.perf_counter()
     K1, K2, rho = quick_design(arm, prm)
     print(f"quick design: {time.perf_counter() - t0:.1f} s, worst rho {rho.max():.5f}")
-    assert rho.size == 27 + 4 * 3 and rho.max() < 1.0
+    assert rho.size == 27 + 4 * 3 + 9 * 2 and rho.max() < 1.0   # + 3-mode plant, 0 and 1 ms
     ctrl = controller_for(arm, _replace(prm, fast_gains="quick"))
     np.testing.assert_array_equal(ctrl.K1, K1)
     assert goal_spectral_radius(ctrl).max() < 1.0
@@ -391,3 +391,167 @@ def test_stored_preset_self_checks_are_the_computed_ones(arm, scheme):
     assert task_check(arm, ctrl.params, stored=False) == PRESET_CHECKS[scheme]["validity"]
     off = controller_for(arm, _replace(_case(scheme), k_D=_case(scheme).k_D * 1.01))
     assert self_checks(off).rho_goal[0] != stored.rho_goal[0]
+
+
+def test_shared_linearization_is_the_same():
+    """robust_matrices shares each equilibrium's fixed point and C over its delays: the
+    matrices are those of linearizing every delay on its own, bit for bit."""
+    from flexarm import ArmParams, FlexibleArm
+    from flexarm.design import robust_matrices
+
+    arm, prm = FlexibleArm(ArmParams()), case_params(1, k_P=200.0)
+    a, ta = robust_matrices(arm, prm, (50.0,), quick=True, shared=False)
+    b, tb = robust_matrices(arm, prm, (50.0,), quick=True)
+    assert ta == tb and len(a) == 27
+    for M, N in zip(a, b):
+        for x, y in zip(M, N):
+            np.testing.assert_array_equal(x, y)
+
+
+def test_batched_objective_is_the_per_matrix_one(mats):
+    """The design objective batched over the points (_stack) equals the one evaluated a
+    matrix at a time, value and gradient, to round-off."""
+    from flexarm.design.optimize import _lse, _stack
+
+    M = mats[1] + [m._replace(A0=m.A0[:-1, :-1], B_u=m.B_u[:-1], C=m.C[:, :-1])
+                   for m in mats[1][:3]]          # two sizes, as with delayed points
+    K = np.hstack(DESIGNED_GAINS[1]).ravel()
+    lead = np.linspace(0.0, 0.01, len(M))
+    for beta in (100.0, 3000.0):
+        f1, g1 = _lse(K, M, beta, 1e-5, 4, lead)
+        f2, g2 = _lse(K, _stack(M), beta, 1e-5, 4, lead)
+        assert abs(f1 - f2) < 1e-13
+        np.testing.assert_allclose(g2, g1, rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("scheme", [1, 2])
+def test_auto_uses_the_presets_at_their_point_only(arm, scheme):
+    """fast_gains = "auto" (the controller FMU's default): the presets, bit for bit and
+    with the case's own params (so the stored self-checks apply), at the preset point
+    and for changes the presets do not depend on; a design for a changed slow gain,
+    T_s, task, k_e_nominal or arm."""
+    from dataclasses import replace
+
+    from flexarm import ArmParams
+    from flexarm.gains import controller_for, off_preset_point, resolved
+    from flexarm.trajectory import Trajectory
+
+    auto = case_params(scheme, fast_gains="auto")
+    ctrl = controller_for(arm, auto)
+    assert ctrl.params == case_params(scheme)
+    for K, P in zip((ctrl.K1, ctrl.K2), DESIGNED_GAINS[scheme]):
+        np.testing.assert_array_equal(K, np.array(P))
+    for same in (dict(tau_max=(10.0, 10.0)), dict(u_f_share=0.5), dict(q_z=3.0)):
+        assert resolved(arm, replace(auto, **same)).fast_gains == "designed", same
+    assert resolved(arm, replace(auto, k_P=50.0, fast_control=False)).fast_gains == "designed"
+    for other in (dict(k_P=50.0), dict(T_s=0.01), dict(k_e_nominal=100.0),
+                  dict(trajectory=replace(Trajectory(), p_goal=(0.55, -0.415)))):
+        assert resolved(arm, replace(auto, **other)).fast_gains == "quick", other
+        assert off_preset_point(ArmParams(), replace(auto, **other)) == [next(iter(other))]
+    heavy = replace(ArmParams(), m_p=0.3)
+    assert off_preset_point(heavy, auto) == ["arm"]
+    from flexarm import FlexibleArm
+    assert resolved(FlexibleArm(heavy), auto).fast_gains == "quick"
+    assert resolved(arm, replace(auto, fast_gains="designed", k_P=50.0)).fast_gains \
+        == "designed"                                    # explicit presets stay presets
+
+
+def test_design_cache_designs_once_and_redoes_a_bad_entry(arm, tmp_path, monkeypatch):
+    """A second request for the same design reads the cache; a corrupt entry is ignored,
+    designed again and replaced; the key is the content (not fast_gains), and another
+    parameter is another entry."""
+    from dataclasses import replace
+
+    import flexarm.gains
+    from flexarm.design import cache
+    from flexarm.design.optimize import QUICK
+
+    calls = []
+
+    def fake(arm_, prm_, progress=None):
+        calls.append(prm_.k_P)
+        return (np.full((2, 4), prm_.k_P), np.full((2, 4), -1.0), np.array([0.99, 0.98]))
+
+    monkeypatch.setattr(flexarm.gains, "quick_design", fake)
+    prm = case_params(1, k_P=50.0, fast_gains="auto")
+    log = []
+    K1, _ = flexarm.gains.fast_gains(arm, prm, tmp_path, log.append)
+    K1b, _ = flexarm.gains.fast_gains(arm, replace(prm, fast_gains="quick"), tmp_path,
+                                      log.append)
+    assert calls == [50.0] and np.array_equal(K1, K1b) and "design cache" in log[-1]
+    key = cache.design_key(arm.params, prm, QUICK)
+    assert key == cache.design_key(arm.params, replace(prm, fast_gains="quick"), QUICK)
+    assert key != cache.design_key(arm.params, replace(prm, k_P=51.0), QUICK)
+    assert key != cache.design_key(arm.params, prm, QUICK._replace(iterations=61))
+    entry = tmp_path / f"{key}.json"
+    for bad in ('{"key": "' + key + '", "K1": [[1, 2]]', '{"key": "' + key
+                + '", "K1": [[1,2,3,4],[1,2,3,4]], "K2": [[0,0,0,0],[0,0,0,0]], "rho": []}',
+                "\x00garbage"):
+        entry.write_text(bad)
+        assert cache.load(tmp_path, key, 4) is None
+        flexarm.gains.fast_gains(arm, prm, tmp_path)
+        assert cache.load(tmp_path, key, 4) is not None
+    assert calls == [50.0] * 4
+    flexarm.gains.fast_gains(arm, replace(prm, k_P=60.0), tmp_path)
+    assert calls[-1] == 60.0 and len(list(tmp_path.glob("*.json"))) == 2
+    assert not list(tmp_path.glob(".*.tmp"))                  # no temporary file left
+
+
+def test_design_cache_is_safe_under_concurrent_workers(tmp_path):
+    """Writers replacing one entry while readers read it: every read is the whole entry
+    (os.replace of a temporary file), never part of one."""
+    import subprocess
+    import sys
+
+    from flexarm.design import cache
+
+    key = "ab" * 32
+    code = ("import sys, numpy as np\nfrom flexarm.design import cache\n"
+            "for i in range(200):\n"
+            "    cache.store(sys.argv[1], sys.argv[2], np.full((2, 4), float(i % 7)), "
+            "np.zeros((2, 4)), np.full(50, 0.99))\n")
+    writers = [subprocess.Popen([sys.executable, "-c", code, str(tmp_path), key])
+               for _ in range(2)]
+    seen = 0
+    while any(w.poll() is None for w in writers):
+        got = cache.load(tmp_path, key, 4)
+        if got is not None:
+            seen += 1
+            assert np.all(got[0] == got[0][0, 0]) and got[2].size == 50
+    assert all(w.wait() == 0 for w in writers)
+    assert cache.load(tmp_path, key, 4) is not None and seen > 0
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+@pytest.mark.integration
+def test_controller_fmu_designs_itself_without_the_cli(fmu_dir, design_cache):
+    """Our master without the CLI (what fmpy or any host does): the controller FMU's
+    default (fast_gains = 5) designs K1, K2 when the host sets k_P = 50 (it diverged
+    with the presets at 5.2 s), logging each stage, and the 10-s run settles; a second
+    instance with the same parameters reads the design from the cache; default
+    parameters keep the presets bit for bit and design nothing."""
+    from flexarm.closedloop import equilibrium_eqn25, steady_state
+    from flexarm.params import ContactParams
+    from orchestrator.master import CoSimulation
+
+    names = [f"K{k}[{i},{j}]" for k in (1, 2) for i in (1, 2) for j in (1, 2, 3, 4)]
+    presets = [v for K in DESIGNED_GAINS[1] for row in K for v in row]
+    plant, ctrl = str(fmu_dir / "FlexArmPlant.fmu"), str(fmu_dir / "CompositeController.fmu")
+    for n, params in enumerate(({"k_P": 50.0}, {"k_P": 50.0}, {})):
+        with CoSimulation(plant, ctrl, {}, params) as sim:
+            K = sim.controller.get(names)
+            res = sim.run(10.0 if n == 0 else 0.1)
+        text = "\n".join(res.log)
+        assert res.error is None, text
+        if n == 0:
+            assert "designing K1, K2: quick design (warm start), stage 3/3" in text, text
+            f, p = res.vector("plant.f", 2), res.vector("plant.p", 2)
+            eq = equilibrium_eqn25(ContactParams(), (0.55, -0.35), (5.0, 0.0))
+            assert steady_state(res.time, f, p, *eq).settled
+            designed = K
+        elif n == 1:
+            assert "fast gains from the design cache" in text, text
+            assert K == designed
+        else:
+            assert "designing" not in text and [K[k] for k in names] == presets
+    assert [designed[k] for k in names] != presets and list(design_cache.glob("*.json"))
