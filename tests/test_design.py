@@ -147,7 +147,7 @@ def test_quick_design_repairs_stiffer_links():
     t0 = time.perf_counter()
     K1, K2, rho = quick_design(arm, prm)
     print(f"quick design: {time.perf_counter() - t0:.1f} s, worst rho {rho.max():.5f}")
-    assert rho.size == 27 + 4 * 3 + 9 * 2 and rho.max() < 1.0   # + 3-mode plant, 0 and 1 ms
+    assert rho.size == 27 + 4 * 3 and rho.max() < 1.0
     ctrl = controller_for(arm, _replace(prm, fast_gains="quick"))
     np.testing.assert_array_equal(ctrl.K1, K1)
     assert goal_spectral_radius(ctrl).max() < 1.0

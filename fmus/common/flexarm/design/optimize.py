@@ -213,23 +213,27 @@ class QuickSettings(NamedTuple):
     :func:`flexarm.design.cache.design_key`): ``method`` of scipy's ``minimize`` on the
     smooth maximum :func:`_lse`, its sharpness ``betas`` in a continuation from the warm
     start, ``iterations`` per stage (BFGS: iterations; L-BFGS-B: evaluations), the
-    stages ``fallback_betas`` from zero gains (:data:`QUICK_ZERO_FALLBACK`), and
+    stages ``fallback_betas`` from zero gains (:data:`QUICK_ZERO_FALLBACK`),
     ``shared``: the linearization computes each equilibrium once for its three delays
     (:func:`robust_matrices`) and the objective is batched over the points (the same
-    matrices; the objective to round-off); ``unmodelled_delays``: the design also holds
-    the task's path on k_e_nominal with one undamped mode more per link in the plant,
-    the torque at once and these plant steps late (:func:`unmodelled_matrices`; empty:
-    none).  Without them a quick design lost the presets' hold on undamped third modes
-    (docs/design.md, "The quick design")."""
+    matrices; the objective to round-off); ``unmodelled_delays``: the gains are checked,
+    and repaired if need be, on the task's path on k_e_nominal with one undamped mode
+    more per link in the plant, the torque at once and these plant steps late
+    (:func:`unmodelled_matrices`; empty: not checked), one sample late within
+    ``late_allowance`` of 1.  Without it a quick design lost the presets' hold on
+    undamped third modes (issue 21)."""
     method: str = "BFGS"
     betas: tuple = (100.0, 1000.0, 3000.0)
     iterations: int = 60
     fallback_betas: tuple = (30.0, 300.0, 1000.0)
     shared: bool = True
     unmodelled_delays: tuple = (0, 1, 5)
-    #: the unmodelled points one whole sample late are held this much above the others
-    #: (the presets themselves give 1.0084 there on k_e = 50, docs/robustness.md)
+    #: the unmodelled points one whole sample late may be this much above 1 and above
+    #: the others (the presets themselves give 1.0084 there on k_e = 50,
+    #: docs/robustness.md)
     late_allowance: float = 0.012
+    #: a repair holds the unmodelled points at once and 1 ms late below this radius
+    hold: float = 0.999
 
 
 #: the quick design's settings: full BFGS (16 gains) reaches the radius of
@@ -240,7 +244,7 @@ QUICK = QuickSettings()
 #: delay linearized on its own, one matrix at a time): benchmarks/design_speed.py's
 #: "before"
 QUICK_BEFORE = QuickSettings("L-BFGS-B", (100.0, 300.0, 1000.0, 3000.0), 250,
-                             (30.0, 100.0, 300.0, 1000.0), False, (), 0.0)
+                             (30.0, 100.0, 300.0, 1000.0), False, ())
 
 
 @one_blas_thread
@@ -259,31 +263,28 @@ def quick_design(arm, prm: ControllerParams, K0=None, progress=None,
     of such a design.
     ``lead``: the design points on k_e_nominal are held that much below the others
     (:func:`nominal_lead`).  ``progress(message)`` receives one line per stage.
-    Deterministic.  Returns (K1, K2, rho per design point, less the unmodelled points
-    one sample late, which ``progress`` reports); the start is kept when the
-    optimization does not improve on it."""
+    Then the undamped unmodelled modes (``settings.unmodelled_delays``): when the gains
+    found lose them (a radius >= 1 with the torque at once or 1 ms late, or above
+    1 + ``late_allowance`` one sample late) the continuation's last stages run again
+    from them over the union of both point sets, the others minimized while the
+    unmodelled points are held below ``settings.hold`` (at once, 1 ms late) and
+    1 + ``late_allowance`` (one sample late).  Deterministic.  Returns (K1, K2, rho per
+    design point of :func:`robust_matrices`); the start is kept when the optimization
+    does not improve on it."""
 
     mats, tags = robust_matrices(arm, prm, k_e_set, quick=True, progress=progress,
                                  shared=settings.shared)
-    nsub = substeps(prm.T_s, 1e-3)
-    delays = tuple(dict.fromkeys(min(d, nsub) for d in settings.unmodelled_delays))
-    if delays:
-        more, more_tags = unmodelled_matrices(arm, prm, (prm.k_e_nominal,), delays,
-                                              progress=progress)
-        mats, tags = mats + more, tags + more_tags
-    objective = _stack(mats) if settings.shared else mats
-    late = np.array([len(t) == 3 and t[1].delay == nsub for t in tags])
-    offsets = nominal_lead(prm, tags, lead) - settings.late_allowance * late
     m = arm.n_delta
     K0 = DESIGNED_GAINS[prm.scheme] if K0 is None else K0
     K0 = (np.asarray(K0[0], float), np.asarray(K0[1], float))
     if K0[0].shape != (2, m):
         K0 = (np.zeros((2, m)), np.zeros((2, m)))         # another number of modes
-    best = [(spectral_radius(mats, *K0) + offsets).max(), K0]
     limit = {"maxiter": settings.iterations, "gtol": 1e-9} if settings.method == "BFGS" \
         else {"maxiter": 1000, "maxfun": settings.iterations}
+    note = f" (with the nominal lead {lead:g})" if lead else ""
 
-    def continuation(label, K, betas):
+    def continuation(label, K, betas, mats, offsets, best):
+        objective = _stack(mats) if settings.shared else mats
         for i, beta in enumerate(betas, 1):
             K = minimize(_lse, K, args=(objective, beta, 1e-5, m, offsets), jac=True,
                          method=settings.method, options=limit).x
@@ -293,17 +294,36 @@ def quick_design(arm, prm: ControllerParams, K0=None, progress=None,
                 best[:] = r, (Kr[:, :m].copy(), Kr[:, m:].copy())
             if progress is not None:
                 progress(f"quick design ({label}), stage {i}/{len(betas)}: worst spectral "
-                         f"radius {best[0]:.5f}" + (f" (with the nominal lead {lead:g})"
-                                                    if lead else ""))
+                         f"radius {best[0]:.5f}{note}")
 
-    continuation("warm start", np.hstack(K0).ravel(), settings.betas)
-    if spectral_radius(mats, *best[1])[~late].max() >= 1.0 and \
-            QUICK_ZERO_FALLBACK[prm.scheme]:
-        continuation("from zero gains", np.zeros(4 * m), settings.fallback_betas)
+    offsets = nominal_lead(prm, tags, lead)
+    best = [(spectral_radius(mats, *K0) + offsets).max(), K0]
+    continuation("warm start", np.hstack(K0).ravel(), settings.betas, mats, offsets, best)
+    if spectral_radius(mats, *best[1]).max() >= 1.0 and QUICK_ZERO_FALLBACK[prm.scheme]:
+        continuation("from zero gains", np.zeros(4 * m), settings.fallback_betas, mats,
+                     offsets, best)
+    nsub = substeps(prm.T_s, 1e-3)
+    delays = tuple(dict.fromkeys(min(d, nsub) for d in settings.unmodelled_delays))
+    if delays:              # the presets' hold on undamped unmodelled modes, or a repair
+        more, more_tags = unmodelled_matrices(arm, prm, (prm.k_e_nominal,), delays,
+                                              progress=progress)
+        late = np.array([t[1].delay == nsub for t in more_tags])
+        rho_u = spectral_radius(more, *best[1])
+        held = (rho_u[~late].max() < 1.0) and (
+            not late.any() or rho_u[late].max() <= 1.0 + settings.late_allowance)
+        if progress is not None:
+            progress(f"quick design: with one undamped mode more per link, worst spectral "
+                     f"radius {rho_u[~late].max():.5f} (one sample late "
+                     f"{rho_u[late].max() if late.any() else np.nan:.5f})"
+                     + ("" if held else ": designing again with these points"))
+        if not held:          # the others minimized, these held below their levels
+            union = mats + more
+            r_nom = (spectral_radius(mats, *best[1]) + offsets).max()
+            level = np.where(late, 1.0 + settings.late_allowance, settings.hold)
+            off_u = np.concatenate([offsets, -np.maximum(level - r_nom, 0.0)])
+            again = [(spectral_radius(union, *best[1]) + off_u).max(), best[1]]
+            continuation("with the undamped modes", np.hstack(best[1]).ravel(),
+                         settings.betas[1:], union, off_u, again)
+            best = again
     K1, K2 = best[1]
-    rho = spectral_radius(mats, K1, K2)
-    if progress is not None and late.any():
-        progress(f"quick design: with one undamped mode more per link, one sample late "
-                 f"{rho[late].max():.5f} (held within {settings.late_allowance:g} of the "
-                 "others)")
-    return K1, K2, rho[~late]
+    return K1, K2, spectral_radius(mats, K1, K2)
