@@ -216,12 +216,12 @@ class QuickSettings(NamedTuple):
     stages ``fallback_betas`` from zero gains (:data:`QUICK_ZERO_FALLBACK`),
     ``shared``: the linearization computes each equilibrium once for its three delays
     (:func:`robust_matrices`) and the objective is batched over the points (the same
-    matrices; the objective to round-off); ``unmodelled_delays``: the gains are checked,
-    and repaired if need be, on the task's path on k_e_nominal with one undamped mode
-    more per link in the plant, the torque at once and these plant steps late
-    (:func:`unmodelled_matrices`; empty: not checked), one sample late within
-    ``late_allowance`` of 1.  Without it a quick design lost the presets' hold on
-    undamped third modes (issue 21)."""
+    matrices; the objective to round-off); ``unmodelled_delays``: the last stage also
+    holds the task's path on k_e_nominal with one undamped mode more per link in the
+    plant, the torque at once and these plant steps late (:func:`unmodelled_matrices`;
+    empty: not held), below ``hold``, one sample late below 1 + ``late_allowance``.
+    Without it a quick design lost the presets' hold on undamped third modes (issue
+    21)."""
     method: str = "BFGS"
     betas: tuple = (100.0, 1000.0, 3000.0)
     iterations: int = 60
@@ -232,7 +232,7 @@ class QuickSettings(NamedTuple):
     #: the others (the presets themselves give 1.0084 there on k_e = 50,
     #: docs/robustness.md)
     late_allowance: float = 0.012
-    #: a repair holds the unmodelled points at once and 1 ms late below this radius
+    #: the last stage holds the unmodelled points at once and 1 ms late below this radius
     hold: float = 0.999
 
 
@@ -263,12 +263,11 @@ def quick_design(arm, prm: ControllerParams, K0=None, progress=None,
     of such a design.
     ``lead``: the design points on k_e_nominal are held that much below the others
     (:func:`nominal_lead`).  ``progress(message)`` receives one line per stage.
-    Then the undamped unmodelled modes (``settings.unmodelled_delays``): when the gains
-    found lose them (a radius >= 1 with the torque at once or 1 ms late, or above
-    1 + ``late_allowance`` one sample late) the continuation's last stages run again
-    from them over the union of both point sets, the others minimized while the
-    unmodelled points are held below ``settings.hold`` (at once, 1 ms late) and
-    1 + ``late_allowance`` (one sample late).  Deterministic.  Returns (K1, K2, rho per
+    The last stage also holds the undamped unmodelled modes
+    (``settings.unmodelled_delays``, :func:`unmodelled_matrices`): over the union of
+    both point sets, the others minimized while these are held below
+    ``settings.hold`` (at once, 1 ms late) and 1 + ``late_allowance`` (one sample late);
+    below those levels they do not act.  Deterministic.  Returns (K1, K2, rho per
     design point of :func:`robust_matrices`); the start is kept when the optimization
     does not improve on it."""
 
@@ -297,33 +296,30 @@ def quick_design(arm, prm: ControllerParams, K0=None, progress=None,
                          f"radius {best[0]:.5f}{note}")
 
     offsets = nominal_lead(prm, tags, lead)
+    nsub = substeps(prm.T_s, 1e-3)
+    delays = tuple(dict.fromkeys(min(d, nsub) for d in settings.unmodelled_delays))
+    first = settings.betas[:-1] if delays else settings.betas
     best = [(spectral_radius(mats, *K0) + offsets).max(), K0]
-    continuation("warm start", np.hstack(K0).ravel(), settings.betas, mats, offsets, best)
+    continuation("warm start", np.hstack(K0).ravel(), first, mats, offsets, best)
     if spectral_radius(mats, *best[1]).max() >= 1.0 and QUICK_ZERO_FALLBACK[prm.scheme]:
         continuation("from zero gains", np.zeros(4 * m), settings.fallback_betas, mats,
                      offsets, best)
-    nsub = substeps(prm.T_s, 1e-3)
-    delays = tuple(dict.fromkeys(min(d, nsub) for d in settings.unmodelled_delays))
-    if delays:              # the presets' hold on undamped unmodelled modes, or a repair
+    if delays:     # the last stage also holds the undamped unmodelled modes below levels
         more, more_tags = unmodelled_matrices(arm, prm, (prm.k_e_nominal,), delays,
                                               progress=progress)
         late = np.array([t[1].delay == nsub for t in more_tags])
-        rho_u = spectral_radius(more, *best[1])
-        held = (rho_u[~late].max() < 1.0) and (
-            not late.any() or rho_u[late].max() <= 1.0 + settings.late_allowance)
+        union = mats + more
+        r_nom = (spectral_radius(mats, *best[1]) + offsets).max()
+        level = np.where(late, 1.0 + settings.late_allowance, settings.hold)
+        off_u = np.concatenate([offsets, -np.maximum(level - r_nom, 0.0)])
+        again = [(spectral_radius(union, *best[1]) + off_u).max(), best[1]]
+        continuation("holding the undamped modes", np.hstack(best[1]).ravel(),
+                     settings.betas[-1:], union, off_u, again)
+        best = again
         if progress is not None:
+            rho_u = spectral_radius(more, *best[1])
             progress(f"quick design: with one undamped mode more per link, worst spectral "
-                     f"radius {rho_u[~late].max():.5f} (one sample late "
-                     f"{rho_u[late].max() if late.any() else np.nan:.5f})"
-                     + ("" if held else ": designing again with these points"))
-        if not held:          # the others minimized, these held below their levels
-            union = mats + more
-            r_nom = (spectral_radius(mats, *best[1]) + offsets).max()
-            level = np.where(late, 1.0 + settings.late_allowance, settings.hold)
-            off_u = np.concatenate([offsets, -np.maximum(level - r_nom, 0.0)])
-            again = [(spectral_radius(union, *best[1]) + off_u).max(), best[1]]
-            continuation("with the undamped modes", np.hstack(best[1]).ravel(),
-                         settings.betas[1:], union, off_u, again)
-            best = again
+                     f"radius {rho_u[~late].max():.5f}" + (
+                         f", one sample late {rho_u[late].max():.5f}" if late.any() else ""))
     K1, K2 = best[1]
     return K1, K2, spectral_radius(mats, K1, K2)
