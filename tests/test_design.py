@@ -544,7 +544,7 @@ def test_controller_fmu_designs_itself_without_the_cli(fmu_dir, design_cache):
         text = "\n".join(res.log)
         assert res.error is None, text
         if n == 0:
-            assert "designing K1, K2: quick design (warm start), stage 3/3" in text, text
+            assert "designing K1, K2: quick design (holding the undamped modes)" in text, text
             f, p = res.vector("plant.f", 2), res.vector("plant.p", 2)
             eq = equilibrium_eqn25(ContactParams(), (0.55, -0.35), (5.0, 0.0))
             assert steady_state(res.time, f, p, *eq).settled
