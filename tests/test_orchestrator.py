@@ -195,7 +195,7 @@ def test_cli_designs_gains_when_the_arm_changes(tmp_path, fmu_dir):
     assert "(arm differ): the controller designs K1, K2 for these (fast_gains = 5" in res.stderr
     s = json.loads((tmp_path / "heavy" / "summary.json").read_text())
     assert s["steady_state_last_1s"]["settled"]
-    assert s["parameters"]["controller"]["fast_gains"] == 5
+    assert "fast_gains" not in s["parameters"]["controller"]      # the FMU default
     gains = tmp_path / "g.json"
     res = subprocess.run([sys.executable, "-m", "flexarm.design", "--scheme", "1", "--arm",
                           "m_p=0.3", "--quick", "--out", str(gains)], capture_output=True,
