@@ -267,7 +267,8 @@ def quick_design(arm, prm: ControllerParams, K0=None, progress=None,
     (``settings.unmodelled_delays``, :func:`unmodelled_matrices`): over the union of
     both point sets, the others minimized while these are held below
     ``settings.hold`` (at once, 1 ms late) and 1 + ``late_allowance`` (one sample late);
-    below those levels they do not act.  Deterministic.  Returns (K1, K2, rho per
+    below those levels they do not act; when that leaves the others unstable (>= 1), the
+    last stage is run over the others alone instead.  Deterministic.  Returns (K1, K2, rho per
     design point of :func:`robust_matrices`); the start is kept when the optimization
     does not improve on it."""
 
@@ -315,7 +316,11 @@ def quick_design(arm, prm: ControllerParams, K0=None, progress=None,
         again = [(spectral_radius(union, *best[1]) + off_u).max(), best[1]]
         continuation("holding the undamped modes", np.hstack(best[1]).ravel(),
                      settings.betas[-1:], union, off_u, again)
-        best = again
+        if (spectral_radius(mats, *again[1]) + offsets).max() < 1.0:
+            best = again
+        else:        # not at the price of the task's own stability: the others alone
+            continuation("the undamped modes not held", np.hstack(best[1]).ravel(),
+                         settings.betas[-1:], mats, offsets, best)
         if progress is not None:
             rho_u = spectral_radius(more, *best[1])
             progress(f"quick design: with one undamped mode more per link, worst spectral "
