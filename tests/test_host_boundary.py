@@ -286,3 +286,56 @@ def test_an_interpreter_failure_under_an_instance_is_fatal(plant_fmu):
     assert "fmi_reset: interrupted (KeyboardInterrupt): the call did not complete" \
         in res.stdout
     assert "the Python slave failed outside its error handling (7)" in res.stdout
+
+
+_DROP_BOOT = r"""
+import gc, sys
+from fmpy import read_model_description, extract
+from fmpy.fmi2 import FMU2Slave
+path = sys.argv[1]
+md = read_model_description(path)
+d = extract(path)
+def make(name):
+    s = FMU2Slave(guid=md.guid, unzipDirectory=d,
+                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+    s.instantiate()
+    return s
+keep = make("a")                                   # the library stays loaded
+for key in [k for k in sys.modules if k.startswith("_flexarm_fmi_boot_")]:
+    del sys.modules[key]                           # a host that restores sys.modules
+gc.collect()
+junk = [tuple(range(i % 7)) for i in range(200000)]  # reuse of freed memory
+second = make("b")
+second.setupExperiment(startTime=0.0)
+second.enterInitializationMode()
+second.exitInitializationMode()
+second.doStep(0.0, 1e-3)
+print("ok")
+"""
+
+
+def test_a_host_that_drops_the_bootstrap_from_sys_modules(plant_fmu):
+    """The layer holds its own reference to the bootstrap: a host that removes it from
+    sys.modules (restoring a snapshot) instantiates again without a crash."""
+    res = subprocess.run([sys.executable, "-c", _DROP_BOOT, plant_fmu], capture_output=True,
+                         text=True, timeout=120)
+    assert res.returncode == 0 and res.stdout.split()[-1:] == ["ok"], res.stderr
+
+
+def test_a_python_that_cannot_start_gives_null_and_a_message(host_binary, plant_fmu,
+                                                            tmp_path):
+    """A PYTHONPATH whose encodings package is broken (another Python's standard
+    library): CPython fails while starting; the host gets NULL and the reason, twice
+    (the second time saying it cannot be started again in this process), and ends
+    normally."""
+    fmu = _fresh(plant_fmu, tmp_path, "broken")
+    bad = tmp_path / "foreign stdlib" / "encodings"
+    bad.mkdir(parents=True)
+    (bad / "__init__.py").write_text("raise ImportError('not this Python')\n")
+    res = subprocess.run([host_binary, fmu[0], fmu[1], fmu[2]], input="inst\ninst\n",
+                         capture_output=True, text=True, timeout=120,
+                         env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(bad.parent)})
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.split() == ["inst", "3", "inst", "3"], res.stdout + res.stderr
+    assert "could not be started" in res.stderr
+    assert "cannot be started again in this process" in res.stderr

@@ -108,3 +108,35 @@ def test_a_python_host_with_neither_numpy_nor_scipy(contained, tmp_path):
     site = str(Path(contained[0], "resources", "site-packages"))
     paths = res.stdout.split("\n")[:2]
     assert all(p.startswith(site) for p in paths), paths
+
+
+def test_a_python_host_with_numpy_but_no_scipy(contained, tmp_path):
+    """The host of a user with only fmpy installed has numpy (fmpy needs it) but no
+    scipy: the FMU uses the host's numpy and its own scipy, after checking that this
+    scipy supports the host's numpy (requirements.json's bundled_requires)."""
+    import numpy
+
+    exe = "/usr/bin/python3"
+    if not os.path.exists(exe):
+        pytest.skip("no system Python")
+    env = {"PATH": "/usr/bin:/bin"}
+    probe = subprocess.run([exe, "-c", "import sys; print('%d.%d' % sys.version_info[:2]);"
+                            "import scipy"], capture_output=True, text=True, env=env)
+    if probe.stdout.strip() != "%d.%d" % sys.version_info[:2] or probe.returncode == 0:
+        pytest.skip("needs a system Python of this version without scipy")
+    only = tmp_path / "only numpy"
+    only.mkdir()
+    src = Path(numpy.__file__).resolve().parent
+    (only / "numpy").symlink_to(src)
+    if (src.parent / "numpy.libs").exists():
+        (only / "numpy.libs").symlink_to(src.parent / "numpy.libs")
+    req = json.loads(Path(contained[0], "resources", "requirements.json").read_text())
+    assert "numpy" in req["bundled_requires"]["scipy"]
+    uri = Path(contained[0], "resources").as_uri()
+    res = subprocess.run([exe, "-c", _BARE, contained[0], contained[1], contained[2], uri],
+                         capture_output=True, text=True, env=dict(env, PYTHONPATH=str(only)),
+                         timeout=300, cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    np_file, sp_file = res.stdout.split("\n")[:2]
+    assert np_file.startswith(str(only)), np_file
+    assert sp_file.startswith(str(Path(contained[0], "resources", "site-packages"))), sp_file

@@ -15,7 +15,9 @@ every fmi2Instantiate.  It imports nothing of flexarm, and changes nothing of th
 - the runtime requirements the build recorded (Python, numpy, scipy) are checked first,
   and a missing or incompatible one is named with the version found and how to provide
   it; a self-contained FMU (``build_fmus.py --self-contained``) provides numpy and scipy
-  from its ``resources/site-packages`` where the process has none (:func:`_provide_bundled`).
+  from its ``resources/site-packages`` where the process has none (:func:`_provide_bundled`;
+  in a Python host what it provides is imported under the package's own name and stays
+  for the life of the process).
 
 Everything here is standard library; it runs in any Python >= 3.8.
 """
@@ -50,7 +52,8 @@ def _own(folder):
     written there; Python's import machinery uses them for these paths only)."""
     for d, dirs, _ in os.walk(folder):
         dirs[:] = [x for x in dirs if x != "__pycache__"]
-        sys.path_importer_cache[d] = _finder(d)
+        if d not in sys.path_importer_cache:
+            sys.path_importer_cache[d] = _finder(d)
 
 
 def _provide_bundled(req, resources, started):
@@ -74,9 +77,23 @@ def _provide_bundled(req, resources, started):
         if site not in sys.path:
             sys.path.insert(0, site)
         return
-    for name in sorted(bundled):
-        if name not in sys.modules and _util.find_spec(name) is None:
-            _load(name, site)
+    missing = [name for name in sorted(bundled)
+               if name not in sys.modules and _util.find_spec(name) is None]
+    for name in missing:               # what the bundled package needs of the host's
+        for dep, spec in req.get("bundled_requires", {}).get(name, {}).items():
+            if dep in missing:
+                continue
+            try:
+                found = str(getattr(__import__(dep), "__version__", "0"))
+            except ImportError:
+                continue               # checked with the FMU's own requirements
+            if not _satisfies(found, spec):
+                raise ImportError(f"this FMU carries {name} {bundled[name]} for a host "
+                                  f"without it, which needs {dep}{spec}; this host has "
+                                  f"{dep} {found}: {_how(started)} ({name} or a {dep} it "
+                                  "supports)")
+    for name in missing:
+        _load(name, site)
 
 
 def _version(text):
@@ -101,15 +118,20 @@ def _satisfies(found, spec):
     v = _version(found)
     for clause in spec.split(","):
         clause = clause.strip()
-        for op in (">=", "<=", "==", "<", ">"):
+        if not clause:
+            continue
+        for op in (">=", "<=", "==", "!=", "<", ">"):
             if clause.startswith(op):
                 ref = _version(clause[len(op):])
                 n = max(len(v), len(ref))
                 a, b = v + (0,) * (n - len(v)), ref + (0,) * (n - len(ref))
-                ok = {">=": a >= b, "<=": a <= b, "==": a == b, "<": a < b, ">": a > b}[op]
+                ok = {">=": a >= b, "<=": a <= b, "==": a == b, "!=": a != b, "<": a < b,
+                      ">": a > b}[op]
                 if not ok:
                     return False
                 break
+        else:
+            raise ImportError(f"requirement {spec!r}: {clause!r} is not understood")
     return True
 
 
@@ -155,11 +177,14 @@ def _load(name, folder):
     for sub in spec.submodule_search_locations or ():
         _own(sub)                                 # the package's own folders only
     mod = _util.module_from_spec(spec)
+    before = set(sys.modules)
     sys.modules[name] = mod
     try:
         spec.loader.exec_module(mod)
-    except BaseException:
-        sys.modules.pop(name, None)
+    except BaseException:              # no half-imported package or submodule stays
+        for key in set(sys.modules) - before:
+            if key == name or key.startswith(name + "."):
+                del sys.modules[key]
         raise
     return mod
 
@@ -188,7 +213,6 @@ def create(resources, module, cls, name, extra_path, started, log_address, compo
             _provide_bundled(req, resources, started)
             check_requirements(req, started)
             for top in req.get("load", [module]):
-                mod = _load(top, resources)
-        else:
-            mod = sys.modules[module]
+                _load(top, resources)
+        mod = sys.modules[module]
     return getattr(mod, cls)(name, resources, log_address, component)

@@ -244,8 +244,26 @@ def _bundle(site: Path) -> Dict[str, str]:
                 dest = site / f
                 dest.parent.mkdir(parents=True, exist_ok=True)
                 shutil.copy2(src, dest)
+        if not (site / name / "__init__.py").is_file():
+            raise BuildError(f"--self-contained: the installed {name} lists no files "
+                             "(no RECORD, e.g. a distribution's package): install numpy "
+                             "and scipy with pip into the build environment")
     compileall.compile_dir(str(site), quiet=2, workers=1,
                            invalidation_mode=py_compile.PycInvalidationMode.CHECKED_HASH)
+    return out
+
+
+def _bundled_requires() -> Dict[str, Dict[str, str]]:
+    """What each bundled package needs of the others (its metadata), for a host that
+    has some of them: name -> {dependency: specifier}."""
+    from importlib import metadata
+
+    out: Dict[str, Dict[str, str]] = {}
+    for name in BUNDLED:
+        for r in metadata.requires(name) or []:
+            m = re.match(r"\s*([A-Za-z0-9_.-]+)\s*([^;]*)(;.*)?$", r)
+            if m and m.group(1).lower() in BUNDLED and not m.group(3):
+                out.setdefault(name, {})[m.group(1).lower()] = m.group(2).strip()
     return out
 
 
@@ -275,6 +293,7 @@ def _stage_resources(res: Path, script: Path, tag: str, bundle=None) -> str:
     if bundle is not None:                     # (folder, name -> version) of _bundle
         shutil.copytree(bundle[0], res / "site-packages")
         req["bundled"] = bundle[1]
+        req["bundled_requires"] = _bundled_requires()
         req["bundled_abi"] = sys.implementation.cache_tag
     (res / "requirements.json").write_text(json.dumps(req, indent=1, sort_keys=True) + "\n",
                                            encoding="utf-8")

@@ -36,6 +36,8 @@ __asm__(".symver dlerror,dlerror@GLIBC_2.17");
 
 /* ------------------------------------------------------------------ Python C API */
 typedef struct _object PyObject;
+/* PyStatus, as Python 3.8-3.13 define it */
+typedef struct { int type; const char *func; const char *err_msg; int exitcode; } PyStatusT;
 typedef int PyGILState;
 
 typedef struct {
@@ -67,6 +69,15 @@ typedef struct {
     PyObject *(*ObjectStr)(PyObject *);
     const char *(*UnicodeAsUTF8)(PyObject *);
     void (*DecRef)(PyObject *);
+    void (*IncRef)(PyObject *);
+    void *(*SaveThread)(void);
+    void (*RestoreThread)(void *);
+    /* the initialization API of Python >= 3.8 (optional; PyStatus returned by value) */
+    void (*PreConfigInitPython)(void *);
+    PyStatusT (*PreInitialize)(const void *);
+    void (*ConfigInitPython)(void *);
+    PyStatusT (*InitializeFromConfig)(const void *);
+    void (*ConfigClear)(void *);
 } PyApi;
 
 #define Py_file_input 257
@@ -129,7 +140,8 @@ struct StateBlob {
     uint64_t magic;
     StateBlob *next;
     double time, start_time;
-    int fmi_state;                /* the instance's state when it was taken */
+    int fmi_state;                /* the state a restore resumes in: Instantiated,
+                                     InitializationMode or StepComplete (the phase) */
     size_t n_extra;
     double *real;
     int32_t *integer;
@@ -144,6 +156,8 @@ typedef struct {
     int logging_on;
     int categories;               /* bit mask over CATEGORIES */
     int state;
+    int phase;                    /* Instantiated, InitializationMode or StepComplete: how
+                                     far initialization got (errors leave it as it is) */
     double time, start_time;
     PyObject *slave;
     size_t n_vars, n_real, n_int;
@@ -160,6 +174,9 @@ typedef struct {
     StateBlob *states;
     int interrupted;              /* a KeyboardInterrupt is on its way to the host: this
                                      call logs nothing more */
+    char pending[1200];           /* slave_failed's message, logged by report_failure */
+    fmi2Status pending_status;
+    int pending_interrupt;
 } Instance;
 
 const char *state_name(int s);
@@ -168,6 +185,7 @@ void logf_(Instance *I, fmi2Status status, const char *fmt, ...);
 fmi2Status fail(Instance *I, const char *fmt, ...);
 fmi2Status errored(Instance *I, fmi2Status s);
 fmi2Status slave_failed(Instance *I, const char *what);
+void report_failure(Instance *I);
 fmi2Status call_slave(Instance *I, const char *method, const char *fmt, ...);
 const char *repr(double x, char *buf, size_t n);
 int in_range(Instance *I, fmi2ValueReference v, double x);

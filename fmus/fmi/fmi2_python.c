@@ -12,8 +12,8 @@ PyApi py;
 static pthread_mutex_t py_lock = PTHREAD_MUTEX_INITIALIZER;  /* loading, initializing */
 int py_api = 0;                     /* API resolved */
 int py_started = 0;                 /* the interpreter was started here (a C host) */
-static PyObject *boot = NULL;       /* the bootstrap module (borrowed from sys.modules; set
-                                       and read with the GIL held) */
+static PyObject *boot = NULL;       /* the bootstrap module (a strong reference; set and
+                                       read with the GIL held) */
 static int boot_busy = 0;           /* a thread is making the bootstrap (GIL held) */
 static PyObject *exc_interrupt = NULL;   /* PyExc_KeyboardInterrupt */
 
@@ -57,7 +57,15 @@ static int resolve(void *lib, char *err, size_t n) {
     SYM(ObjectStr, "PyObject_Str")
     SYM(UnicodeAsUTF8, "PyUnicode_AsUTF8")
     SYM(DecRef, "Py_DecRef")
+    SYM(IncRef, "Py_IncRef")
+    SYM(SaveThread, "PyEval_SaveThread")
+    SYM(RestoreThread, "PyEval_RestoreThread")
 #undef SYM
+    *(void **)&py.PreConfigInitPython = dlsym(lib, "PyPreConfig_InitPythonConfig");
+    *(void **)&py.PreInitialize = dlsym(lib, "Py_PreInitialize");
+    *(void **)&py.ConfigInitPython = dlsym(lib, "PyConfig_InitPythonConfig");
+    *(void **)&py.InitializeFromConfig = dlsym(lib, "Py_InitializeFromConfig");
+    *(void **)&py.ConfigClear = dlsym(lib, "PyConfig_Clear");
     PyObject **ki = (PyObject **)dlsym(lib, "PyExc_KeyboardInterrupt");
     if (!ki) { snprintf(err, n, "symbol PyExc_KeyboardInterrupt not found in libpython"); return 0; }
     exc_interrupt = *ki;
@@ -112,6 +120,52 @@ static int home_has_stdlib(const char *home, const char *version, char *err, siz
     return 0;
 }
 
+/* Why the interpreter could not be started in this process, once it has been tried: a
+ * failed initialization cannot be repeated (empty: not tried, or it worked). */
+static char py_broken[700];
+
+/* Start the interpreter (py_lock held), in UTF-8 mode (file names are UTF-8 whatever
+ * the host's locale: a C host often runs under the C locale, where Python would use
+ * ASCII) and without signal handlers.  With Python 3.8-3.13 through PyPreConfig and
+ * PyConfig, whose failures come back as a PyStatus (Py_InitializeEx would abort the
+ * host process); 1, or 0 with a message. */
+static int start_python(char *err, size_t n) {
+    int major = 0, minor = 0;
+    if (py_broken[0]) {
+        snprintf(err, n, "%s; a Python that failed to start cannot be started again in "
+                 "this process: fix the environment and restart the host", py_broken);
+        return 0;
+    }
+    sscanf(py.GetVersion(), "%d.%d", &major, &minor);
+    if (!(py.PreConfigInitPython && py.PreInitialize && py.ConfigInitPython
+          && py.InitializeFromConfig && py.ConfigClear && major == 3 && minor >= 8
+          && minor <= 13)) {
+        int *utf8 = (int *)dlsym(RTLD_DEFAULT, "Py_UTF8Mode");
+        if (utf8) *utf8 = 1;
+        else setenv("PYTHONUTF8", "1", 0);
+        py.InitializeEx(0);                            /* no signal handlers */
+        return 1;
+    }
+    int pre[32] = {0};                 /* PyPreConfig: 10 ints on Linux, utf8_mode 8th */
+    py.PreConfigInitPython(pre);
+    pre[7] = 1;
+    PyStatusT st = py.PreInitialize(pre);
+    if (st.type == 0) {
+        static double config[2048];    /* PyConfig (under 1 KB in 3.8-3.13), aligned */
+        memset(config, 0, sizeof config);
+        py.ConfigInitPython(config);
+        ((int *)config)[4] = 0;        /* install_signal_handlers, 5th int since 3.8 */
+        st = py.InitializeFromConfig(config);
+        py.ConfigClear(config);
+    }
+    if (st.type == 0) return 1;
+    snprintf(py_broken, sizeof py_broken, "Python %d.%d could not be started: %s%s%s", major,
+             minor, st.func ? st.func : "", st.func ? ": " : "",
+             st.err_msg ? st.err_msg : "exit requested");
+    snprintf(err, n, "%s (check PYTHONHOME, PYTHONPATH, FLEXARM_PYTHONHOME)", py_broken);
+    return 0;
+}
+
 /* Make the API, an interpreter and the bootstrap available: 1, or 0 with a message in
  * err.  Nothing is cached on failure: a later call retries (a fixed environment works in
  * the same process).  No C lock is held while waiting for the GIL. */
@@ -148,12 +202,7 @@ int python_ready(char *err, size_t n) {
             if (w && py.SetPythonHome) py.SetPythonHome(w);
             else setenv("PYTHONHOME", home, 1);
         }
-        /* UTF-8 mode: file names are UTF-8 whatever the host's locale (a C host often
-         * runs under the C locale, where Python would use ASCII) */
-        int *utf8 = (int *)dlsym(RTLD_DEFAULT, "Py_UTF8Mode");
-        if (utf8) *utf8 = 1;
-        else setenv("PYTHONUTF8", "1", 0);
-        py.InitializeEx(0);                            /* no signal handlers */
+        if (!start_python(err, n)) { pthread_mutex_unlock(&py_lock); return 0; }
         py_started = 1;
         py.EvalSaveThread();                           /* release the GIL; never finalized */
     }
@@ -164,9 +213,12 @@ int python_ready(char *err, size_t n) {
         PyGILState g = py.GILEnsure();
         if (boot) { py.GILRelease(g); return 1; }
         if (boot_busy) {
+            /* released even when this thread held the GIL before (a PyDLL caller) */
+            void *ts = py.SaveThread();
+            struct timespec pause = {0, 1000000};
+            nanosleep(&pause, NULL);
+            py.RestoreThread(ts);
             py.GILRelease(g);
-            struct timespec ts = {0, 1000000};
-            nanosleep(&ts, NULL);
             continue;
         }
         boot_busy = 1;
@@ -185,6 +237,7 @@ int python_ready(char *err, size_t n) {
                 b = py.DictGetItemString(mods, BOOT_NAME);
             }
         }
+        if (b) py.IncRef(b);           /* ours: a host may remove it from sys.modules */
         boot = b;
         boot_busy = 0;
         py.GILRelease(g);
@@ -196,28 +249,41 @@ PyObject *boot_module(void) { return boot; }
 
 /* A Python call into the slave failed outside the slave's own error handling (the
  * slave never raises; GIL held, the exception pending): a KeyboardInterrupt (Ctrl-C
- * while the slave ran) is handed back to the host (the signal is raised again, so a
- * Python host sees KeyboardInterrupt as the call returns) and gives fmi2Error; anything
- * else means the interpreter or the slave is broken: fmi2Fatal, the instance is
- * unusable (only fmi2FreeInstance). */
+ * while the slave ran) is handed back to the host by report_failure (the signal is
+ * raised again, so a Python host sees KeyboardInterrupt as the call returns) and gives
+ * fmi2Error; anything else means the interpreter or the slave is broken: fmi2Fatal, the
+ * instance is unusable (only fmi2FreeInstance).  The caller calls report_failure once
+ * it has released the GIL. */
 fmi2Status slave_failed(Instance *I, const char *what) {
     char msg[1024];
     int interrupt = 0;
     fetch_error_kind(msg, sizeof msg, &interrupt);
     if (interrupt) {
-        logf_(I, fmi2Error, "%s: interrupted (KeyboardInterrupt): the call did not "
-              "complete", what);
-        /* raised again in the host's main thread at its next Python instruction: no
-         * more log messages in this call (the logger may be Python) */
-        py.ErrSetInterrupt();
-        I->interrupted = 1;
+        snprintf(I->pending, sizeof I->pending, "%s: interrupted (KeyboardInterrupt): the "
+                 "call did not complete", what);
+        I->pending_interrupt = 1;
         if (I->state != Fatal) I->state = Error;
-        return fmi2Error;
+        return I->pending_status = fmi2Error;
     }
     I->state = Fatal;
-    logf_(I, fmi2Fatal, "%s: the Python slave failed outside its error handling (%s); "
-          "the instance cannot continue: free it", what, msg);
-    return fmi2Fatal;
+    snprintf(I->pending, sizeof I->pending, "%s: the Python slave failed outside its error "
+             "handling (%s); the instance cannot continue: free it", what, msg);
+    return I->pending_status = fmi2Fatal;
+}
+
+/* After the GIL is released: log what slave_failed found (the host's logger never runs
+ * under the GIL), then hand a KeyboardInterrupt back to the host (raised again in its
+ * main thread at its next Python instruction: no more messages in this call, since the
+ * logger may be Python). */
+void report_failure(Instance *I) {
+    if (!I->pending[0]) return;
+    logf_(I, I->pending_status, "%s", I->pending);
+    I->pending[0] = 0;
+    if (I->pending_interrupt) {
+        I->pending_interrupt = 0;
+        py.ErrSetInterrupt();          /* async-signal-safe: no GIL needed */
+        I->interrupted = 1;
+    }
 }
 
 /* Call a slave method returning a status int; the GIL is taken here.  A Python-level
@@ -249,6 +315,7 @@ fmi2Status call_slave(Instance *I, const char *method, const char *fmt, ...) {
     if (!r) {
         fmi2Status st = slave_failed(I, method);
         py.GILRelease(g);
+        report_failure(I);
         return st;
     }
     py.GILRelease(g);

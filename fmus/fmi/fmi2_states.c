@@ -8,8 +8,10 @@
  * two phases: every value is checked against the variable table first (range, finite),
  * before anything is copied or allocated from it; then it is committed, and when the
  * slave refuses it (its internal state does not fit the model its parameters make) the
- * instance's previous values and internal state are put back.  A restored state taken
- * after initialization resumes in StepComplete, whatever the state it was taken in.
+ * instance's previous values and internal state are put back.  A restored state resumes
+ * in the phase it was taken in: Instantiated, InitializationMode, or StepComplete for a
+ * state taken after initialization (also in StepFailed, Terminated or Error; a state
+ * taken in Error before initialization ended resumes before it).
  */
 #include "fmi2_layer.h"
 
@@ -73,6 +75,7 @@ static char *slave_state(Instance *I, const char *call, size_t *n, fmi2Status *s
     if (!r) {
         *st = slave_failed(I, call);
         py.GILRelease(g);
+        report_failure(I);
         return NULL;
     }
     ssize_t len = py.BytesSize(r);
@@ -115,7 +118,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     memcpy(s->was_set, I->was_set, I->n_vars);
     s->time = I->time;
     s->start_time = I->start_time;
-    s->fmi_state = I->state;
+    s->fmi_state = I->phase;
     *FMUstate = s;
     return fmi2OK;
 }
@@ -128,8 +131,7 @@ static const char *check_values(Instance *I, const double *real, const int32_t *
                                 int fmi_state, char *buf, size_t n) {
     if (!isfinite(time) || !isfinite(start_time)) return "its time is not finite";
     if (fmi_state != Instantiated && fmi_state != InitializationMode
-        && fmi_state != StepComplete && fmi_state != StepFailed && fmi_state != Terminated
-        && fmi_state != Error)
+        && fmi_state != StepComplete)
         return "its FMI state is not one of this FMU's";
     for (size_t v = 0; v < I->n_vars; v++) {
         int t = I->info[3 * v], f = I->info[3 * v + 1], off = I->info[3 * v + 2];
@@ -167,6 +169,7 @@ static fmi2Status slave_restore(Instance *I, const char *call, const char *extra
     if (!r) {
         fmi2Status st = slave_failed(I, call);
         py.GILRelease(g);
+        report_failure(I);
         return st;
     }
     long st = py.LongAsLong(r);
@@ -203,7 +206,7 @@ static fmi2Status restore(Instance *I, const char *call, const StateBlob *s) {
     memcpy(real, I->real, I->n_real * sizeof(double));
     memcpy(integer, I->integer, I->n_int * sizeof(int32_t));
     memcpy(was_set, I->was_set, I->n_vars);
-    int old_state = I->state;
+    int old_phase = I->phase;
     double old_time = I->time, old_start = I->start_time;
 
     memcpy(I->real, s->real, I->n_real * sizeof(double));
@@ -214,20 +217,24 @@ static fmi2Status restore(Instance *I, const char *call, const StateBlob *s) {
     if (st <= fmi2Warning) {
         I->time = s->time;
         I->start_time = s->start_time;
-        I->state = s->fmi_state == Instantiated || s->fmi_state == InitializationMode
-            ? s->fmi_state : StepComplete;
+        I->state = I->phase = s->fmi_state;
         I->flags[1] = 0;
     } else if (st == fmi2Error) {
         memcpy(I->real, real, I->n_real * sizeof(double));
         memcpy(I->integer, integer, I->n_int * sizeof(int32_t));
         memcpy(I->was_set, was_set, I->n_vars);
         fmi2Status back = slave_restore(I, call, old, n_old, old_time, old_start,
-                                        mode_of(old_state));
+                                        mode_of(old_phase));
         I->time = old_time;
         I->start_time = old_start;
         if (back == fmi2Fatal) st = back;
-        else st = fail(I, "%s: the slave refused the state (see above); the instance keeps "
-                       "its previous values", call);
+        else if (back > fmi2Warning) {
+            I->state = Fatal;
+            logf_(I, fmi2Fatal, "%s: the slave refused the state and then its previous "
+                  "one (see above): the instance cannot continue, free it", call);
+            st = fmi2Fatal;
+        } else st = fail(I, "%s: the slave refused the state (see above); the instance "
+                         "keeps its previous values", call);
     }
     free(real); free(integer); free(was_set); free(old);
     return st;

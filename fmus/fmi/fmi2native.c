@@ -231,7 +231,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     I->env = functions->componentEnvironment;
     I->logging_on = loggingOn ? 1 : 0;
     I->categories = (1 << N_CATEGORIES) - 1;
-    I->state = Instantiated;
+    I->state = I->phase = Instantiated;
     I->name = strdup(instanceName ? instanceName : "");
     if (!I->name) { free(I); return NULL; }
     char err[1024];
@@ -337,7 +337,7 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
     ALLOWED(fmi2EnterInitializationMode);
     fmi2Status s = call_slave(I, "fmi_enter_initialization_mode", "");
     if (s >= fmi2Error) return errored(I, s);
-    I->state = InitializationMode;
+    I->state = I->phase = InitializationMode;
     I->flags[0] = 1;
     return s;
 }
@@ -347,7 +347,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     ALLOWED(fmi2ExitInitializationMode);
     fmi2Status s = call_slave(I, "fmi_exit_initialization_mode", "");
     if (s >= fmi2Discard) return errored(I, s == fmi2Discard ? fmi2Error : s);
-    I->state = StepComplete;
+    I->state = I->phase = StepComplete;
     return s;
 }
 
@@ -374,7 +374,7 @@ fmi2Status fmi2Reset(fmi2Component c) {
     ALLOWED(fmi2Reset);
     fmi2Status s = call_slave(I, "fmi_reset", "");
     if (s >= fmi2Error) return errored(I, s);
-    I->state = Instantiated;
+    I->state = I->phase = Instantiated;
     I->time = I->start_time = 0.0;
     return s;
 }
