@@ -71,17 +71,19 @@ class LawStruct(ctypes.Structure):
         ("K1", ctypes.c_double * (4 * MAXM)), ("K2", ctypes.c_double * (4 * MAXM)),
         ("p_start", ctypes.c_double * 2), ("p_goal", ctypes.c_double * 2),
         ("t_move", ctypes.c_double), ("f_goal", ctypes.c_double * 2),
-        ("t_force", ctypes.c_double),
+        ("t_force", ctypes.c_double), ("k_It", ctypes.c_double),
+        ("P_t", ctypes.c_double * 4),
     ]
 
 
 _SLOW_KINEMATICS = {"exact": 0, "rigid": 1, "first_order": 2}
 
 
-def pack_law(arm, prm, K1, K2, pc_map, a_w: float, a_v: float) -> LawStruct:
+def pack_law(arm, prm, K1, K2, pc_map, a_w: float, a_v: float, P_t) -> LawStruct:
     """Fill a :class:`LawStruct` for the controller on ``arm`` (FlexibleArm) with
     ControllerParams ``prm``, fast gains K1, K2 (2, m), eqn 31's discretization
-    ``pc_map`` ((a11, a12, b1), (0, a22, b2)) and the washouts' low-pass gains."""
+    ``pc_map`` ((a11, a12, b1), (0, a22, b2)), the washouts' low-pass gains and the
+    projector P_t (2, 2) onto the plane of the integral along it (``prm.k_It``)."""
     L = LawStruct()
     L.arm = pack_model(arm)
     L.scheme, L.fast_control = int(prm.scheme), int(bool(prm.fast_control))
@@ -102,6 +104,8 @@ def pack_law(arm, prm, K1, K2, pc_map, a_w: float, a_v: float) -> LawStruct:
     L.p_start[:], L.p_goal[:] = list(tr.p_start), list(tr.p_goal)
     L.f_goal[:] = list(tr.f_goal)
     L.t_move, L.t_force = float(tr.t_move), float(tr.t_force)
+    L.k_It = float(prm.k_It)
+    L.P_t[:] = [float(v) for v in np.asarray(P_t, dtype=float).ravel()]
     return L
 
 

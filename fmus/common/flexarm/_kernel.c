@@ -253,8 +253,8 @@ void flexarm_observe(const void *model, const double *x, double *obs) {
 /* ------------------------------------------------------------------ control law
  * One sample of the composite controller (control.py, CompositeController.step, the
  * reference; tests/test_kernel.py holds the two equal to round-off): eqn 7, the slow law
- * of scheme 1 (eqns 20-21) or 2 (eqns 27-31), eqn 19 on z = K delta with the washouts,
- * the actuator limit.  The constants come precomputed from Python (flexarm._ckernel). */
+ * of scheme 1 (eqns 20-21) or 2 (eqns 27-31) with the integral along the plane (k_It),
+ * eqn 19 on z = K delta with the washouts, the actuator limit.  The constants come precomputed from Python (flexarm._ckernel). */
 typedef struct {
     model_t arm;                  /* the controller's model of the arm (no contact) */
     int scheme, fast_control, z_s_at_state, slow_kinematics;  /* 0 exact 1 rigid 2 first */
@@ -263,6 +263,7 @@ typedef struct {
     double a_w, a_v, u_f_share, tau_max[2];
     double K1[2 * 2 * MAXM], K2[2 * 2 * MAXM];     /* 2 x m, row major */
     double p_start[2], p_goal[2], t_move, f_goal[2], t_force;
+    double k_It, P_t[4];          /* integral along the plane: gain, projector (row major) */
 } law_t;
 
 /* trajectory.quintic: value, first and second derivative of start -> goal in T */
@@ -300,11 +301,11 @@ static int control_sample(const law_t *L, double *state, const double *meas, dou
     const double *theta = meas, *dtheta = meas + 2, *delta = meas + 4, *ddelta = meas + 4 + m;
     const double *f = meas + 4 + 2 * m;
     const double *xi = state + 1, *p_c = state + 3, *dp_c = state + 5, *w = state + 7,
-                 *v = state + 7 + m;
+                 *v = state + 7 + m, *eta = state + 7 + 2 * m;
     double q[MAXN], dq[MAXN], q0[MAXN], dq0[MAXN];
     double B[MAXN * MAXN], c[MAXN], g[MAXN], p[2], J[2 * MAXN], h[2], Ug;
     double rB[MAXN * MAXN], rc[MAXN], rg[MAXN], rp[2], rJ[2 * MAXN], rh[2];
-    double ns[7 + 4 * MAXM], o[12];
+    double ns[9 + 4 * MAXM], o[12];
     memset(q0, 0, sizeof q0); memset(dq0, 0, sizeof dq0);
     q[0] = q0[0] = theta[0]; q[1] = q0[1] = theta[1];
     dq[0] = dq0[0] = dtheta[0]; dq[1] = dq0[1] = dtheta[1];
@@ -329,12 +330,19 @@ static int control_sample(const law_t *L, double *state, const double *meas, dou
     const double zero[2] = {0.0, 0.0};
     quintic(t, L->t_move, L->p_start, L->p_goal, p_d, dp_d, ddp_d);
     quintic(t, L->t_force, zero, L->f_goal, f_d, df, ddf);
-    memcpy(ns, state, sizeof(double) * (7 + 2 * m));
+    memcpy(ns, state, sizeof(double) * (9 + 2 * m));
     for (int i = 0; i < 2; i++) e_f[i] = f_d[i] - f[i];
+    double p_i[2];                                       /* k_It eta, and eta advanced */
+    for (int i = 0; i < 2; i++) {
+        p_i[i] = L->k_It * eta[i];
+        ns[7 + 2 * m + i] = eta[i] + L->T_s * (L->P_t[2 * i] * (p_d[0] - ps[0])
+                                               + L->P_t[2 * i + 1] * (p_d[1] - ps[1]));
+    }
     if (L->scheme == 1) {                                /* eqns 20-21 */
         double e[2];
         for (int i = 0; i < 2; i++)
-            e[i] = L->k_P * ((p_d[i] + (L->k_F * e_f[i] + L->k_I * xi[i]) / L->k_P) - ps[i]);
+            e[i] = L->k_P * ((p_d[i] + (L->k_F * e_f[i] + L->k_I * xi[i]) / L->k_P + p_i[i])
+                             - ps[i]);
         for (int j = 0; j < 2; j++)
             u_s[j] = (rJ[j] * e[0] + rJ[n + j] * e[1]) - L->k_D * dtheta[j];
         for (int i = 0; i < 2; i++) ns[1 + i] = xi[i] + L->T_s * e_f[i];
@@ -342,7 +350,7 @@ static int control_sample(const law_t *L, double *state, const double *meas, dou
         double a_s[2], y[2];
         for (int i = 0; i < 2; i++) {
             const double ddp_c = (e_f[i] - L->k_V * dp_c[i]) / L->k_A;
-            const double p_r = p_d[i] + p_c[i], dp_r = dp_d[i] + dp_c[i], ddp_r = ddp_d[i] + ddp_c;
+            const double p_r = p_d[i] + p_c[i] + p_i[i], dp_r = dp_d[i] + dp_c[i], ddp_r = ddp_d[i] + ddp_c;
             a_s[i] = ddp_r + L->k_D * (dp_r - dps[i]) + L->k_P * (p_r - ps[i]) - rh[i];
         }
         if (solve2(rJ, n, a_s, y)) return 2;
@@ -387,13 +395,13 @@ static int control_sample(const law_t *L, double *state, const double *meas, dou
     for (int j = 0; j < 2; j++) base[j] = g[j] + (J[j] * f[0] + J[n + j] * f[1]) + u_s[j];
     const double *lim = L->tau_max;
     if (fabs(base[0] + u_f[0]) > lim[0] || fabs(base[1] + u_f[1]) > lim[1]) {
-        /* saturated: the fast action yields first; xi and the washouts are held */
+        /* saturated: the fast action yields first; xi, the washouts and eta are held */
         for (int j = 0; j < 2; j++) {
             const double ul = L->u_f_share * lim[j];
             u_f[j] = clip(u_f[j], -ul, ul);
         }
         memcpy(ns + 1, xi, sizeof(double) * 2);
-        memcpy(ns + 7, w, sizeof(double) * 2 * m);
+        memcpy(ns + 7, w, sizeof(double) * (2 * m + 2));
     }
     for (int j = 0; j < 2; j++) {
         o[j] = clip(base[j] + u_f[j], -lim[j], lim[j]);
@@ -402,13 +410,13 @@ static int control_sample(const law_t *L, double *state, const double *meas, dou
     }
     if (!isfinite(o[0]) || !isfinite(o[1])) return 1;
     ns[0] = state[0] + 1.0;
-    memcpy(state, ns, sizeof(double) * (7 + 2 * m));
+    memcpy(state, ns, sizeof(double) * (9 + 2 * m));
     memcpy(out, o, sizeof o);
     return 0;
 }
 
 /* Public: one sample at t_k = state[0] T_s.  state = [k, xi (2), p_c (2), dp_c (2), w (m),
- * v (m)] is advanced in place; meas = [theta (2), dtheta (2), delta (m), ddelta (m), f (2)];
+ * v (m), eta (2)] is advanced in place; meas = [theta (2), dtheta (2), delta (m), ddelta (m), f (2)];
  * out = [tau, u_s, u_f, p_d, f_d, p] (2 each).  Returns 0, or 1 (a non-finite torque) /
  * 2 (a singular 2 x 2 system: B_tt, or J_theta in scheme 2) with state and out unchanged. */
 int flexarm_control_step(const law_t *L, double *state, const double *meas, double *out) {

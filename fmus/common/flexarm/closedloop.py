@@ -291,7 +291,7 @@ class SampledLoop:
     """The closed loop as a map X_{k+1} = Phi(X_k) over one sample, at a fixed time
     after the trajectories have ended (time-invariant).
 
-    X = [x (2n); xi (2); p_c (2); dp_c (2); w (m); v (m)], and with ``delay`` > 0 (the plant gets each
+    X = [x (2n); xi (2); p_c (2); dp_c (2); w (m); v (m); eta (2)], and with ``delay`` > 0 (the plant gets each
     new torque ``delay`` plant steps late, see :func:`sample_advance`) also the torque
     of the previous sample (2).  ``t_hold`` [s] is the time at which the trajectories
     are evaluated (default: after both have ended).
@@ -317,21 +317,24 @@ class SampledLoop:
         return self.ctrl.step(cs, *self.measure(x), self.plant.outputs(x)[2])
 
     def pack(self, x, cs: ControllerState, tau_prev=None) -> np.ndarray:
-        parts = [x, cs.xi, cs.p_c, cs.dp_c, cs.w, cs.v] + ([tau_prev] if self.delay else [])
+        eta = np.zeros(2) if cs.eta is None else cs.eta
+        parts = [x, cs.xi, cs.p_c, cs.dp_c, cs.w, cs.v, eta] + ([tau_prev] if self.delay
+                                                               else [])
         return np.concatenate(parts)
 
     @property
     def n_ctrl(self) -> int:
-        """Number of controller states in X (xi, p_c, dp_c, w, v); the previous torque,
-        if any, follows them."""
-        return 6 + 2 * self.ctrl.arm.n_delta
+        """Number of controller states in X (xi, p_c, dp_c, w, v, eta); the previous
+        torque, if any, follows them."""
+        return 8 + 2 * self.ctrl.arm.n_delta
 
     def unpack(self, X):
         """(x, controller state) of X; the previous torque, if any, is X[-2:]."""
         nx, m = self.plant.n_x, self.ctrl.arm.n_delta
         return X[:nx], ControllerState(self.k_hold, X[nx:nx + 2], X[nx + 2:nx + 4],
                                        X[nx + 4:nx + 6], X[nx + 6:nx + 6 + m],
-                                       X[nx + 6 + m:nx + 6 + 2 * m])
+                                       X[nx + 6 + m:nx + 6 + 2 * m],
+                                       X[nx + 6 + 2 * m:nx + 8 + 2 * m])
 
     def __call__(self, X) -> np.ndarray:
         X = np.asarray(X, dtype=float)
@@ -360,7 +363,8 @@ class SampledLoop:
         p_c = np.asarray(p_eq) - p_d
         cs = ControllerState(self.k_hold, xi if prm.scheme == 1 else np.zeros(2),
                              p_c if prm.scheme == 2 else np.zeros(2), np.zeros(2),
-                             np.zeros(self.ctrl.arm.n_delta), np.zeros(self.ctrl.arm.n_delta))
+                             np.zeros(self.ctrl.arm.n_delta), np.zeros(self.ctrl.arm.n_delta),
+                             np.zeros(2))
         if not self.delay:
             return self.fixed_point(self.pack(x, cs))
         # with a delay the fixed point is the undelayed one plus its (constant) torque
@@ -377,12 +381,14 @@ class SampledLoop:
         integrator (xi_t in scheme 1, p_c,t in scheme 2: f stays normal to the plane,
         so f_d - f has no tangential part); without contact (k_e = 0) the normal one
         is neutral too.  The washout states w, v are kept when they move (tau_w > 0,
-        tau_v > 0)."""
+        tau_v > 0), and the tangential component of eta when k_It > 0 (its normal one
+        is neutral: the integral acts along the plane only)."""
         nx, nc = self.plant.n_x, self.n_ctrl
         nv = np.asarray(self.plant.contact.n, dtype=float)
         Rn = np.array([nv, [-nv[1], nv[0]]])
         T = np.eye(nx + nc + (2 if self.delay else 0))
-        for off in (nx, nx + 2, nx + 4):
+        m = self.ctrl.arm.n_delta
+        for off in (nx, nx + 2, nx + 4, nx + 6 + 2 * m):
             T[off:off + 2, off:off + 2] = Rn
         free = self.plant.contact.k_e == 0.0        # no contact: f = 0, all neutral
         if self.ctrl.params.scheme == 1:
@@ -390,11 +396,12 @@ class SampledLoop:
         else:
             keep = list(range(nx)) + ([] if free else [nx + 2]) + [nx + 4, nx + 5]
         prm = self.ctrl.params
-        m = self.ctrl.arm.n_delta
         if prm.tau_w > 0 and prm.fast_control:
             keep += list(range(nx + 6, nx + 6 + m))
         if prm.tau_v > 0 and prm.fast_control:
             keep += list(range(nx + 6 + m, nx + 6 + 2 * m))
+        if prm.k_It > 0:
+            keep += [nx + 7 + 2 * m]                 # eta along the plane
         if self.delay:
             keep += [nx + nc, nx + nc + 1]           # the previous torque
         return T, keep

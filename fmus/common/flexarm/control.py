@@ -18,6 +18,13 @@ Slow control, scheme 2 (inverse dynamics tracking, eqns 27-31)::
     a_s = ddp_r + k_D (dp_r - dp) + k_P (p_r - p),   p_r = p_d + p_c
     k_A ddp_c + k_V dp_c = f_d - f                 (exact zero-order-hold discretization)
 
+Integral action along the plane (an extension, ``k_It`` > 0; 0 is the paper's law): in
+both schemes p_r gains k_It eta, eta_{k+1} = eta_k + T_s P_t (p_d - p), P_t = I - n n^T
+with n = f_goal / |f_goal| the normal the task presses along (P_t = I when f_goal = 0).
+Along the normal the force integral acts; along the plane nothing else removes the
+static error a wrong model leaves (its gravity compensation, eqn 7, and its static
+deflections), docs/robustness.md.
+
 As in the paper, the measured f and the tip position p = k(theta, delta) (and its rate
 J dq) replace the slow variables.
 
@@ -144,6 +151,9 @@ class ControllerParams:
     #: contact stiffness the controller assumes for its own stability check (the control
     #: law itself needs no model of the environment): flexarm.design.goal_spectral_radius
     k_e_nominal: float = bounded(50.0, 0.0, lo_open=True, unit="N/m")
+    #: integral gain along the plane [1/s] (0: the paper's law): p_r gains k_It eta,
+    #: eta the integral of P_t (p_d - p) (eqns 20, 27 extended; docs/robustness.md)
+    k_It: float = bounded(0.0, 0.0, unit="1/s")
 
     def __post_init__(self) -> None:
         if self.scheme not in (1, 2):
@@ -166,7 +176,8 @@ class ControllerState(NamedTuple):
     k : sample index (t_k = k T_s); xi (2,) force-error integral [N s] (scheme 1);
     p_c (2,) [m], dp_c (2,) [m/s] compliance offset of eqn 31 (scheme 2); w (m,) [N]
     the low-pass of z_f removed by the washout (zero while ``tau_w`` = 0); v (m,) [N]
-    the low-pass of dz_f/dt_f (zero while ``tau_v`` = 0).
+    the low-pass of dz_f/dt_f (zero while ``tau_v`` = 0); eta (2,) [m s] the integral of
+    the position error along the plane (zero while ``k_It`` = 0; None reads as zero).
     """
     k: int
     xi: np.ndarray
@@ -174,6 +185,7 @@ class ControllerState(NamedTuple):
     dp_c: np.ndarray
     w: np.ndarray
     v: np.ndarray
+    eta: Optional[np.ndarray] = None
 
 
 class ControlOutput(NamedTuple):
@@ -210,6 +222,11 @@ def fast_system(arm: FlexibleArm, theta) -> Tuple[np.ndarray, np.ndarray]:
     B = np.zeros((2 * m, 2))
     B[m:] = Kh @ r.H_td.T
     return A, B
+
+
+def _eta(state: ControllerState) -> np.ndarray:
+    """state.eta (2,) [m s]; zeros where it is None (a state made without it)."""
+    return np.zeros(2) if state.eta is None else np.asarray(state.eta, dtype=float)
 
 
 def _lowpass_gain(T: float, tau: float) -> float:
@@ -321,10 +338,16 @@ class CompositeController:
         # the washouts' low-passes of z_f (w) and of dz_f/dt_f (v)
         object.__setattr__(self, "_a_w", _lowpass_gain(prm.T_s, prm.tau_w))
         object.__setattr__(self, "_a_v", _lowpass_gain(prm.T_s, prm.tau_v))
+        # P_t (2, 2): the plane's directions, orthogonal to the goal force's
+        fg = np.asarray(prm.trajectory.f_goal, dtype=float)
+        nf = float(np.linalg.norm(fg))
+        P_t = np.eye(2) - (np.outer(fg, fg) / nf ** 2 if nf > 0.0 else 0.0)
+        P_t.setflags(write=False)
+        object.__setattr__(self, "_P_t", P_t)
         # the compiled law (flexarm_control_step) where the arm's kernel is there
         lib = _ckernel.load_kernel() if self.arm._kernel is not None else None
         law = _ckernel.pack_law(self.arm, prm, K1, K2, self._pc_map, self._a_w,
-                                self._a_v) if lib is not None else None
+                                self._a_v, P_t) if lib is not None else None
         object.__setattr__(self, "_lib", lib)
         object.__setattr__(self, "_law", law)
         object.__setattr__(self, "_law_ref", ctypes.byref(law) if law is not None else None)
@@ -335,15 +358,17 @@ class CompositeController:
         return "c" if self._law is not None else "numpy"
 
     def pack_state(self, state: ControllerState) -> np.ndarray:
-        """The state as one float64 vector [k, xi (2), p_c (2), dp_c (2), w (m), v (m)]."""
+        """The state as one float64 vector [k, xi (2), p_c (2), dp_c (2), w (m), v (m),
+        eta (2)]."""
         return np.concatenate([[float(state.k)], state.xi, state.p_c, state.dp_c, state.w,
-                               state.v])
+                               state.v, _eta(state)])
 
     def unpack_state(self, S) -> ControllerState:
         """Inverse of :meth:`pack_state` (copies)."""
         m = self.arm.n_delta
         S = np.array(S, dtype=float)
-        return ControllerState(int(S[0]), S[1:3], S[3:5], S[5:7], S[7:7 + m], S[7 + m:])
+        return ControllerState(int(S[0]), S[1:3], S[3:5], S[5:7], S[7:7 + m],
+                               S[7 + m:7 + 2 * m], S[7 + 2 * m:9 + 2 * m])
 
     def native_law(self):
         """(address of ``int flexarm_control_step(const void *law, double *state, const
@@ -359,7 +384,7 @@ class CompositeController:
     def initial_state(self) -> ControllerState:
         z = np.zeros(2)
         m = self.arm.n_delta
-        return ControllerState(0, z, z.copy(), z.copy(), np.zeros(m), np.zeros(m))
+        return ControllerState(0, z, z.copy(), z.copy(), np.zeros(m), np.zeros(m), z.copy())
 
     def _fast_variables(self, full, rig, u_s, delta, ddelta, f):
         """(dz_f/dt_f, z_f), each (m,) [N]: eqns 8, 12 (before the washout)."""
@@ -425,26 +450,29 @@ class CompositeController:
         return rig.p + rig.J[:, 2:] @ delta, rig.J @ dq
 
     def _slow(self, state, full, rig, dtheta, delta, dq, f):
-        """u_s (2,), the next (xi, p_c, dp_c), and p_d, f_d: eqns 20-21 or 27-31."""
+        """u_s (2,), the next (xi, p_c, dp_c, eta), and p_d, f_d: eqns 20-21 or 27-31
+        (with the integral along the plane, ``k_It``)."""
         prm = self.params
         t = state.k * prm.T_s
         p, dp = self._slow_tip(full, rig, delta, dq)
         p_d, dp_d, ddp_d = prm.trajectory.p_d(t)
         f_d = prm.trajectory.f_d(t)[0]
         e_f = f_d - f
-        xi, p_c, dp_c = state.xi, state.p_c, state.dp_c
+        xi, p_c, dp_c, eta = state.xi, state.p_c, state.dp_c, _eta(state)
+        p_i = prm.k_It * eta                      # the integral action along the plane
+        eta = eta + prm.T_s * (self._P_t @ (p_d - p))
         if prm.scheme == 1:
-            p_r = p_d + (prm.k_F * e_f + prm.k_I * xi) / prm.k_P
+            p_r = p_d + (prm.k_F * e_f + prm.k_I * xi) / prm.k_P + p_i
             u_s = rig.J[:, :2].T @ (prm.k_P * (p_r - p)) - prm.k_D * dtheta
             xi = xi + prm.T_s * e_f
         else:
             ddp_c = (e_f - prm.k_V * dp_c) / prm.k_A
-            p_r, dp_r, ddp_r = p_d + p_c, dp_d + dp_c, ddp_d + ddp_c
+            p_r, dp_r, ddp_r = p_d + p_c + p_i, dp_d + dp_c, ddp_d + ddp_c
             a_s = ddp_r + prm.k_D * (dp_r - dp) + prm.k_P * (p_r - p)
             u_s = rig.B[:2, :2] @ np.linalg.solve(rig.J[:, :2], a_s - rig.h) + rig.c[:2]
             (a11, a12, b1), (_, a22, b2) = self._pc_map
             p_c, dp_c = a11 * p_c + a12 * dp_c + b1 * e_f, a22 * dp_c + b2 * e_f
-        return u_s, xi, p_c, dp_c, p_d, f_d
+        return u_s, xi, p_c, dp_c, eta, p_d, f_d
 
     def step(self, state: ControllerState, theta, dtheta, delta, ddelta, f):
         """One sample of the control law at t_k = state.k * T_s: :meth:`step_reference`,
@@ -475,7 +503,7 @@ class CompositeController:
         (ControlOutput, ControllerState) : outputs held until t_{k+1}, next state.
         """
         prm = self.params
-        full, rig, f, (u_s, xi, p_c, dp_c, p_d, f_d) = self._evaluate(
+        full, rig, f, (u_s, xi, p_c, dp_c, eta, p_d, f_d) = self._evaluate(
             state, theta, dtheta, delta, ddelta, f)
         w, v = state.w, state.v
         if prm.fast_control:
@@ -490,10 +518,10 @@ class CompositeController:
         if np.any(np.abs(base + u_f) > lim):    # actuators saturate: the fast action
             u_f_lim = prm.u_f_share * lim       # yields first, the integral and the
             u_f = np.clip(u_f, -u_f_lim, u_f_lim)   # washout's low-passes are held
-            xi, w, v = state.xi, state.w, state.v
+            xi, w, v, eta = state.xi, state.w, state.v, _eta(state)
         tau = np.clip(base + u_f, -lim, lim)
         out = ControlOutput(tau, u_s, u_f, p_d, f_d, full.p)
-        return out, ControllerState(state.k + 1, xi, p_c, dp_c, w, v)
+        return out, ControllerState(state.k + 1, xi, p_c, dp_c, w, v, eta)
 
     def step_state(self, state: ControllerState, x, f):
         """:meth:`step` with the measurements taken from a plant state x = [q; dq]

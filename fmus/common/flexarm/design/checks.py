@@ -3,7 +3,7 @@ rho_goal and rho_slow, and the cause it names when a check fails)."""
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import NamedTuple, Optional
+from typing import Dict, List, NamedTuple, Optional
 
 import numpy as np
 
@@ -14,10 +14,109 @@ from ..plant import substeps
 from ..presets import DESIGNED_GAINS, PRESET_CHECKS, SLOW
 from .linearize import loop_matrices, slow_system_eigenvalues
 from .optimize import spectral_radius
-from .points import K_E_SET, goal_point, nominal_plant, task_validity
+from .points import K_E_SET, goal_point, nominal_plant, path_equilibria, task_validity
 
 __all__ = ["goal_spectral_radius", "slow_goal_radius", "instability_cause", "SelfChecks",
-           "self_checks", "task_check", "at_preset_point"]
+           "self_checks", "task_check", "at_preset_point", "MODEL_ERROR", "CORNERS",
+           "UNCERTAINTY_SET", "ROBUST_AT_PRESETS", "perturbed_arm", "draw_model_errors", "model_error_radius",
+           "robust_radius"]
+
+#: The model error the controller is declared to tolerate: each arm parameter of the
+#: plant may differ from the controller's model by an independent factor in
+#: 1 +- bound (ArmParams / LinkParams field names; ``link1.rho`` is link 1's density).
+#: Masses, inertias, densities, EI, hub values, payload 10 %, lengths 2 %.
+MODEL_ERROR: Dict[str, float] = {
+    "link1.rho": 0.1, "link2.rho": 0.1, "link1.EI": 0.1, "link2.EI": 0.1,
+    "link1.length": 0.02, "link2.length": 0.02, "m_h1": 0.1, "m_h2": 0.1, "J_h1": 0.1,
+    "J_h2": 0.1, "J_h2_rotor": 0.1, "m_p": 0.1, "J_p": 0.1, "J_modes_1": 0.1}
+
+#: Corners of the MODEL_ERROR box that hurt the presets before the robust design
+#: (issue 21): factors per parameter (others 1).
+CORNERS: Dict[str, Dict[str, float]] = {
+    "rho_1 -10 %, rho_2 +10 %": {"link1.rho": 0.9, "link2.rho": 1.1},
+    "everything -10 %": {k: 1.0 - b for k, b in MODEL_ERROR.items()},
+    "everything +10 %": {k: 1.0 + b for k, b in MODEL_ERROR.items()},
+}
+
+#: The small fixed set of perturbed plants over which the controller computes its
+#: robustness margin rho_robust (:func:`robust_radius`): the link densities 10 % apart
+#: both ways, which move link 1's first mode in contact (the mode that goes unstable
+#: under a wrong model, docs/robustness.md) the most of the CORNERS; everything -10 %
+#: or +10 % scales masses and stiffnesses together and moves it little.
+UNCERTAINTY_SET: Dict[str, Dict[str, float]] = {
+    "rho_1 -10 %, rho_2 +10 %": CORNERS["rho_1 -10 %, rho_2 +10 %"],
+    "rho_1 +10 %, rho_2 -10 %": {"link1.rho": 1.1, "link2.rho": 0.9},
+}
+
+
+#: rho_robust (:func:`robust_radius`) at each scheme's preset point with the presets'
+#: gains (DESIGNED_GAINS), stored as PRESET_CHECKS stores the other checks (about 1.2 s
+#: saved at every default initialization); tests/test_robust.py recomputes them.
+ROBUST_AT_PRESETS = {1: 1.0164725890849184, 2: 1.0134297211975793}
+
+
+def perturbed_arm(params: ArmParams, factors: Dict[str, float]) -> ArmParams:
+    """``params`` with each field named in ``factors`` (a key of :data:`MODEL_ERROR`)
+    multiplied by its factor [-]; J_modes_1 = None stays None."""
+    top = {k: v for k, v in factors.items() if "." not in k}
+    out = replace(params, **{k: getattr(params, k) * v for k, v in top.items()
+                             if getattr(params, k) is not None})
+    for link in ("link1", "link2"):
+        sub = {k.split(".", 1)[1]: v for k, v in factors.items() if k.startswith(link + ".")}
+        if sub:
+            lp = getattr(out, link)
+            out = replace(out, **{link: replace(lp, **{k: getattr(lp, k) * v
+                                                       for k, v in sub.items()})})
+    return out
+
+
+def draw_model_errors(n: int, seed: int = 21) -> List[Dict[str, float]]:
+    """``n`` plants' factors, every parameter of :data:`MODEL_ERROR` independently
+    uniform in 1 +- its bound, from numpy's default generator with ``seed``."""
+    rng = np.random.default_rng(seed)
+    return [{k: float(1.0 + b * rng.uniform(-1.0, 1.0)) for k, b in MODEL_ERROR.items()}
+            for _ in range(n)]
+
+
+def model_error_radius(ctrl: CompositeController, plant_params: ArmParams,
+                       k_e: Optional[float] = None, delays=(0,), h_int: float = 1e-3):
+    """Spectral radius of the sampled loop of ``ctrl`` (its own arm model, gains and
+    task) on a plant with the arm ``plant_params``, linearized at the task's start
+    (the goal's force at the path's start, eqn 25) and at its goal, on the plane the
+    controller assumes (:func:`nominal_plant`; ``k_e`` [N/m] replaces k_e_nominal),
+    worst over ``delays`` (plant steps): (2,), start and goal."""
+    from ..model import FlexibleArm
+    from ..plant import Plant
+    prm = ctrl.params
+    nominal = nominal_plant(ctrl.arm, prm if k_e is None else replace(prm, k_e_nominal=k_e))
+    plant = Plant(FlexibleArm(plant_params), nominal.contact)
+    tr = prm.trajectory
+    pts = path_equilibria(tr.p_start, tr.p_goal, tr.f_goal, plant.contact, delays=(0,))
+    m = ctrl.arm.n_delta
+    K1, K2 = (ctrl.K1, ctrl.K2) if prm.fast_control else (np.zeros((2, m)),) * 2
+    return np.array([max(spectral_radius([loop_matrices(plant, prm, pt._replace(delay=d),
+                                                        h_int, ctrl_arm=ctrl.arm)],
+                                         K1, K2)[0] for d in delays)
+                     for pt in (pts[0], pts[4])])
+
+
+def robust_radius(ctrl: CompositeController, h_int: float = 1e-3,
+                  stored: bool = True) -> float:
+    """rho_robust: the worst :func:`model_error_radius` (start and goal, the torque at
+    once) over :data:`UNCERTAINTY_SET`, the controller's arm perturbed by each set of
+    factors: the margin the controller declares against a wrong model of +-10 %
+    (:data:`MODEL_ERROR`); above 1 some plant inside the set is unstable.  At a preset
+    point with the preset gains (:func:`at_preset_point`, h_int = 1 ms) the value of
+    :data:`ROBUST_AT_PRESETS` unless ``stored`` is false (tests/test_robust.py holds the
+    two equal)."""
+    scheme = at_preset_point(ctrl.arm.params, ctrl.params) \
+        if stored and h_int == 1e-3 else None
+    if scheme is not None and all(np.array_equal(a, b) for a, b in
+                                  zip((ctrl.K1, ctrl.K2), DESIGNED_GAINS[scheme])):
+        return ROBUST_AT_PRESETS[scheme]
+    return float(max(model_error_radius(ctrl, perturbed_arm(ctrl.arm.params, f),
+                                        h_int=h_int).max()
+                     for f in UNCERTAINTY_SET.values()))
 
 
 class SelfChecks(NamedTuple):

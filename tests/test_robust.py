@@ -1,0 +1,57 @@
+"""A wrong model (issue 21): the integral along the plane and the robustness margin.
+Plants from flexarm.design.checks (MODEL_ERROR, CORNERS), in process, 10-s runs
+(benchmarks/robust_model.py runs the whole sample)."""
+import numpy as np
+import pytest
+
+from flexarm import ArmParams, ContactParams, FlexibleArm, Plant
+from flexarm.cases import case_params
+from flexarm.closedloop import simulate_closed_loop
+from flexarm.control import CompositeController
+from flexarm.design.checks import CORNERS, perturbed_arm, robust_radius
+
+GOAL = np.array([0.65, -0.35])
+
+
+def _run(case, factors, **prm):
+    arm = FlexibleArm(ArmParams())
+    plant = Plant(FlexibleArm(perturbed_arm(ArmParams(), factors)), ContactParams(k_e=50.0))
+    ctrl = CompositeController(arm, case_params(case, **prm))
+    r = simulate_closed_loop(plant, ctrl, 10.0)
+    n = plant.arm.n_q
+    p_hat = arm.terms(r.x[-1][:n], np.zeros(n)).p          # the tip as the controller sees it
+    return r, p_hat
+
+
+@pytest.mark.parametrize("case", [1, 2])
+def test_integral_along_the_plane_removes_the_static_error(case):
+    """Every parameter 10 % light (lengths 2 % short): without k_It the tip the
+    controller sees rests 2.5 mm (scheme 1) / 4.7 mm (scheme 2) off along the plane
+    (its gravity compensation is wrong); with k_It = 2 1/s it rests on p_d, what is
+    left is only its kinematic model's error, and the force still settles."""
+    f = CORNERS["everything -10 %"]
+    r0, p0 = _run(case, f)
+    r1, p1 = _run(case, f, k_It=2.0)
+    assert r0.error is None and r1.error is None
+    assert abs(p0[1] - GOAL[1]) > 2e-3
+    assert abs(p1[1] - GOAL[1]) < 2e-5
+    last = r1.t >= 9.0
+    assert np.abs(r1.f[last, 0] - 5.0).max() < 0.01 * 5.0
+
+
+def test_the_margin_says_the_presets_do_not_hold_the_declared_model_error():
+    """rho_robust of scheme 1's presets is above 1 (their first flexible mode in
+    contact goes unstable at the path's start with link 1 10 % lighter and link 2 10 %
+    heavier), and that plant does diverge: the margin does not say stable where a run
+    inside the set diverges."""
+    ctrl = CompositeController(FlexibleArm(ArmParams()), case_params(1))
+    assert robust_radius(ctrl) > 1.01
+    r, _ = _run(1, CORNERS["rho_1 -10 %, rho_2 +10 %"])
+    assert r.error is not None
+
+
+@pytest.mark.parametrize("case", [1, 2])
+def test_stored_margin_at_the_presets_is_the_computed_one(case):
+    """robust_radius at a preset point returns ROBUST_AT_PRESETS; computed, the same."""
+    ctrl = CompositeController(FlexibleArm(ArmParams()), case_params(case))
+    assert robust_radius(ctrl) == pytest.approx(robust_radius(ctrl, stored=False), rel=1e-9)
