@@ -156,6 +156,7 @@ def _cosim(args, fast_control=True):
     sim = CoSimulation(str(plant_fmu), str(ctrl_fmu), plant_set, ctrl_set,
                        h_plant=args.h_plant)
     try:
+        cv = dict(cv, **sim.controller.get(("rho_robust",)))     # calculated at init
         used = dict(cv, **sim.controller.get(_GAINS), fast_gains=0)
         res = sim.run(args.t_end, output_interval=getattr(args, "output_interval", None),
                       progress=_Progress(args.case) if getattr(args, "progress", False)

@@ -59,7 +59,7 @@ SUMMARY_UNITS = {
     "max_tracking_error_y_during_motion": "m", "force_within_2pct_from": "s",
     "force_within_0.1pct_from": "s", "position_within_2mm_from": "s",
     "peak_abs_u_f": "N.m", "t_peak_u_f": "s", "u_f_below_1pct_of_peak_from": "s",
-    "wall_time_s": "s", "real_time_factor": "1",
+    "wall_time_s": "s", "real_time_factor": "1", "rho_robust": "1",
 }
 
 
@@ -142,6 +142,8 @@ def summarize(result, plant_vals: Dict, ctrl_vals: Dict, case: str) -> Dict:
         "t_peak_u_f": float(t[ufn.argmax()]) if ufn.size else None,
         "u_f_below_1pct_of_peak_from": whole(_last_outside(t, ufn, 0.01 * peak)
                                              if peak > 0 else 0.0),
+        # the controller's margin against a 10 % wrong model (docs/robustness.md)
+        "rho_robust": ctrl_vals.get("rho_robust"),
         "wall_time_s": wall,
         "real_time_factor": t_end / wall if wall > 0 else None,
         "units": SUMMARY_UNITS,

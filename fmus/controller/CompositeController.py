@@ -11,6 +11,7 @@ from flexarm.cases import scheme_defaults
 from flexarm.control import ControllerState
 from flexarm.design import (BEYOND_REACH, instability_cause, nominal_plant, self_checks,
                             task_check)
+from flexarm.design.checks import robust_radius
 from flexarm.gains import controller_for
 from flexarm_fmi import convert, tables
 from flexarm_fmi.slave import DISCARD, WARNING, FmiError, Slave
@@ -75,7 +76,7 @@ class CompositeController(Slave):
         self._made[key] = made            # the latest last; a few kept (fmi2Reset keeps
         while len(self._made) > 4:        # them: a sweep's next run with the same
             self._made.pop(next(iter(self._made)))   # controller designs nothing again)
-        self.law, why, where, (rho, rho_s, kes) = made
+        self.law, why, where, (rho, rho_s, kes), rho_r = made
         prm = self.law.params
         if int(values["fast_gains"]) != 0:      # publish the gains in use
             for name, K in (("K1", self.law.K1), ("K2", self.law.K2)):
@@ -93,6 +94,11 @@ class CompositeController(Slave):
                      f"design's premise fails there, and u_f has to stabilize the slow loop "
                      f"(it will not die out); the presets' slow gains hold k_e = 20-500 "
                      f"(docs/controller.md, \"The slow system alone\")", WARNING)
+        self["rho_robust"] = rho_r
+        if rho_r > 1.0 and rho.max() <= 1.0:
+            self.log(f"the sampled closed loop is stable on the controller's own model but "
+                     f"not on every plant within 10 % of it: rho_robust = {rho_r:.4f} "
+                     f"(docs/robustness.md, \"Model error\")", WARNING)
         self["rho_goal"] = float(rho.max())
         if rho.max() > 1.0:
             self.log(f"the sampled closed loop is unstable at the goal equilibrium: spectral "
@@ -113,7 +119,7 @@ class CompositeController(Slave):
             raise ValueError(f"{where}, {why}: no controller can hold this task (a smaller "
                              "f_goal, a stiffer k_e_nominal or a path further inside)")
         law = controller_for(arm, prm)
-        return law, why, where, self_checks(law)
+        return law, why, where, self_checks(law), robust_radius(law)
 
     def _inputs(self):
         """theta, dtheta, delta, ddelta, f as copies (the host may set new inputs)."""
@@ -170,11 +176,12 @@ class CompositeController(Slave):
 
     def internal_state(self):
         s = self.state
-        return np.concatenate([[s.k], s.xi, s.p_c, s.dp_c, s.w, s.v, [self.start_time]])
+        return np.concatenate([[s.k], s.xi, s.p_c, s.dp_c, s.w, s.v, s.eta,
+                               [self.start_time]])
 
     def restore_internal(self, arr):
         m = self.law.arm.n_delta
-        n = 8 + 2 * m
+        n = 10 + 2 * m
         if arr.shape != (n,) or arr[0] != int(arr[0]):
             raise FmiError(f"the state is not a controller state ({n} values, integer k)")
         self._use_buffers(self.law.unpack_state(arr[:n - 1]))

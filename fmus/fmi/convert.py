@@ -96,7 +96,8 @@ def controller_params(values: Values) -> ControllerParams:
         trajectory=trajectory(values), fast_gains="designed" if src == "custom" else src,
         z_s_at_state=bool(values["z_s_at_state"]), tau_max=_vec(values, "tau_max", 2),
         k_e_nominal=float(values["k_e_nominal"]), tau_w=float(values["tau_w"]),
-        tau_v=float(values["tau_v"]), u_f_share=float(values["u_f_share"]), **K)
+        tau_v=float(values["tau_v"]), u_f_share=float(values["u_f_share"]),
+        k_It=float(values["k_It"]), **K)
 
 
 def check_reach(arm: FlexibleArm, trajectory: Trajectory) -> None:

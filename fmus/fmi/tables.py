@@ -218,6 +218,14 @@ CONTROLLER_TABLE: Tuple[Var, ...] = (
         "k_e_nominal, 20 and 500 N/m (a plane where the goal lies beyond the arm's "
         "reach left out); above 1 the composite design's premise fails "
         "(a warning names the plane): u_f must then stabilize the slow loop", unit="1"),
+    Var("k_It", "parameter", _CP.k_It, "integral gain along the plane: p_r gains k_It eta, "
+        "eta the integral of the position error orthogonal to f_goal; removes the tip "
+        "error a wrong model leaves along the plane; 0: the paper's law",
+        **_rng(ControllerParams, "k_It")),
+    Var("rho_robust", "calculatedParameter", 0.0, "robustness margin: worst spectral "
+        "radius of the sampled loop (the torque at once, at the path's start and the goal) "
+        "over a fixed set of plants whose arm parameters differ from the controller's by "
+        "10 % (lengths 2 %); above 1 a plant inside that model error is unstable", unit="1"),
 )
 
 
