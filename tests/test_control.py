@@ -108,7 +108,7 @@ def test_controller_step_is_eqns_7_19_20_and_27_31(plant, scheme):
     cs = ControllerState(100, prm.k_P * hold / prm.k_I + [0.01, 0.002],      # perturbed
                          hold + [3e-4, -1e-4], np.array([2e-3, 1e-3]), np.full(4, 1e-4),
                          np.full(4, -2e-4), np.array([1e-3, -2e-3]))
-    before = [a.copy() for a in cs[1:]]
+    before = [np.copy(a) for a in cs[1:]]
     out, nxt = ctrl.step(cs, *_meas(arm, x, plant)[:4], f)
     for a, b in zip(cs[1:], before):
         np.testing.assert_array_equal(a, b)

@@ -134,7 +134,7 @@ def _law_samples(arm, count, seed):
         st = ControllerState(int(rng.integers(0, 2000)), rng.normal(0, 0.1, 2),
                              rng.normal(0, 0.01, 2), rng.normal(0, 0.01, 2),
                              rng.normal(0, 1, m), rng.normal(0, 1, m),
-                             rng.normal(0, 0.01, 2))
+                             rng.normal(0, 0.01, 2), bool(rng.integers(0, 2)))
         meas = (np.array([-1.4, 1.45]) + rng.normal(0, 0.1, 2), rng.normal(0, 0.3, 2),
                 rng.normal(0, 0.02, m), rng.normal(0, 0.05, m), rng.uniform(0, 6, 2))
         yield st, meas
@@ -155,6 +155,8 @@ def _law_variants():
     yield "case 1, integral along the plane", case_params(1, k_It=2.0)
     yield "case 2, integral along the plane", case_params(2, k_It=2.0)
     yield "case 2, integral, saturating", case_params(2, k_It=2.0, tau_max=(2.0, 1.5))
+    yield "case 1, bumpless washouts", case_params(1, bumpless=True)
+    yield "case 2, bumpless, saturating", case_params(2, bumpless=True, tau_max=(2.0, 1.5))
     from flexarm.trajectory import Trajectory
     yield "case 1, integral, free space", case_params(1, k_It=2.0, trajectory=Trajectory(
         f_goal=(0.0, 0.0)))

@@ -55,3 +55,32 @@ def test_stored_margin_at_the_presets_is_the_computed_one(case):
     """robust_radius at a preset point returns ROBUST_AT_PRESETS; computed, the same."""
     ctrl = CompositeController(FlexibleArm(ArmParams()), case_params(case))
     assert robust_radius(ctrl) == pytest.approx(robust_radius(ctrl, stored=False), rel=1e-9)
+
+
+def _gains(case):
+    import json
+    from pathlib import Path
+    g = json.loads((Path(__file__).resolve().parents[1] / "benchmarks"
+                    / f"robust_gains_scheme{case}.json").read_text())
+    return np.array(g["K1"]), np.array(g["K2"])
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("case, k_It", [(1, 1.0), (2, 2.0)])
+def test_robust_sample_settles(case, k_It):
+    """A short sample of benchmarks/robust_model.py (the three corners and the first
+    three seeded draws) with the gains designed over the model error, the integral
+    along the plane and the bumpless washouts: no run diverges, the force is within 1 %
+    over the last second, and the tip error along the plane is its kinematic model's
+    (the rest below 0.1 mm)."""
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import robust_model
+    for label, factors in robust_model.plants(3, 21):
+        row = robust_model.evaluate(case, label, factors, 10.0, k_It, _gains(case),
+                                    bumpless=True)
+        assert row["diverged"] is None, label
+        assert row["force_error"] < 0.01, label
+        assert abs(row["tip_rest"]) < 1e-4, label
+        assert max(row["rho"]) < 1.0, label        # the margin agrees with the outcome

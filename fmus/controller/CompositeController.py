@@ -177,11 +177,11 @@ class CompositeController(Slave):
     def internal_state(self):
         s = self.state
         return np.concatenate([[s.k], s.xi, s.p_c, s.dp_c, s.w, s.v, s.eta,
-                               [self.start_time]])
+                               [float(bool(s.first)), self.start_time]])
 
     def restore_internal(self, arr):
         m = self.law.arm.n_delta
-        n = 10 + 2 * m
+        n = 11 + 2 * m
         if arr.shape != (n,) or arr[0] != int(arr[0]):
             raise FmiError(f"the state is not a controller state ({n} values, integer k)")
         self._use_buffers(self.law.unpack_state(arr[:n - 1]))

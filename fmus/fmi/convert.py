@@ -97,7 +97,7 @@ def controller_params(values: Values) -> ControllerParams:
         z_s_at_state=bool(values["z_s_at_state"]), tau_max=_vec(values, "tau_max", 2),
         k_e_nominal=float(values["k_e_nominal"]), tau_w=float(values["tau_w"]),
         tau_v=float(values["tau_v"]), u_f_share=float(values["u_f_share"]),
-        k_It=float(values["k_It"]), **K)
+        k_It=float(values["k_It"]), bumpless=bool(values["bumpless"]), **K)
 
 
 def check_reach(arm: FlexibleArm, trajectory: Trajectory) -> None:

@@ -222,6 +222,9 @@ CONTROLLER_TABLE: Tuple[Var, ...] = (
         "eta the integral of the position error orthogonal to f_goal; removes the tip "
         "error a wrong model leaves along the plane; 0: the paper's law",
         **_rng(ControllerParams, "k_It")),
+    Var("bumpless", "parameter", _CP.bumpless, "the washouts start at the first sample's "
+        "z_f and dz_f/dt_f, so u_f starts at 0 (a wrong model's static z_f at the start "
+        "does not kick u_f); false: they start at 0", type="Boolean"),
     Var("rho_robust", "calculatedParameter", 0.0, "robustness margin: worst spectral "
         "radius of the sampled loop (the torque at once, at the path's start and the goal) "
         "over a fixed set of plants whose arm parameters differ from the controller's by "

@@ -72,7 +72,7 @@ class LawStruct(ctypes.Structure):
         ("p_start", ctypes.c_double * 2), ("p_goal", ctypes.c_double * 2),
         ("t_move", ctypes.c_double), ("f_goal", ctypes.c_double * 2),
         ("t_force", ctypes.c_double), ("k_It", ctypes.c_double),
-        ("P_t", ctypes.c_double * 4),
+        ("P_t", ctypes.c_double * 4), ("bumpless", ctypes.c_int),
     ]
 
 
@@ -104,7 +104,7 @@ def pack_law(arm, prm, K1, K2, pc_map, a_w: float, a_v: float, P_t) -> LawStruct
     L.p_start[:], L.p_goal[:] = list(tr.p_start), list(tr.p_goal)
     L.f_goal[:] = list(tr.f_goal)
     L.t_move, L.t_force = float(tr.t_move), float(tr.t_force)
-    L.k_It = float(prm.k_It)
+    L.k_It, L.bumpless = float(prm.k_It), int(bool(prm.bumpless))
     L.P_t[:] = [float(v) for v in np.asarray(P_t, dtype=float).ravel()]
     return L
 

@@ -264,6 +264,7 @@ typedef struct {
     double K1[2 * 2 * MAXM], K2[2 * 2 * MAXM];     /* 2 x m, row major */
     double p_start[2], p_goal[2], t_move, f_goal[2], t_force;
     double k_It, P_t[4];          /* integral along the plane: gain, projector (row major) */
+    int bumpless;                 /* the washouts start at the first sample's z_f, dz_f */
 } law_t;
 
 /* trajectory.quintic: value, first and second derivative of start -> goal in T */
@@ -305,7 +306,7 @@ static int control_sample(const law_t *L, double *state, const double *meas, dou
     double q[MAXN], dq[MAXN], q0[MAXN], dq0[MAXN];
     double B[MAXN * MAXN], c[MAXN], g[MAXN], p[2], J[2 * MAXN], h[2], Ug;
     double rB[MAXN * MAXN], rc[MAXN], rg[MAXN], rp[2], rJ[2 * MAXN], rh[2];
-    double ns[9 + 4 * MAXM], o[12];
+    double ns[10 + 4 * MAXM], o[12], hw[2 * MAXM], hv[2 * MAXM];
     memset(q0, 0, sizeof q0); memset(dq0, 0, sizeof dq0);
     q[0] = q0[0] = theta[0]; q[1] = q0[1] = theta[1];
     dq[0] = dq0[0] = dtheta[0]; dq[1] = dq0[1] = dtheta[1];
@@ -330,13 +331,16 @@ static int control_sample(const law_t *L, double *state, const double *meas, dou
     const double zero[2] = {0.0, 0.0};
     quintic(t, L->t_move, L->p_start, L->p_goal, p_d, dp_d, ddp_d);
     quintic(t, L->t_force, zero, L->f_goal, f_d, df, ddf);
-    memcpy(ns, state, sizeof(double) * (9 + 2 * m));
+    memcpy(ns, state, sizeof(double) * (10 + 2 * m));
+    memcpy(hw, w, sizeof(double) * m);                   /* the washouts at this sample */
+    memcpy(hv, v, sizeof(double) * m);
     for (int i = 0; i < 2; i++) e_f[i] = f_d[i] - f[i];
     double p_i[2];                                       /* k_It eta, and eta advanced */
     for (int i = 0; i < 2; i++) {
         p_i[i] = L->k_It * eta[i];
-        ns[7 + 2 * m + i] = eta[i] + L->T_s * (L->P_t[2 * i] * (p_d[0] - ps[0])
-                                               + L->P_t[2 * i + 1] * (p_d[1] - ps[1]));
+        if (L->k_It > 0.0)                               /* else eta stays */
+            ns[7 + 2 * m + i] = eta[i] + L->T_s * (L->P_t[2 * i] * (p_d[0] - ps[0])
+                                                   + L->P_t[2 * i + 1] * (p_d[1] - ps[1]));
     }
     if (L->scheme == 1) {                                /* eqns 20-21 */
         double e[2];
@@ -374,21 +378,25 @@ static int control_sample(const law_t *L, double *state, const double *meas, dou
             zf[i] = M->K[i] * delta[i] - z_s;
             dz[i] = L->epsilon * M->K[i] * ddelta[i];
         }
+        if (L->bumpless && state[9 + 2 * m] != 0.0) {    /* the run's first sample */
+            memcpy(hw, zf, sizeof(double) * m);
+            memcpy(hv, dz, sizeof(double) * m);
+        }
         if (fast) {                                      /* the fast variables only */
-            for (int i = 0; i < m; i++) { fast[i] = dz[i] - v[i]; fast[m + i] = zf[i] - w[i]; }
+            for (int i = 0; i < m; i++) { fast[i] = dz[i] - hv[i]; fast[m + i] = zf[i] - hw[i]; }
             return 0;
         }
         for (int j = 0; j < 2; j++) {
             double a = 0.0, b = 0.0;
             for (int i = 0; i < m; i++) {
-                a += L->K1[j * m + i] * (dz[i] - v[i]);
-                b += L->K2[j * m + i] * (zf[i] - w[i]);
+                a += L->K1[j * m + i] * (dz[i] - hv[i]);
+                b += L->K2[j * m + i] * (zf[i] - hw[i]);
             }
             u_f[j] = a + b;
         }
         for (int i = 0; i < m; i++) {
-            ns[7 + i] = w[i] + L->a_w * (zf[i] - w[i]);
-            ns[7 + m + i] = v[i] + L->a_v * (dz[i] - v[i]);
+            ns[7 + i] = hw[i] + L->a_w * (zf[i] - hw[i]);
+            ns[7 + m + i] = hv[i] + L->a_v * (dz[i] - hv[i]);
         }
     }
     double base[2];                                      /* eqns 7, 16 */
@@ -401,7 +409,9 @@ static int control_sample(const law_t *L, double *state, const double *meas, dou
             u_f[j] = clip(u_f[j], -ul, ul);
         }
         memcpy(ns + 1, xi, sizeof(double) * 2);
-        memcpy(ns + 7, w, sizeof(double) * (2 * m + 2));
+        memcpy(ns + 7, hw, sizeof(double) * m);
+        memcpy(ns + 7 + m, hv, sizeof(double) * m);
+        memcpy(ns + 7 + 2 * m, eta, sizeof(double) * 2);
     }
     for (int j = 0; j < 2; j++) {
         o[j] = clip(base[j] + u_f[j], -lim[j], lim[j]);
@@ -410,13 +420,14 @@ static int control_sample(const law_t *L, double *state, const double *meas, dou
     }
     if (!isfinite(o[0]) || !isfinite(o[1])) return 1;
     ns[0] = state[0] + 1.0;
-    memcpy(state, ns, sizeof(double) * (9 + 2 * m));
+    ns[9 + 2 * m] = 0.0;                                 /* no longer the first sample */
+    memcpy(state, ns, sizeof(double) * (10 + 2 * m));
     memcpy(out, o, sizeof o);
     return 0;
 }
 
 /* Public: one sample at t_k = state[0] T_s.  state = [k, xi (2), p_c (2), dp_c (2), w (m),
- * v (m), eta (2)] is advanced in place; meas = [theta (2), dtheta (2), delta (m), ddelta (m), f (2)];
+ * v (m), eta (2), first (1 or 0)] is advanced in place; meas = [theta (2), dtheta (2), delta (m), ddelta (m), f (2)];
  * out = [tau, u_s, u_f, p_d, f_d, p] (2 each).  Returns 0, or 1 (a non-finite torque) /
  * 2 (a singular 2 x 2 system: B_tt, or J_theta in scheme 2) with state and out unchanged. */
 int flexarm_control_step(const law_t *L, double *state, const double *meas, double *out) {

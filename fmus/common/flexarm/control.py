@@ -154,6 +154,10 @@ class ControllerParams:
     #: integral gain along the plane [1/s] (0: the paper's law): p_r gains k_It eta,
     #: eta the integral of P_t (p_d - p) (eqns 20, 27 extended; docs/robustness.md)
     k_It: float = bounded(0.0, 0.0, unit="1/s")
+    #: the washouts start at the first sample's z_f and dz_f/dt_f (w, v), so u_f starts
+    #: at 0 (an extension; False: they start at 0, and a model error's static z_f at the
+    #: start kicks u_f, docs/robustness.md)
+    bumpless: bool = False
 
     def __post_init__(self) -> None:
         if self.scheme not in (1, 2):
@@ -177,7 +181,9 @@ class ControllerState(NamedTuple):
     p_c (2,) [m], dp_c (2,) [m/s] compliance offset of eqn 31 (scheme 2); w (m,) [N]
     the low-pass of z_f removed by the washout (zero while ``tau_w`` = 0); v (m,) [N]
     the low-pass of dz_f/dt_f (zero while ``tau_v`` = 0); eta (2,) [m s] the integral of
-    the position error along the plane (zero while ``k_It`` = 0; None reads as zero).
+    the position error along the plane (zero while ``k_It`` = 0; None reads as zero);
+    first: true before the run's first sample (the washouts start there with
+    ``bumpless``).
     """
     k: int
     xi: np.ndarray
@@ -186,6 +192,7 @@ class ControllerState(NamedTuple):
     w: np.ndarray
     v: np.ndarray
     eta: Optional[np.ndarray] = None
+    first: bool = False
 
 
 class ControlOutput(NamedTuple):
@@ -359,16 +366,17 @@ class CompositeController:
 
     def pack_state(self, state: ControllerState) -> np.ndarray:
         """The state as one float64 vector [k, xi (2), p_c (2), dp_c (2), w (m), v (m),
-        eta (2)]."""
+        eta (2), first (1 or 0)]."""
         return np.concatenate([[float(state.k)], state.xi, state.p_c, state.dp_c, state.w,
-                               state.v, _eta(state)])
+                               state.v, _eta(state), [1.0 if state.first else 0.0]])
 
     def unpack_state(self, S) -> ControllerState:
         """Inverse of :meth:`pack_state` (copies)."""
         m = self.arm.n_delta
         S = np.array(S, dtype=float)
         return ControllerState(int(S[0]), S[1:3], S[3:5], S[5:7], S[7:7 + m],
-                               S[7 + m:7 + 2 * m], S[7 + 2 * m:9 + 2 * m])
+                               S[7 + m:7 + 2 * m], S[7 + 2 * m:9 + 2 * m],
+                               bool(S[9 + 2 * m]))
 
     def native_law(self):
         """(address of ``int flexarm_control_step(const void *law, double *state, const
@@ -384,7 +392,15 @@ class CompositeController:
     def initial_state(self) -> ControllerState:
         z = np.zeros(2)
         m = self.arm.n_delta
-        return ControllerState(0, z, z.copy(), z.copy(), np.zeros(m), np.zeros(m), z.copy())
+        return ControllerState(0, z, z.copy(), z.copy(), np.zeros(m), np.zeros(m), z.copy(),
+                               True)
+
+    def _washouts(self, state: ControllerState, z_f, dz_f):
+        """(w, v) the sample uses: the state's, or with ``bumpless`` at the run's first
+        sample z_f and dz_f/dt_f themselves (u_f starts at 0)."""
+        if self.params.bumpless and state.first:
+            return np.array(z_f, dtype=float), np.array(dz_f, dtype=float)
+        return state.w, state.v
 
     def _fast_variables(self, full, rig, u_s, delta, ddelta, f):
         """(dz_f/dt_f, z_f), each (m,) [N]: eqns 8, 12 (before the washout)."""
@@ -435,7 +451,8 @@ class CompositeController:
         """:meth:`fast_variables` in numpy (the reference)."""
         full, rig, f, slow = self._evaluate(state, theta, dtheta, delta, ddelta, f)
         dz_f, z_f = self._fast_variables(full, rig, slow[0], delta, ddelta, f)
-        return dz_f - state.v, z_f - state.w
+        w, v = self._washouts(state, z_f, dz_f)
+        return dz_f - v, z_f - w
 
     def _slow_tip(self, full, rig, delta, dq):
         """Tip position p (2,) [m] and velocity (2,) [m/s] the slow law uses
@@ -460,7 +477,8 @@ class CompositeController:
         e_f = f_d - f
         xi, p_c, dp_c, eta = state.xi, state.p_c, state.dp_c, _eta(state)
         p_i = prm.k_It * eta                      # the integral action along the plane
-        eta = eta + prm.T_s * (self._P_t @ (p_d - p))
+        if prm.k_It > 0:                          # else eta stays (no drifting state)
+            eta = eta + prm.T_s * (self._P_t @ (p_d - p))
         if prm.scheme == 1:
             p_r = p_d + (prm.k_F * e_f + prm.k_I * xi) / prm.k_P + p_i
             u_s = rig.J[:, :2].T @ (prm.k_P * (p_r - p)) - prm.k_D * dtheta
@@ -505,12 +523,13 @@ class CompositeController:
         prm = self.params
         full, rig, f, (u_s, xi, p_c, dp_c, eta, p_d, f_d) = self._evaluate(
             state, theta, dtheta, delta, ddelta, f)
-        w, v = state.w, state.v
+        w0, v0 = w, v = state.w, state.v         # the washouts at this sample
         if prm.fast_control:
             dz_f, z_f = self._fast_variables(full, rig, u_s, delta, ddelta, f)
-            u_f = self.K1 @ (dz_f - v) + self.K2 @ (z_f - w)
-            w = w + self._a_w * (z_f - w)
-            v = v + self._a_v * (dz_f - v)
+            w0, v0 = self._washouts(state, z_f, dz_f)
+            u_f = self.K1 @ (dz_f - v0) + self.K2 @ (z_f - w0)
+            w = w0 + self._a_w * (z_f - w0)
+            v = v0 + self._a_v * (dz_f - v0)
         else:
             u_f = np.zeros(2)
         base = full.g[:2] + full.J[:, :2].T @ f + u_s
@@ -518,10 +537,10 @@ class CompositeController:
         if np.any(np.abs(base + u_f) > lim):    # actuators saturate: the fast action
             u_f_lim = prm.u_f_share * lim       # yields first, the integral and the
             u_f = np.clip(u_f, -u_f_lim, u_f_lim)   # washout's low-passes are held
-            xi, w, v, eta = state.xi, state.w, state.v, _eta(state)
+            xi, eta, w, v = state.xi, _eta(state), w0, v0
         tau = np.clip(base + u_f, -lim, lim)
         out = ControlOutput(tau, u_s, u_f, p_d, f_d, full.p)
-        return out, ControllerState(state.k + 1, xi, p_c, dp_c, w, v, eta)
+        return out, ControllerState(state.k + 1, xi, p_c, dp_c, w, v, eta, False)
 
     def step_state(self, state: ControllerState, x, f):
         """:meth:`step` with the measurements taken from a plant state x = [q; dq]

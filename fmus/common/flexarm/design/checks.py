@@ -52,7 +52,7 @@ UNCERTAINTY_SET: Dict[str, Dict[str, float]] = {
 #: rho_robust (:func:`robust_radius`) at each scheme's preset point with the presets'
 #: gains (DESIGNED_GAINS), stored as PRESET_CHECKS stores the other checks (about 1.2 s
 #: saved at every default initialization); tests/test_robust.py recomputes them.
-ROBUST_AT_PRESETS = {1: 1.0164725890849184, 2: 1.0134297211975793}
+ROBUST_AT_PRESETS = {1: 1.0165471977651357, 2: 1.013147345421553}
 
 
 def perturbed_arm(params: ArmParams, factors: Dict[str, float]) -> ArmParams:
