@@ -94,11 +94,8 @@ class CompositeController(Slave):
                      f"design's premise fails there, and u_f has to stabilize the slow loop "
                      f"(it will not die out); the presets' slow gains hold k_e = 20-500 "
                      f"(docs/controller.md, \"The slow system alone\")", WARNING)
-        self["rho_robust"] = rho_r
-        if rho_r > 1.0 and rho.max() <= 1.0:
-            self.log(f"the sampled closed loop is stable on the controller's own model but "
-                     f"not on every plant within 10 % of it: rho_robust = {rho_r:.4f} "
-                     f"(docs/robustness.md, \"Model error\")", WARNING)
+        self["rho_robust"] = rho_r        # published, not warned about: the presets are
+                                          # above 1 (docs/robustness.md, "A wrong model")
         self["rho_goal"] = float(rho.max())
         if rho.max() > 1.0:
             self.log(f"the sampled closed loop is unstable at the goal equilibrium: spectral "
