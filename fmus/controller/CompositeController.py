@@ -14,6 +14,7 @@ from flexarm.cases import scheme_defaults
 from flexarm.control import ControllerState
 from flexarm.design import (BEYOND_REACH, instability_cause, nominal_plant, self_checks,
                             task_check)
+from flexarm.design.checks import robust_radius
 from flexarm.gains import controller_for, off_preset_point, resolved
 from flexarm_fmi import convert, tables
 from flexarm_fmi.slave import DISCARD, WARNING, FmiError, Slave
@@ -85,7 +86,7 @@ class CompositeController(Slave):
         self._made[key] = made            # the latest last; a few kept (fmi2Reset keeps
         while len(self._made) > 4:        # them: a sweep's next run with the same
             self._made.pop(next(iter(self._made)))   # controller designs nothing again)
-        self.law, why, where, (rho, rho_s, kes) = made
+        self.law, why, where, (rho, rho_s, kes), rho_r = made
         prm = self.law.params
         if int(values["fast_gains"]) != 0:      # publish the gains in use
             for name, K in (("K1", self.law.K1), ("K2", self.law.K2)):
@@ -103,6 +104,8 @@ class CompositeController(Slave):
                      f"design's premise fails there, and u_f has to stabilize the slow loop "
                      f"(it will not die out); the presets' slow gains hold k_e = 20-500 "
                      f"(docs/controller.md, \"The slow system alone\")", WARNING)
+        self["rho_robust"] = rho_r        # published, not warned about: the presets are
+                                          # above 1 (docs/robustness.md, "A wrong model")
         self["rho_goal"] = float(rho.max())
         if rho.max() > 1.0:
             self.log(f"the sampled closed loop is unstable at the goal equilibrium: spectral "
@@ -135,7 +138,7 @@ class CompositeController(Slave):
                      f"(here {', '.join(off)} differ from it): designing K1, K2 for these "
                      "parameters")
         law = controller_for(arm, prm, cache_dir=design_cache(), progress=progress)
-        return law, why, where, self_checks(law)
+        return law, why, where, self_checks(law), robust_radius(law)
 
     def _inputs(self):
         """theta, dtheta, delta, ddelta, f as copies (the host may set new inputs)."""
@@ -192,11 +195,12 @@ class CompositeController(Slave):
 
     def internal_state(self):
         s = self.state
-        return np.concatenate([[s.k], s.xi, s.p_c, s.dp_c, s.w, s.v, [self.start_time]])
+        return np.concatenate([[s.k], s.xi, s.p_c, s.dp_c, s.w, s.v, s.eta,
+                               [float(bool(s.first)), self.start_time]])
 
     def restore_internal(self, arr):
         m = self.law.arm.n_delta
-        n = 8 + 2 * m
+        n = 11 + 2 * m
         if arr.shape != (n,) or arr[0] != int(arr[0]):
             raise FmiError(f"the state is not a controller state ({n} values, integer k)")
         self._use_buffers(self.law.unpack_state(arr[:n - 1]))
