@@ -8,7 +8,8 @@
     python -m orchestrator export-ssp case1     # dist/flexarm_case1.ssp (SSP 1.0)
     python -m orchestrator fmu-env              # environment for C/C++ FMI hosts
     python -m orchestrator build --out DIR      # both FMUs into DIR (flexarm build)
-    python -m orchestrator params [plant|controller]   # every parameter, unit, range
+    python -m orchestrator params [plant|controller|arm] [--calculated]   # names, units
+    python -m orchestrator design --quick --set arm.m_p=0.3 --out gains.json
     python -m orchestrator sweep case1 --grid plant.k_e=20,50,100 --grid controller.k_F=10,30
 
 Errors (unknown parameter, bad value, failing FMU) end with one line on stderr and a
@@ -89,16 +90,16 @@ _NOT_DESIGN = ("fast_control", "fast_gains", "tau_max[1]", "tau_max[2]", "u_f_sh
                "z_s_at_state", "q_z", "q_dz", "r")
 
 
-def _gains_file(path) -> dict:
-    """Controller parameters fast_gains = 0, K1[i,j], K2[i,j] from a gains file written
-    by ``python -m flexarm.design --out FILE``."""
+def _gains_file(path) -> tuple:
+    """(controller parameters fast_gains = 0, K1[i,j], K2[i,j]; the file's content) of a
+    gains file written by ``flexarm design --out FILE``."""
     import json
     try:
         data = json.loads(Path(path).read_text())
         K1, K2 = np.array(data["K1"], float), np.array(data["K2"], float)
     except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise ValueError(f"--gains {path}: not a gains file of python -m flexarm.design "
-                         f"--out ({exc})") from None
+        raise ValueError(f"--gains {path}: not a gains file of flexarm design --out "
+                         f"({exc})") from None
     if K1.shape != (2, 4) or K2.shape != (2, 4):
         raise ValueError(f"--gains {path}: K1 and K2 must be 2 x 4 (the FMU has 2 modes "
                          "per link)")
@@ -106,7 +107,44 @@ def _gains_file(path) -> dict:
     for name, K in (("K1", K1), ("K2", K2)):
         out.update({f"{name}[{i + 1},{j + 1}]": float(K[i, j]) for i in range(2)
                     for j in range(4)})
-    return out
+    return out, data
+
+
+def _feasible(args, pv: dict, cv: dict, gains=None) -> None:
+    """Values that pass their ranges but cannot work, before anything runs
+    (:mod:`flexarm.feasibility`, as the FMUs check them at initialization, and a gains
+    file against the run: :func:`flexarm.gains.gains_file_mismatch`): ValueError with
+    one line for what cannot work, a warning line on stderr for what may not."""
+    from flexarm import FlexibleArm, Plant, feasibility
+    from flexarm.design import at_preset_point
+    from flexarm.gains import gains_file_mismatch
+    from flexarm.statics import rigid_inverse_kinematics
+    from flexarm_fmi import convert
+
+    errors, warnings = [], []
+    if gains is not None:
+        e, w = gains_file_mismatch(gains, cv)
+        errors += [f"--gains {args.gains}: {'; '.join(e)}: refused (design gains for this "
+                   "run with flexarm design ... --out FILE)"] if e else []
+        warnings += [f"--gains {args.gains}: {m}" for m in w]
+    plant = convert.plant(pv)
+    arm_c, prm = FlexibleArm(convert.arm_params(cv)), convert.controller_params(cv)
+    q0 = convert.plant_initial_state(plant, pv)[:plant.arm.n_q]
+    try:                                    # the goal, undeformed (the FMUs: the start)
+        q_goal = np.r_[rigid_inverse_kinematics(plant.arm, prm.trajectory.p_goal),
+                       np.zeros(plant.arm.n_q - 2)]
+        qs = [q0, q_goal]
+    except ValueError:
+        qs = [q0]
+    for e, w in [feasibility.contact_step(plant.arm, plant.contact, float(pv["h_int"]), qs)] \
+            + ([] if at_preset_point(arm_c.params, prm) else
+               [feasibility.static_torque(arm_c, prm), feasibility.path_demand(arm_c, prm)]):
+        errors += e
+        warnings += w
+    if errors:                               # one line: what cannot work
+        raise ValueError("; ".join(errors))
+    for w in warnings:
+        print(f"warning: {w}", file=sys.stderr)
 
 
 def _case(args, fast_control=True):
@@ -120,21 +158,33 @@ def _case(args, fast_control=True):
 
     plant_set, ctrl_set = scenario(args.case, fast_control)
     over_p, over_c = parse_overrides(args.set)
+    gains = None
     plant_set.update(over_p)
     ctrl_set.update(over_c)
     if getattr(args, "gains", None):
         if "fast_gains" in over_c:
             raise ValueError("--gains and --set controller.fast_gains exclude each other")
-        ctrl_set.update(_gains_file(args.gains))
+        gains_set, gains = _gains_file(args.gains)
+        ctrl_set.update(gains_set)
     elif fast_control and "fast_gains" not in over_c and \
             [k for k in over_c if k not in _NOT_DESIGN]:
         ctrl_set["fast_gains"] = 4
     pv, cv = checked_values(plant_set, ctrl_set)                   # validates first
+    _feasible(args, pv, cv, gains)
     differ = model_mismatch(plant_set, ctrl_set)
     if differ:
         print(f"note: {', '.join(differ)} set on one FMU only: the controller's model of "
               "the arm now differs from the plant (arm.NAME=VALUE sets both)",
               file=sys.stderr)
+    if ("k_e" in over_p) != ("k_e_nominal" in over_c) and \
+            float(pv["k_e"]) != float(cv["k_e_nominal"]):
+        print(f"note: the plant's k_e = {pv['k_e']:g} N/m, the controller assumes "
+              f"k_e_nominal = {cv['k_e_nominal']:g} N/m for its checks and designs "
+              "(env.k_e=VALUE sets both)", file=sys.stderr)
+    starts = [f"p_start[{i}]" for i in (1, 2) if pv[f"p_start[{i}]"] != cv[f"p_start[{i}]"]]
+    if starts and pv["static_start"]:
+        print(f"note: {', '.join(starts)} differ on the plant (where the arm starts) and the "
+              "controller (where p_d starts): set both", file=sys.stderr)
     if ctrl_set.get("fast_gains") == 4 and "fast_gains" not in over_c:
         print("note: the preset fast gains are designed for the case's parameters: the "
               "controller designs K1, K2 for these (fast_gains = 4, a few seconds); "
@@ -362,17 +412,43 @@ def cmd_build(args) -> int:
     return build_into(args.out)
 
 
+def cmd_design(args) -> int:
+    """``flexarm design ...``: :func:`flexarm.design.cli.main` (its own options)."""
+    from flexarm.design.cli import main as design_main
+
+    return design_main(args.design_argv, prog=f"{_program()} design")
+
+
 def cmd_params(args) -> int:
-    """Every FMU parameter with unit, default, range and description."""
-    from flexarm_fmi.tables import CONTROLLER_TABLE, PLANT_TABLE
+    """Every FMU parameter with unit, default, range and description (``arm``: the
+    physical parameters both FMUs share); ``--calculated``: every calculated parameter,
+    output and input instead, with unit and description."""
+    from flexarm.names import PAIRS
+    from flexarm_fmi.tables import ARM_VARS, CONTROLLER_TABLE, PLANT_TABLE
     from flexarm_fmi.variables import range_text
 
-    for fmu, table in (("plant", PLANT_TABLE), ("controller", CONTROLLER_TABLE)):
-        if args.fmu not in (None, fmu):
-            continue
-        print(f"{fmu} parameters ({'FlexArmPlant' if fmu == 'plant' else 'CompositeController'}"
-              f"; set with --set {fmu}.NAME=VALUE; arm.NAME sets a physical parameter on "
-              "both):")
+    fmus = {"plant": ("FlexArmPlant", PLANT_TABLE), "controller": ("CompositeController",
+                                                                    CONTROLLER_TABLE)}
+    if args.calculated:
+        for fmu, (model, table) in fmus.items():
+            if args.fmu not in (None, fmu):
+                continue
+            print(f"{fmu} ({model}): calculated at initialization, outputs and inputs "
+                  "(read them from the FMU; not settable):")
+            print(f"  {'name':<20} {'unit':<10} {'kind':<20} description")
+            for v in table:
+                if v.causality != "parameter":
+                    print(f"  {v.name:<20} {v.unit or '':<10} {v.causality:<20} "
+                          f"{v.description}")
+            print()
+        return 0
+    shown = {"arm": (("arm", "both FMUs", ARM_VARS),)}.get(args.fmu) or tuple(
+        (fmu, model, table) for fmu, (model, table) in fmus.items()
+        if args.fmu in (None, fmu))
+    for fmu, model, table in shown:
+        print(f"{fmu} parameters ({model}; set with --set {fmu}.NAME=VALUE"
+              + ("" if fmu == "arm" else "; arm.NAME sets a physical parameter on both")
+              + "):")
         print(f"  {'name':<20} {'unit':<10} {'default':<12} {'range':<22} description")
         for v in table:
             if v.causality != "parameter":
@@ -381,6 +457,12 @@ def cmd_params(args) -> int:
             print(f"  {v.name:<20} {(v.unit or '') if v.type == 'Real' else '':<10} "
                   f"{start:<12} {range_text(v):<22} {v.description}")
         print()
+    if args.fmu is None:
+        for both, pair in PAIRS.items():
+            print(f"--set {both}=VALUE sets " + " and ".join(
+                f"{fmu} {n}" for fmu, n in pair.items()) + " together")
+        print("calculated parameters and outputs (k[i], f_n[i], epsilon, rho_goal, "
+              "rho_slow, ...): --calculated")
     return 0
 
 
@@ -470,8 +552,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="output folder (default out/sweep_CASE)")
     p.set_defaults(func=cmd_sweep)
     p = sub.add_parser("params", help="list every FMU parameter: unit, default, range")
-    p.add_argument("fmu", nargs="?", choices=("plant", "controller"))
+    p.add_argument("fmu", nargs="?", choices=("plant", "controller", "arm"))
+    p.add_argument("--calculated", action="store_true",
+                   help="the calculated parameters (k[i], f_n[i], epsilon, rho_goal, "
+                   "rho_slow, ...), outputs and inputs, with units")
     p.set_defaults(func=cmd_params, t_end=1.0)
+    p = sub.add_parser("design", add_help=False,
+                       help="design the fast gains (python -m flexarm.design; the names of "
+                       "--set: arm.EI[1]=20, controller.k_P=50)")
+    p.set_defaults(func=cmd_design)
     p = sub.add_parser("fmu-env", help="print the environment a C/C++ host needs")
     p.set_defaults(func=cmd_fmu_env, t_end=1.0)
     p = sub.add_parser("build", help="build both FMUs into a folder of your choice")
@@ -482,8 +571,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
+    argv = sys.argv[1:] if argv is None else list(argv)
     ap = build_parser()
+    if argv[:1] == ["design"]:                # its options are the design command's
+        return cmd_design(argparse.Namespace(design_argv=argv[1:]))
     args = ap.parse_args(argv or ["run", "case1"])
     from .values import SimulationError
     if hasattr(args, "fmu_dir") and args.fmu_dir is None:

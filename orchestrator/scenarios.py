@@ -42,30 +42,18 @@ def scenario_with(case: str, combo: Dict[str, object], fast_control: bool = True
     return plant_set, ctrl_set
 
 
-def _suggest(name: str, known) -> str:
-    """' (did you mean ...?)' for a near name: EI_1 -> EI[1], close spellings."""
-    import difflib
-    import re
-
-    cands = []
-    m = re.fullmatch(r"(.+?)_?(\d)(?:_?(\d))?", name)
-    if m:
-        idx = ",".join(g for g in m.groups()[1:] if g)
-        cands.append(f"{m.group(1)}[{idx}]")
-    cands += difflib.get_close_matches(name, sorted(known), n=3, cutoff=0.6)
-    cands = [c for i, c in enumerate(cands) if c in known and c not in cands[:i]]
-    return f" (did you mean {' or '.join(cands)}?)" if cands else ""
-
-
 def parse_overrides(items: Iterable[str], flag: str = "--set"
                     ) -> Tuple[Dict[str, str], Dict[str, str]]:
     """``plant.NAME=VALUE`` / ``controller.NAME=VALUE`` / ``arm.NAME=VALUE`` (a physical
-    parameter of the arm, set on both FMUs) strings -> two dicts.
+    parameter of the arm, set on both FMUs) / ``env.k_e=VALUE`` (the plant's contact
+    stiffness k_e and the stiffness the controller assumes, k_e_nominal: one name for
+    both, :data:`flexarm.names.PAIRS`) strings -> two dicts.
 
     Each value is checked against the parameter's type and range.  Raises ValueError
     with one readable line (naming ``flag``) for a malformed item, an unknown name
-    (with near names) or a bad value.
+    (where it belongs, or near names: :func:`flexarm.names.unknown_name`) or a bad value.
     """
+    from flexarm.names import PAIRS, malformed, unknown_name
     from flexarm_fmi.tables import ARM_VARS
     from flexarm_fmi.variables import check_range
 
@@ -73,27 +61,28 @@ def parse_overrides(items: Iterable[str], flag: str = "--set"
 
     out = {"plant": {}, "controller": {}}
     tables = {"plant": PLANT_TABLE, "controller": CONTROLLER_TABLE, "arm": ARM_VARS}
+    known = {t: {v.name: v for v in tab if v.causality == "parameter"}
+             for t, tab in tables.items()}
+    known["env"] = {p.split(".", 1)[1]: None for p in PAIRS}
     for item in items:
         target, dot, rest = item.partition(".")
         name, eq, value = rest.partition("=")
-        if not dot or not eq or target not in tables or not name:
-            raise ValueError(f"{flag} {item!r}: expected plant.NAME=VALUE, "
-                             "controller.NAME=VALUE or arm.NAME=VALUE")
-        known = {v.name: v for v in tables[target] if v.causality == "parameter"}
-        if name not in known:
-            what = "arm has no physical parameter" if target == "arm" else \
-                f"{target} has no parameter"
-            raise ValueError(f"{flag} {item!r}: the {what} '{name}'"
-                             f"{_suggest(name, known)}; list them with "
-                             "'python -m orchestrator params'")
-        try:
-            msg = check_range(known[name], parse_value(known[name].type, name, value))
-        except ValueError as exc:
-            msg = str(exc)
-        if msg:
-            raise ValueError(f"{flag} {item!r}: {msg}")
-        for t in (("plant", "controller") if target == "arm" else (target,)):
-            out[t][name] = value
+        if not dot or not eq or target not in known or not name:
+            raise ValueError(malformed(flag, item, known))
+        if name not in known[target]:
+            raise ValueError(unknown_name(flag, item, target, name, known,
+                                          "flexarm params"))
+        pairs = PAIRS[f"{target}.{name}"].items() if target == "env" else \
+            [(t, name) for t in (("plant", "controller") if target == "arm" else (target,))]
+        for t, n in pairs:
+            var = known[t][n]
+            try:
+                msg = check_range(var, parse_value(var.type, n, value))
+            except ValueError as exc:
+                msg = str(exc)
+            if msg:
+                raise ValueError(f"{flag} {item!r}: {msg}")
+            out[t][n] = value
     return out["plant"], out["controller"]
 
 

@@ -9,8 +9,9 @@ import numpy as np
 from flexarm import FlexibleArm
 from flexarm.cases import scheme_defaults
 from flexarm.control import ControllerState
-from flexarm.design import (BEYOND_REACH, instability_cause, nominal_plant, self_checks,
-                            task_check)
+from flexarm.design import (BEYOND_REACH, at_preset_point, instability_cause,
+                            nominal_plant, self_checks, task_check)
+from flexarm.feasibility import path_demand, static_torque
 from flexarm.gains import controller_for
 from flexarm_fmi import convert, tables
 from flexarm_fmi.slave import DISCARD, WARNING, FmiError, Slave
@@ -75,8 +76,10 @@ class CompositeController(Slave):
         self._made[key] = made            # the latest last; a few kept (fmi2Reset keeps
         while len(self._made) > 4:        # them: a sweep's next run with the same
             self._made.pop(next(iter(self._made)))   # controller designs nothing again)
-        self.law, why, where, (rho, rho_s, kes) = made
+        self.law, why, where, (rho, rho_s, kes), warnings = made
         prm = self.law.params
+        for w in warnings:           # values that may not work (flexarm.feasibility)
+            self.log(w, WARNING)
         if int(values["fast_gains"]) != 0:      # publish the gains in use
             for name, K in (("K1", self.law.K1), ("K2", self.law.K2)):
                 for i in (1, 2):
@@ -101,10 +104,15 @@ class CompositeController(Slave):
                      f"{instability_cause(prm)}", WARNING)
 
     def _make(self, arm_params, prm):
-        """(law, task check, where, self-checks) for these parameters: the gains (the
-        quick design for fast_gains = 4) and the checks, the costly part of configure."""
+        """(law, task check, where, self-checks, warnings) for these parameters: the gains
+        (the quick design for fast_gains = 4) and the checks, the costly part of
+        configure; values that cannot work (flexarm.feasibility) refused first."""
         arm = FlexibleArm(arm_params)
         convert.check_reach(arm, prm.trajectory)
+        errors, warnings = ([], []) if at_preset_point(arm_params, prm) else (
+            sum(m, []) for m in zip(static_torque(arm, prm), path_demand(arm, prm)))
+        if errors:                   # (the presets pass: tests/test_names.py)
+            raise ValueError("; ".join(errors))
         plane = nominal_plant(arm, prm)
         why = task_check(arm, prm)
         where = (f"on the plane this controller assumes (k_e_nominal = {plane.contact.k_e:g} "
@@ -113,7 +121,7 @@ class CompositeController(Slave):
             raise ValueError(f"{where}, {why}: no controller can hold this task (a smaller "
                              "f_goal, a stiffer k_e_nominal or a path further inside)")
         law = controller_for(arm, prm)
-        return law, why, where, self_checks(law)
+        return law, why, where, self_checks(law), warnings
 
     def _inputs(self):
         """theta, dtheta, delta, ddelta, f as copies (the host may set new inputs)."""

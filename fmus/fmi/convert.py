@@ -29,7 +29,8 @@ from flexarm.closedloop import initial_plant_state
 from flexarm.control import CompositeController, ControllerParams
 from flexarm.gains import controller_for
 from flexarm.model import FlexibleArm, with_damping_ratio
-from flexarm.params import ArmParams, ContactParams, LinkParams
+from flexarm import names
+from flexarm.params import ArmParams, ContactParams
 from flexarm.plant import Plant
 from flexarm.statics import rigid_inverse_kinematics
 from flexarm.trajectory import Trajectory
@@ -48,22 +49,12 @@ def _vec(values: Values, name: str, n: int):
 
 
 def arm_params(values: Values) -> ArmParams:
-    """ArmParams from the values of :data:`~flexarm_fmi.tables.ARM_VARS` (both FMUs), and
-    of the plant's ``modes_per_link`` and ``zeta_unmodelled`` where present (the
-    controller's model has 2 modes per link): D[1..4] damp the first two modes of each
-    link, ``zeta_unmodelled`` the others (:func:`flexarm.model.with_damping_ratio`)."""
-    l, rho, EI, D = (_vec(values, k, n) for k, n in (("l", 2), ("rho", 2), ("EI", 2),
-                                                       ("D", 4)))
-    m_h, J_h = _vec(values, "m_h", 2), _vec(values, "J_h", 2)
-    m = int(values.get("modes_per_link", 2))
-    links = [LinkParams(length=l[i], rho=rho[i], EI=EI[i], n_modes=m,
-                        damping=D[2 * i:2 * i + 2] + (0.0,) * (m - 2)) for i in (0, 1)]
-    arm = ArmParams(link1=links[0], link2=links[1], m_h1=m_h[0], m_h2=m_h[1], J_h1=J_h[0],
-                    J_h2=J_h[1], J_h2_rotor=float(values["J_h2_rotor"]),
-                    m_p=float(values["m_p"]), J_p=float(values["J_p"]),
-                    J_modes_1=None if values["J_modes_1_computed"]
-                    else float(values["J_modes_1"]),
-                    g0=float(values["g0"]))
+    """ArmParams from the values of :data:`~flexarm_fmi.tables.ARM_VARS` (both FMUs;
+    :func:`flexarm.names.arm_params`), and of the plant's ``modes_per_link`` and
+    ``zeta_unmodelled`` where present (the controller's model has 2 modes per link):
+    D[1..4] damp the first two modes of each link, ``zeta_unmodelled`` the others
+    (:func:`flexarm.model.with_damping_ratio`)."""
+    arm = names.arm_params(values, int(values.get("modes_per_link", 2)))
     return with_damping_ratio(arm, float(values.get("zeta_unmodelled", 0.0)), 3)
 
 
@@ -76,27 +67,20 @@ def contact_params(values: Values) -> ContactParams:
 
 def trajectory(values: Values) -> Trajectory:
     """The set points p_d, f_d of the controller's values (quintics, eqns 27-31)."""
-    return Trajectory(p_start=_vec(values, "p_start", 2), p_goal=_vec(values, "p_goal", 2),
-                      t_move=float(values["t_move"]), f_goal=_vec(values, "f_goal", 2),
-                      t_force=float(values["t_force"]))
+    return names.trajectory(values)
 
 
 def controller_params(values: Values) -> ControllerParams:
-    """ControllerParams from the values of the controller's table; ``fast_gains`` by its
-    code (:data:`~flexarm_fmi.tables.FAST_GAINS`), 0 taking K1[i,j], K2[i,j]."""
+    """ControllerParams from the values of the controller's table
+    (:func:`flexarm.names.controller_params`); ``fast_gains`` by its code
+    (:data:`~flexarm_fmi.tables.FAST_GAINS`), 0 taking K1[i,j], K2[i,j]."""
     src = tables.FAST_GAINS[int(values["fast_gains"])]
     K = {}
     if src == "custom":
         K = {name: tuple(tuple(float(values[f"{name}[{i},{j}]"]) for j in (1, 2, 3, 4))
                          for i in (1, 2)) for name in ("K1", "K2")}
-    return ControllerParams(
-        scheme=int(values["scheme"]), fast_control=bool(values["fast_control"]),
-        **{k: float(values[k]) for k in ("k_P", "k_D", "k_F", "k_I", "k_A", "k_V", "T_s",
-                                         "q_z", "q_dz", "r")},
-        trajectory=trajectory(values), fast_gains="designed" if src == "custom" else src,
-        z_s_at_state=bool(values["z_s_at_state"]), tau_max=_vec(values, "tau_max", 2),
-        k_e_nominal=float(values["k_e_nominal"]), tau_w=float(values["tau_w"]),
-        tau_v=float(values["tau_v"]), u_f_share=float(values["u_f_share"]), **K)
+    return names.controller_params(values, fast_gains="designed" if src == "custom"
+                                   else src, **K)
 
 
 def check_reach(arm: FlexibleArm, trajectory: Trajectory) -> None:

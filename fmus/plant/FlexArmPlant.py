@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from flexarm import FlexibleArm, Plant
+from flexarm.feasibility import contact_step
 from flexarm.plant import substeps
 from flexarm_fmi import convert, tables
 from flexarm_fmi.slave import DISCARD, WARNING, FmiError, Slave
@@ -77,6 +78,12 @@ class FlexArmPlant(Slave):
         why = self.plant.invalid_state(self.x)
         if why:
             raise FmiError(f"the initial state is outside the model's validity: {why}")
+        errors, warnings = contact_step(self.plant.arm, self.plant.contact, self._h_int,
+                                        [self.x[:self.plant.arm.n_q]])
+        if errors:
+            raise FmiError(errors[0])
+        for w in warnings:
+            self.log(w, WARNING)
         self.publish()
 
     def publish(self):

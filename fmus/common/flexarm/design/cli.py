@@ -6,32 +6,106 @@ import argparse
 import json
 import sys
 import time
-from dataclasses import asdict, replace
+from dataclasses import asdict
 
 import numpy as np
 
+from .. import names
+from ..cases import scheme_defaults
 from ..control import ControllerParams
 from ..model import FlexibleArm
 from ..params import ArmParams
-from ..presets import DESIGNED_GAINS, SLOW
+from ..presets import DESIGNED_GAINS
 from .optimize import design_for, quick_design
 from .points import K_E_SET
 
-__all__ = ["main"]
+__all__ = ["main", "resolve", "gains_record"]
 
 
-def main(argv=None) -> int:
-    """``python -m flexarm.design --scheme 1 --set k_F=50 --set k_I=250``: design the
-    fast gains and print them as a presets literal.  ``--quick`` designs in a few
-    seconds from the presets (what the controller FMU does with fast_gains = 4);
-    ``--out FILE`` writes a gains file for ``python -m orchestrator run --gains FILE``."""
-    ap = argparse.ArgumentParser(prog="python -m flexarm.design", description=main.__doc__)
+class _Parser(argparse.ArgumentParser):
+    """Usage errors as one line and exit status 2 (as the orchestrator's)."""
+
+    def error(self, message):
+        self.exit(2, f"error: {message} (see {self.prog} --help)\n")
+
+
+#: what the design does not take, and why (a parameter of the controller FMU that the
+#: design sets itself, or of the plant alone)
+_NOT_HERE = "the design computes K1, K2 (--start FILE starts from a gains file)"
+
+
+def gains_record(arm_params, prm: ControllerParams, K1, K2, worst: float) -> dict:
+    """The content of a gains file: K1, K2 (2, m), the worst spectral radius over the
+    design points, and what they were designed for: ``scheme``, ``T_s`` [s] and
+    ``designed_for`` (every arm and controller parameter by the names of --set,
+    :mod:`flexarm.names`), besides the dataclasses as dicts (``controller``, ``arm``)."""
+    return {"K1": np.asarray(K1).tolist(), "K2": np.asarray(K2).tolist(),
+            "worst_spectral_radius": float(worst), "scheme": prm.scheme, "T_s": prm.T_s,
+            "designed_for": {**names.arm_values(arm_params), **names.controller_values(prm)},
+            "controller": {k: v for k, v in asdict(prm).items() if k not in ("K1", "K2")},
+            "arm": asdict(arm_params)}
+
+
+def resolve(items, scheme: int = 1, flag: str = "--set"):
+    """(ArmParams, ControllerParams) of the design from ``arm.NAME=VALUE``,
+    ``controller.NAME=VALUE`` and ``env.k_e=VALUE`` items (each a string, or (flag,
+    string) to name another flag in a message), the names ``--set`` of the
+    orchestrator takes (:mod:`flexarm.names`; ``env.k_e`` is the controller's
+    k_e_nominal here), on the default arm and the preset slow gains of ``scheme`` (or of
+    ``controller.scheme``).  ValueError with one line naming the item, as ``--set``'s."""
+    arm_names = names.ARM_NAMES
+    ctrl_names = {**names.CONTROLLER_NAMES, **arm_names}
+    groups = {"arm": arm_names, "controller": ctrl_names,
+              "env": {p.split(".", 1)[1]: None for p in names.PAIRS}}
+    not_here = {f"K{k}[{i},{j}]" for k in (1, 2) for i in (1, 2) for j in (1, 2, 3, 4)}
+    over = {}
+    for item in items:
+        flag, item = item if isinstance(item, tuple) else (flag, item)
+        target, dot, rest = item.partition(".")
+        name, eq, value = rest.partition("=")
+        if target == "plant" and dot and eq and name:
+            alt = (f"env.k_e (the controller's k_e_nominal) and --k-e" if name == "k_e" else
+                   f"arm.{name} (plant and controller) or controller.{name}"
+                   if name in arm_names else None)
+            raise ValueError(f"{flag} {item!r}: the design is for the controller's model "
+                             "of the arm and plane; plant parameters do not enter it"
+                             + (f": use {alt}" if alt else ""))
+        if not dot or not eq or target not in groups or not name:
+            raise ValueError(names.malformed(flag, item, groups))
+        if target == "controller" and (name in not_here or name == "fast_gains"):
+            raise ValueError(f"{flag} {item!r}: {_NOT_HERE}")
+        if name not in groups[target]:
+            raise ValueError(names.unknown_name(flag, item, target, name, groups,
+                                                "flexarm params"))
+        if target == "env":
+            target, name = "controller", names.PAIRS["env." + name]["controller"]
+        try:
+            over[name] = names.check_value(name, groups[target][name], value)
+        except ValueError as exc:
+            raise ValueError(f"{flag} {item!r}: {exc}") from None
+    scheme = int(over.get("scheme", scheme))
+    values = {**names.arm_values(ArmParams()),
+              **names.controller_values(ControllerParams(scheme=scheme,
+                                                         **scheme_defaults(scheme))),
+              **over}
+    return names.arm_params(values), names.controller_params(values)
+
+
+def main(argv=None, prog: str = "python -m flexarm.design") -> int:
+    """``flexarm design --scheme 1 --set controller.k_F=50 --set arm.EI[1]=20``: design
+    the fast gains and print them as a presets literal.  Names as ``--set`` of ``flexarm
+    run`` takes them: arm.NAME (the arm the controller models), controller.NAME,
+    env.k_e (the controller's k_e_nominal); list them with ``flexarm params``.
+    ``--quick`` designs in a few seconds from the presets (what the controller FMU does
+    with fast_gains = 4); ``--out FILE`` writes a gains file for ``flexarm run --gains
+    FILE``."""
+    ap = _Parser(prog=prog, description=main.__doc__)
     ap.add_argument("--scheme", type=int, default=1, choices=(1, 2))
-    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                    help="a field of ControllerParams (slow gains, T_s, k_e_nominal)")
+    ap.add_argument("--set", action="append", default=[], metavar="GROUP.NAME=VALUE",
+                    help="arm.NAME, controller.NAME or env.k_e, as flexarm run --set "
+                    "(e.g. arm.EI[1]=20, controller.k_P=50, arm.m_p=0.3)")
     ap.add_argument("--arm", action="append", default=[], metavar="NAME=VALUE",
-                    help="a field of ArmParams (m_p, J_p, ...) or EI, rho, length of both "
-                    "links")
+                    help="the same as --set arm.NAME=VALUE")
     ap.add_argument("--quick", action="store_true",
                     help="a few seconds: the task on k_e_nominal and the goal (scheme 2: and "
                     "the path's start) on the other k_e (else every design point in every "
@@ -65,32 +139,30 @@ def main(argv=None) -> int:
         print(f"error: --nominal-lead {args.nominal_lead:g} must be in [0, 0.1) (a margin "
               "of spectral radius)", file=sys.stderr)
         return 2
-    prm = ControllerParams(scheme=args.scheme, **SLOW[args.scheme])
-    arm_prm = ArmParams()
     try:
-        for item in args.set:
-            name, _, value = item.partition("=")
-            prm = replace(prm, **{name: float(value)})
-        for item in args.arm:
-            name, _, value = item.partition("=")
-            if name in ("EI", "rho", "length"):
-                arm_prm = replace(arm_prm, **{k: replace(getattr(arm_prm, k), **{name: float(value)})
-                                              for k in ("link1", "link2")})
-            else:
-                arm_prm = replace(arm_prm, **{name: float(value)})
-    except (TypeError, ValueError) as exc:
+        arm_prm, prm = resolve(args.set + [("--arm", f"arm.{a}") for a in args.arm],
+                               args.scheme)
+    except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    from ..feasibility import path_demand, static_torque
+    arm = FlexibleArm(arm_prm)
+    errors, warnings = (sum(m, []) for m in zip(static_torque(arm, prm),
+                                                path_demand(arm, prm)))
+    if errors:
+        print(f"error: {'; '.join(errors)}", file=sys.stderr)
+        return 2
+    for w in warnings:
+        print(f"warning: {w}", file=sys.stderr)
     t0 = time.perf_counter()
 
     def progress(msg):
         print(f"[{time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
 
-    arm = FlexibleArm(arm_prm)
     if args.quick:
         K1, K2, rho = quick_design(arm, prm, progress=progress, lead=args.nominal_lead)
     else:
-        K0 = DESIGNED_GAINS[args.scheme]
+        K0 = DESIGNED_GAINS[prm.scheme]
         if args.start:
             with open(args.start) as fh:
                 g = json.load(fh)
@@ -111,10 +183,6 @@ def main(argv=None) -> int:
     print(f"K1 = {fmt(K1)}\nK2 = {fmt(K2)}")
     if args.out:
         with open(args.out, "w") as fh:
-            json.dump({"K1": np.asarray(K1).tolist(), "K2": np.asarray(K2).tolist(),
-                       "worst_spectral_radius": float(rho.max()),
-                       "controller": {k: v for k, v in asdict(prm).items()
-                                      if k not in ("K1", "K2")},
-                       "arm": asdict(arm_prm)}, fh, indent=1)
+            json.dump(gains_record(arm_prm, prm, K1, K2, rho.max()), fh, indent=1)
         print(f"gains written to {args.out}", file=sys.stderr)
     return 0
