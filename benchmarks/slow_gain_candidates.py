@@ -1,7 +1,8 @@
 """Measure a candidate set of scheme-1 slow gains with its designed fast gains.
 
-    python -m flexarm.design --scheme 1 --set k_P=300 --set k_D=8 --set k_I=10 \
-        --set k_F=0 --set tau_v=0.1 --out cand.json
+    flexarm design --scheme 1 --set controller.k_P=300 --set controller.k_D=8 \
+        --set controller.k_I=10 --set controller.k_F=0 --set controller.tau_v=0.1 \
+        --out cand.json
     python benchmarks/slow_gain_candidates.py cand.json [--u-f-share 1]
 
 Reads the gains file the design command writes (its slow gains and K1, K2) and prints

@@ -224,10 +224,11 @@ def case_figures(result, case: str, fast_control: bool = True) -> list:
     for i, ax in enumerate(axs):
         for j in range(2):
             ax.plot(t, de[:, 2 * i + j] * 1e3, label=f"delta_{i + 1}{j + 1}")
-        ax.set(ylabel=f"link {i + 1} deflection [mm]")
+        ax.set(ylabel=f"link {i + 1} modal coordinates [mm]")   # not w_i(l_i)
         ax.legend(); ax.grid(alpha=0.3)
     axs[-1].set_xlabel(T)
-    save(fig, "fig_deflections.png", f"Figs {first + 4}-{first + 5}: modal deflections")
+    save(fig, "fig_deflections.png",
+         f"Figs {first + 4}-{first + 5}: modal coordinates delta_ij (eqn 2)")
 
     fig, ax = plt.subplots(figsize=(6.4, 3.8))
     for i in range(2):

@@ -141,15 +141,13 @@ def test_design_papers_gains_at_the_final_equilibrium(plant):
 
 
 def test_design_paper_gains_variants():
-    """Rows of the variants table against benchmarks/paper_gains_variants.py (a sample of
-    rows: the whole script takes some 10 s)."""
+    """Every row of the variants table against benchmarks/paper_gains_variants.py (the
+    whole script, some 6 s; at 156f9ec 15 of the 17 rows differed from the docs)."""
     mod = benchmark("paper_gains_variants")
     rows = {r[0]: r[1:] for r in table("docs/design.md", "| variant (paper's slow gains")}
-    wanted = (0, 1, 2, 10, 15, 16)
     variants = list(mod.variants())
-    assert len(variants) == len(rows)
-    for i in wanted:
-        name, arm_prm, ctrl_for = variants[i]
+    assert [v[0] for v in variants] == list(rows)
+    for name, arm_prm, ctrl_for in variants:
         arm = FlexibleArm(arm_prm)
         vals = []
         for c in (1, 2):
@@ -203,12 +201,12 @@ def test_controller_quick_design_presets_column():
     by_change = {r[0]: r[1] for r in rows}
     ap = ArmParams()
     cases = {
-        "scheme 1, `--arm EI=20` (both links)": (
+        "scheme 1, `--set arm.EI[1]=20 --set arm.EI[2]=20`": (
             replace(ap, link1=replace(ap.link1, EI=20.0), link2=replace(ap.link2, EI=20.0)),
             case_params(1)),
-        "scheme 1, `--set k_P=150`": (ap, case_params(1, k_P=150.0)),
-        "scheme 1, `--arm m_p=0.3`": (replace(ap, m_p=0.3), case_params(1)),
-        "scheme 2, `--arm m_p=0.3`": (replace(ap, m_p=0.3), case_params(2)),
+        "scheme 1, `--set controller.k_P=150`": (ap, case_params(1, k_P=150.0)),
+        "scheme 1, `--set arm.m_p=0.3`": (replace(ap, m_p=0.3), case_params(1)),
+        "scheme 2, `--set arm.m_p=0.3`": (replace(ap, m_p=0.3), case_params(2)),
     }
     for change, (arm_prm, prm) in cases.items():
         rho = goal_spectral_radius(CompositeController(FlexibleArm(arm_prm), prm)).max()

@@ -33,6 +33,8 @@ def test_case_figures_label_quantities_units_and_failure():
     ax_x, ax_y = figs["fig_position_error.png"].axes
     assert ax_x.get_ylabel().startswith("x error") and ax_y.get_ylabel().startswith("y error")
     assert [len(ax.lines) for ax in figs["fig_deflections.png"].axes] == [2, 2]
+    assert all("modal coordinates [mm]" in ax.get_ylabel()      # what is plotted: delta,
+               for ax in figs["fig_deflections.png"].axes)      # not the tip deflection
     assert len(figs["fig_force.png"].axes[0].lines) == 3
     import matplotlib.pyplot as plt
     plt.close("all")

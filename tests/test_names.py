@@ -70,7 +70,8 @@ def test_design_takes_the_names_of_set():
 
 
 @pytest.mark.parametrize("item", [
-    "arm.EI_1=5", "arm.EI=20", "controller.kP=5", "controller.k_e=30", "arm.m_p=-1", "controller.k_P=abc", "controller.scheme=3", "env.k_e=0", "env.ke=3",
+    "arm.EI_1=5", "arm.EI=20", "controller.kP=5", "controller.k_e=30", "arm.m_p=-1",
+    "controller.k_P=abc", "controller.scheme=3", "env.k_e=0", "env.ke=3",
     "arm.J_modes_1_computed=maybe", "controller.T_s=0.5",
 ])
 def test_design_and_run_give_the_same_line(item, capsys, no_fmus):

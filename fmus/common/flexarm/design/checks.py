@@ -135,7 +135,7 @@ def instability_cause(prm: ControllerParams) -> str:
         return (f"the designed K1, K2 are for scheme {prm.scheme}'s preset slow gains, not "
                 f"for {', '.join(changed)}; design gains for these with fast_gains = 4 or "
                 f"python -m flexarm.design --quick --scheme {prm.scheme} " + " ".join(
-                    f"--set {k}={getattr(prm, k):g}" for k in preset
+                    f"--set controller.{k}={getattr(prm, k):g}" for k in preset
                     if getattr(prm, k) != preset[k]))
     return ("the designed K1, K2 do not cover this task, arm or environment (goal, payload, "
             "k_e_nominal, T_s); design gains for it with fast_gains = 4 or python -m "
