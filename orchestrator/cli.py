@@ -115,7 +115,7 @@ def _feasible(args, pv: dict, cv: dict, gains=None) -> None:
     (:mod:`flexarm.feasibility`, as the FMUs check them at initialization, and a gains
     file against the run: :func:`flexarm.gains.gains_file_mismatch`): ValueError with
     one line for what cannot work, a warning line on stderr for what may not."""
-    from flexarm import FlexibleArm, Plant, feasibility
+    from flexarm import FlexibleArm, feasibility
     from flexarm.design import at_preset_point
     from flexarm.gains import gains_file_mismatch
     from flexarm.statics import rigid_inverse_kinematics
@@ -429,9 +429,9 @@ def cmd_params(args) -> int:
 
     fmus = {"plant": ("FlexArmPlant", PLANT_TABLE), "controller": ("CompositeController",
                                                                     CONTROLLER_TABLE)}
-    if args.calculated:
+    if args.calculated:                      # the arm's (k, f_n, epsilon, m, d): the plant's
         for fmu, (model, table) in fmus.items():
-            if args.fmu not in (None, fmu):
+            if {"arm": "plant"}.get(args.fmu, args.fmu) not in (None, fmu):
                 continue
             print(f"{fmu} ({model}): calculated at initialization, outputs and inputs "
                   "(read them from the FMU; not settable):")
