@@ -13,7 +13,9 @@ beyond the arm's reach, or with a link deflected beyond the plant model's validi
 (0.3 of its length), are left out and listed with the reason.  Rows that tell the
 controller nothing are also linearized at the goal (goal_radius): a 10-s run can hide a
 slow growth.  Writes envelope.csv and
-envelope.md (the table) into --out.
+envelope.md (the table) into --out; ``--markdown-only`` rewrites the table from the csv.
+Residuals are printed with two digits, one for designed rows (:data:`RESIDUAL_DIGITS`:
+why).
 """
 from __future__ import annotations
 
@@ -97,12 +99,74 @@ def goal_radius(case: str, combo) -> float | None:
     return float(spectral_radius([M], ctrl.K1, ctrl.K2)[0])
 
 
+#: significant digits of the residuals in envelope.md, rows not told to the controller /
+#: rows whose gains the controller designs.  A rerun on one machine with the same
+#: libraries gives envelope.csv bit for bit (any order of the rows, any worker, any BLAS
+#: thread count; checked at 156f9ec and now).  156f9ec's table, written in another
+#: environment, against its own code rerun here: the untold rows agree to 6-9 digits,
+#: the designed rows by factors 0.94, 1.7, 1.9, 12 and 200 (5 rows): the quick design's
+#: optimizer turns round-off into other gains, and the residual after 10 s (the tail of
+#: a decaying transient) follows them.  This machine's rerun of 156f9ec equals the
+#: present table to its digits: the issue's "53 of 60 differ" was that environment.
+RESIDUAL_DIGITS = {"no": 2, "yes": 1}
+#: the table's header line (tests/test_docs.py finds the table by it)
+HEADER = ("| case | dimension | change | gains designed | settles | force error [N] | "
+          "tip error [m] | radius at the goal (linearized) | failure |")
+#: what the table's residuals are, above it
+NOTE = ("Residuals: the largest force and tip errors over the last second of the run, "
+        "against eqn 25. A rerun in one environment gives envelope.csv bit for bit. Rows "
+        "not told to the controller print two digits (another environment reproduced "
+        "them to 6-9); rows whose gains the controller designs print one, after '~': "
+        "there the designed gains differ at round-off, and the tail of the decaying "
+        "transient with them (factors 0.94-1.9, and 12 and 200 in two of five rows "
+        "compared; `RESIDUAL_DIGITS` in benchmarks/envelope.py).")
+
+
+def residual(x, designed: str) -> str:
+    """A residual as envelope.md prints it (:data:`RESIDUAL_DIGITS`), '' for none."""
+    if x in (None, ""):
+        return ""
+    return ("~" if designed == "yes" else "") + \
+        f"{float(x):.{RESIDUAL_DIGITS[designed] - 1}e}"
+
+
+def table_lines(table) -> list:
+    """envelope.md's note and table of the rows of envelope.csv (dicts, values as
+    written or read back as text)."""
+    lines = [NOTE, "", HEADER, "|---|---|---|---|---|---|---|---|---|"]
+    for t in table:
+        rho = None if t["goal_radius"] in (None, "") else float(t["goal_radius"])
+        rs = "" if rho is None else (f"**{rho:.4f}**" if rho >= 1.0 else f"{rho:.4f}")
+        settled = t["settled"] in (True, "True")
+        lines.append(f"| {t['case']} | {t['dimension']} | {t['change']} | {t['designed']} | "
+                     f"{'yes' if settled else '**no**'} | "
+                     f"{residual(t['force_error_N'], t['designed'])} | "
+                     f"{residual(t['position_error_m'], t['designed'])} | {rs} | "
+                     f"{t['error'].split(';')[0][:60]} |")
+    return lines
+
+
+def rewrite_table(out: Path) -> None:
+    """envelope.md's note and table again from envelope.csv in ``out`` (the text above
+    kept): ``--markdown-only``, for a change of how the table prints, without a rerun."""
+    with open(out / "envelope.csv", newline="") as fh:
+        table = list(csv.DictReader(fh))
+    md = (out / "envelope.md").read_text()
+    head = md[:min(md.index(HEADER), md.find(NOTE[:30]) % (len(md) + 1))]
+    (out / "envelope.md").write_text(head + "\n".join(table_lines(table)) + "\n")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--t-end", type=float, default=10.0)
     ap.add_argument("--out", default=str(ROOT / "docs" / "envelope"))
+    ap.add_argument("--markdown-only", action="store_true",
+                    help="rewrite envelope.md's table from envelope.csv (no runs)")
     args = ap.parse_args(argv)
+    if args.markdown_only:
+        rewrite_table(Path(args.out))
+        return 0
     from distributed import Client, LocalCluster, as_completed
 
     from orchestrator.cli import default_fmu_dir, ensure_fmus
@@ -144,17 +208,7 @@ def main(argv=None) -> int:
         w = csv.DictWriter(fh, fieldnames=list(table[0]))
         w.writeheader()
         w.writerows(table)
-    lines = ["| case | dimension | change | gains designed | settles | force error [N] | "
-             "tip error [m] | radius at the goal (linearized) | failure |",
-             "|---|---|---|---|---|---|---|---|---|"]
-    for t in table:
-        fe = "" if t["force_error_N"] is None else f"{t['force_error_N']:.1e}"
-        pe = "" if t["position_error_m"] is None else f"{t['position_error_m']:.1e}"
-        rho = t["goal_radius"]
-        rs = "" if rho is None else (f"**{rho:.4f}**" if rho >= 1.0 else f"{rho:.4f}")
-        lines.append(f"| {t['case']} | {t['dimension']} | {t['change']} | {t['designed']} | "
-                     f"{'yes' if t['settled'] else '**no**'} | {fe} | {pe} | {rs} | "
-                     f"{t['error'].split(';')[0][:60]} |")
+    lines = table_lines(table)
     summary = []
     for case in ("case1", "case2"):
         sub = [t for t in table if t["case"] == case]

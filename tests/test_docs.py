@@ -297,6 +297,31 @@ def test_envelope_counts_match_its_csv():
             assert m and (int(m.group(1)), int(m.group(2))) == (settled, len(mine)), (doc, case)
 
 
+def test_envelope_table_is_its_csv():
+    """envelope.md's table is envelope.csv as benchmarks/envelope.py prints it (two
+    digits, one after '~' for designed rows: RESIDUAL_DIGITS says why)."""
+    mod = benchmark("envelope")
+    with open(DOCS / "envelope" / "envelope.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    md = (DOCS / "envelope" / "envelope.md").read_text()
+    assert md.endswith("\n".join(mod.table_lines(rows)) + "\n")
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("case, combo", [("case1", {"plant.k_e": "20"}),
+                                         ("case2", {"plant.k_e": "500"})])
+def test_envelope_rows_rerun(case, combo, plant_fmu, controller_fmu):
+    """Rows of the envelope the controller is not told, rerun through the FMUs as
+    benchmarks/envelope.py runs them: the residuals agree with envelope.md's digits."""
+    from orchestrator.sweep import run_one
+
+    row = next(r for r in table("docs/envelope/envelope.md", "| case | dimension |")
+               if r[0] == case and r[2] == " ".join(f"{k}={v}" for k, v in combo.items()))
+    r = run_one(case, combo, plant_fmu, controller_fmu, 10.0, cache={})
+    assert r["settled"] and row[4] == "yes"
+    check(row[5:7], [r["steady_force_error"], r["steady_position_error"]], f"{case} {combo}")
+
+
 def test_readme_controller_defaults():
     """The README's parameter table against ControllerParams and the scheme-2 preset."""
     s = text("README.md")
