@@ -93,7 +93,11 @@ def test_goal_self_check_tells_stable_from_unstable(arm):
     assert "fast control is off" in instability_cause(off)
     odd = _replace(case_params(2), k_D=4.0)
     assert goal_spectral_radius(CompositeController(arm, odd)).max() > 1.0
-    assert "--scheme 2 --set k_D=4" in instability_cause(odd)
+    cause = instability_cause(odd)
+    assert "--scheme 2 --set controller.k_D=4" in cause
+    from flexarm.design.cli import resolve                  # the command it names works
+    items = cause.split("--scheme 2 ", 1)[1].split("--set ")[1:]
+    assert resolve([i.strip() for i in items], 2)[1].k_D == 4.0
 
 
 def test_task_validity_names_equilibria_outside_the_model():

@@ -344,7 +344,7 @@ def test_controller_knows_when_it_is_unstable(controller_fmu):
     assert early == rho and rho < 0.9873 and k_D == 22.0 and not warn      # 0.98727
     _, rho, k_D, warn = run({"scheme": 2, "k_D": 4.0})        # set explicitly: kept
     assert k_D == 4.0 and rho > 1.0 and len(warn) == 1
-    assert "--scheme 2 --set k_D=4" in warn[0]
+    assert "--scheme 2 --set controller.k_D=4" in warn[0]
     _, rho, _, warn = run({"fast_gains": 2})
     assert rho > 3.0 and "paper's printed K1, K2" in warn[0]
     _, rho, _, warn = run({})

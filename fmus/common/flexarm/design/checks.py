@@ -127,16 +127,16 @@ def instability_cause(prm: ControllerParams) -> str:
                 "use fast_gains = 1 (designed)")
     if prm.fast_gains == "lq" or prm.K1 is not None:
         return ("these fast gains (LQ on eqn 15 or given K1, K2) do not stabilize the sampled "
-                "loop; design gains with fast_gains = 4 or python -m flexarm.design --quick")
+                "loop; design gains with fast_gains = 4 or flexarm design --quick")
     preset = SLOW[prm.scheme]
     changed = [f"{k} = {getattr(prm, k):g} (preset {v:g})" for k, v in preset.items()
                if getattr(prm, k) != v]
     if changed:
         return (f"the designed K1, K2 are for scheme {prm.scheme}'s preset slow gains, not "
                 f"for {', '.join(changed)}; design gains for these with fast_gains = 4 or "
-                f"python -m flexarm.design --quick --scheme {prm.scheme} " + " ".join(
+                f"flexarm design --quick --scheme {prm.scheme} " + " ".join(
                     f"--set controller.{k}={getattr(prm, k):g}" for k in preset
                     if getattr(prm, k) != preset[k]))
     return ("the designed K1, K2 do not cover this task, arm or environment (goal, payload, "
-            "k_e_nominal, T_s); design gains for it with fast_gains = 4 or python -m "
-            "flexarm.design --quick")
+            "k_e_nominal, T_s); design gains for it with fast_gains = 4 or flexarm "
+            "design --quick")
