@@ -13,7 +13,8 @@ beyond the arm's reach, or with a link deflected beyond the plant model's validi
 (0.3 of its length), are left out and listed with the reason.  Rows that tell the
 controller nothing are also linearized at the goal (goal_radius): a 10-s run can hide a
 slow growth.  Writes envelope.csv and
-envelope.md (the table) into --out; ``--markdown-only`` rewrites the table from the csv.
+envelope.md (the table) into --out; ``--markdown-only`` rewrites the table from the csv;
+``--compare CHANGE`` reruns matching rows and prints their residuals beside the csv's.
 Residuals are printed with two digits, one for designed rows (:data:`RESIDUAL_DIGITS`:
 why).
 """
@@ -102,7 +103,7 @@ def goal_radius(case: str, combo) -> float | None:
 #: significant digits of the residuals in envelope.md, rows not told to the controller /
 #: rows whose gains the controller designs.  A rerun on one machine with the same
 #: libraries gives envelope.csv bit for bit (any order of the rows, any worker, any BLAS
-#: thread count; checked at 156f9ec and now).  156f9ec's table, written in another
+#: thread count; checked at 156f9ec and now: --compare).  156f9ec's table, written in another
 #: environment, against its own code rerun here: the untold rows agree to 6-9 digits,
 #: the designed rows by factors 0.94, 1.7, 1.9, 12 and 200 (5 rows): the quick design's
 #: optimizer turns round-off into other gains, and the residual after 10 s (the tail of
@@ -114,12 +115,12 @@ HEADER = ("| case | dimension | change | gains designed | settles | force error 
           "tip error [m] | radius at the goal (linearized) | failure |")
 #: what the table's residuals are, above it
 NOTE = ("Residuals: the largest force and tip errors over the last second of the run, "
-        "against eqn 25. A rerun in one environment gives envelope.csv bit for bit. Rows "
-        "not told to the controller print two digits (another environment reproduced "
-        "them to 6-9); rows whose gains the controller designs print one, after '~': "
-        "there the designed gains differ at round-off, and the tail of the decaying "
-        "transient with them (factors 0.94-1.9, and 12 and 200 in two of five rows "
-        "compared; `RESIDUAL_DIGITS` in benchmarks/envelope.py).")
+        "against eqn 25. A rerun in one environment gives envelope.csv bit for bit "
+        "(`python benchmarks/envelope.py --compare CHANGE`). Rows not told to the "
+        "controller print two digits; rows whose gains the controller designs print one, "
+        "after '~': with other numpy/scipy builds the designed gains differ at round-off, "
+        "and the tail of the decaying transient with them, by up to a factor 200 "
+        "(`RESIDUAL_DIGITS` in benchmarks/envelope.py, CHANGELOG).")
 
 
 def residual(x, designed: str) -> str:
@@ -156,6 +157,33 @@ def rewrite_table(out: Path) -> None:
     (out / "envelope.md").write_text(head + "\n".join(table_lines(table)) + "\n")
 
 
+def compare(out: Path, changes, t_end: float) -> int:
+    """Rerun the csv's rows whose change contains one of ``changes`` (serially, the FMU
+    pair reused as a dask worker reuses it) and print the residuals beside the csv's."""
+    from orchestrator.cli import default_fmu_dir, ensure_fmus
+    from orchestrator.sweep import run_one
+
+    plant_fmu, ctrl_fmu = ensure_fmus(default_fmu_dir())
+    with open(out / "envelope.csv", newline="") as fh:
+        rows = [r for r in csv.DictReader(fh) if any(c in r["change"] for c in changes)]
+    by_change = {(case, " ".join(f"{k}={v}" for k, v in cb.items()
+                              if k != "controller.fast_gains")): cb
+              for case in ("case1", "case2") for _, cb in combos(case)}
+    cache: dict = {}
+    print("case change designed: force error csv / rerun, tip error csv / rerun")
+    for r in rows:
+        got = run_one(r["case"], by_change[(r["case"], r["change"])], str(plant_fmu),
+                      str(ctrl_fmu), t_end, cache=cache)
+        cells = []
+        for key, col in (("force_error_N", "steady_force_error"),
+                         ("position_error_m", "steady_position_error")):
+            a, b = float(r[key]), got[col]
+            cells.append(f"{a!r} / {b!r} ({'identical' if a == b else f'x {b / a:.4g}'})")
+        print(f"{r['case']} {r['change']} {r['designed']}: {cells[0]}, {cells[1]}",
+              flush=True)
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workers", type=int, default=2)
@@ -163,10 +191,16 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(ROOT / "docs" / "envelope"))
     ap.add_argument("--markdown-only", action="store_true",
                     help="rewrite envelope.md's table from envelope.csv (no runs)")
+    ap.add_argument("--compare", metavar="CHANGE", action="append", default=[],
+                    help="rerun the rows of envelope.csv whose change contains CHANGE, one "
+                    "after the other in this process, and print their residuals beside the "
+                    "csv's (no file written)")
     args = ap.parse_args(argv)
     if args.markdown_only:
         rewrite_table(Path(args.out))
         return 0
+    if args.compare:
+        return compare(Path(args.out), args.compare, args.t_end)
     from distributed import Client, LocalCluster, as_completed
 
     from orchestrator.cli import default_fmu_dir, ensure_fmus
