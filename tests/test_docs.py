@@ -141,15 +141,13 @@ def test_design_papers_gains_at_the_final_equilibrium(plant):
 
 
 def test_design_paper_gains_variants():
-    """Rows of the variants table against benchmarks/paper_gains_variants.py (a sample of
-    rows: the whole script takes some 10 s)."""
+    """Every row of the variants table against benchmarks/paper_gains_variants.py (the
+    whole script, some 6 s; at 156f9ec 15 of the 17 rows differed from the docs)."""
     mod = benchmark("paper_gains_variants")
     rows = {r[0]: r[1:] for r in table("docs/design.md", "| variant (paper's slow gains")}
-    wanted = (0, 1, 2, 10, 15, 16)
     variants = list(mod.variants())
-    assert len(variants) == len(rows)
-    for i in wanted:
-        name, arm_prm, ctrl_for = variants[i]
+    assert [v[0] for v in variants] == list(rows)
+    for name, arm_prm, ctrl_for in variants:
         arm = FlexibleArm(arm_prm)
         vals = []
         for c in (1, 2):
@@ -203,12 +201,12 @@ def test_controller_quick_design_presets_column():
     by_change = {r[0]: r[1] for r in rows}
     ap = ArmParams()
     cases = {
-        "scheme 1, `--arm EI=20` (both links)": (
+        "scheme 1, `--set arm.EI[1]=20 --set arm.EI[2]=20`": (
             replace(ap, link1=replace(ap.link1, EI=20.0), link2=replace(ap.link2, EI=20.0)),
             case_params(1)),
-        "scheme 1, `--set k_P=150`": (ap, case_params(1, k_P=150.0)),
-        "scheme 1, `--arm m_p=0.3`": (replace(ap, m_p=0.3), case_params(1)),
-        "scheme 2, `--arm m_p=0.3`": (replace(ap, m_p=0.3), case_params(2)),
+        "scheme 1, `--set controller.k_P=150`": (ap, case_params(1, k_P=150.0)),
+        "scheme 1, `--set arm.m_p=0.3`": (replace(ap, m_p=0.3), case_params(1)),
+        "scheme 2, `--set arm.m_p=0.3`": (replace(ap, m_p=0.3), case_params(2)),
     }
     for change, (arm_prm, prm) in cases.items():
         rho = goal_spectral_radius(CompositeController(FlexibleArm(arm_prm), prm)).max()
@@ -297,6 +295,31 @@ def test_envelope_counts_match_its_csv():
             s = " ".join(text(doc).split())
             m = re.search(rf"case {n} (?:settles )?in (\d+) of (\d+)", s)
             assert m and (int(m.group(1)), int(m.group(2))) == (settled, len(mine)), (doc, case)
+
+
+def test_envelope_table_is_its_csv():
+    """envelope.md's table is envelope.csv as benchmarks/envelope.py prints it (two
+    digits, one after '~' for designed rows: RESIDUAL_DIGITS says why)."""
+    mod = benchmark("envelope")
+    with open(DOCS / "envelope" / "envelope.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    md = (DOCS / "envelope" / "envelope.md").read_text()
+    assert md.endswith("\n".join(mod.table_lines(rows)) + "\n")
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("case, combo", [("case1", {"plant.k_e": "20"}),
+                                         ("case2", {"plant.k_e": "500"})])
+def test_envelope_rows_rerun(case, combo, plant_fmu, controller_fmu):
+    """Rows of the envelope the controller is not told, rerun through the FMUs as
+    benchmarks/envelope.py runs them: the residuals agree with envelope.md's digits."""
+    from orchestrator.sweep import run_one
+
+    row = next(r for r in table("docs/envelope/envelope.md", "| case | dimension |")
+               if r[0] == case and r[2] == " ".join(f"{k}={v}" for k, v in combo.items()))
+    r = run_one(case, combo, plant_fmu, controller_fmu, 10.0, cache={})
+    assert r["settled"] and row[4] == "yes"
+    check(row[5:7], [r["steady_force_error"], r["steady_position_error"]], f"{case} {combo}")
 
 
 def test_readme_controller_defaults():

@@ -12,9 +12,10 @@ import numpy as np
 from flexarm import FlexibleArm
 from flexarm.cases import scheme_defaults
 from flexarm.control import ControllerState
-from flexarm.design import (BEYOND_REACH, instability_cause, nominal_plant, self_checks,
-                            task_check)
+from flexarm.design import (BEYOND_REACH, at_preset_point, instability_cause,
+                            nominal_plant, self_checks, task_check)
 from flexarm.design.checks import robust_radius
+from flexarm.feasibility import path_demand, static_torque
 from flexarm.gains import controller_for, off_preset_point, resolved
 from flexarm_fmi import convert, tables
 from flexarm_fmi.slave import DISCARD, WARNING, FmiError, Slave
@@ -86,8 +87,10 @@ class CompositeController(Slave):
         self._made[key] = made            # the latest last; a few kept (fmi2Reset keeps
         while len(self._made) > 4:        # them: a sweep's next run with the same
             self._made.pop(next(iter(self._made)))   # controller designs nothing again)
-        self.law, why, where, (rho, rho_s, kes), rho_r = made
+        self.law, why, where, (rho, rho_s, kes), rho_r, warnings = made
         prm = self.law.params
+        for w in warnings:           # values that may not work (flexarm.feasibility)
+            self.log(w, WARNING)
         if int(values["fast_gains"]) != 0:      # publish the gains in use
             for name, K in (("K1", self.law.K1), ("K2", self.law.K2)):
                 for i in (1, 2):
@@ -114,12 +117,18 @@ class CompositeController(Slave):
                      f"{instability_cause(prm)}", WARNING)
 
     def _make(self, arm_params, prm):
-        """(law, task check, where, self-checks) for these parameters: the gains (the
-        quick design for fast_gains = 4, and for 5, the default, off the presets' design
-        point; from the design cache when it has them) and the checks, the costly part
-        of configure.  A design logs each stage (status OK: category logAll)."""
+        """(law, task check, where, self-checks, robust radius, warnings) for these
+        parameters: the gains (the quick design for fast_gains = 4, and for 5, the
+        default, off the presets' design point; from the design cache when it has them)
+        and the checks, the costly part of configure; values that cannot work
+        (flexarm.feasibility) refused first.  A design logs each stage (status OK:
+        category logAll)."""
         arm = FlexibleArm(arm_params)
         convert.check_reach(arm, prm.trajectory)
+        errors, warnings = ([], []) if at_preset_point(arm_params, prm) else (
+            sum(m, []) for m in zip(static_torque(arm, prm), path_demand(arm, prm)))
+        if errors:                   # (the presets pass: tests/test_names.py)
+            raise ValueError("; ".join(errors))
         plane = nominal_plant(arm, prm)
         why = task_check(arm, prm)
         where = (f"on the plane this controller assumes (k_e_nominal = {plane.contact.k_e:g} "
@@ -138,7 +147,7 @@ class CompositeController(Slave):
                      f"(here {', '.join(off)} differ from it): designing K1, K2 for these "
                      "parameters")
         law = controller_for(arm, prm, cache_dir=design_cache(), progress=progress)
-        return law, why, where, self_checks(law), robust_radius(law)
+        return law, why, where, self_checks(law), robust_radius(law), warnings
 
     def _inputs(self):
         """theta, dtheta, delta, ddelta, f as copies (the host may set new inputs)."""
