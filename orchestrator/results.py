@@ -188,6 +188,7 @@ FAST_SOURCES = {0: "the K1, K2 parameters", 1: "preset: designed for the scheme'
                 "slow gains (fast_gains = 1)", 2: "paper: the matrices printed in section 6 "
                 "(fast_gains = 2)", 3: "LQ on eqn 15 with q_z, q_dz, r (fast_gains = 3)",
                 4: "designed at initialization for these parameters (fast_gains = 4)"}
+#: fast_gains = 5 (the default): the presets at their design point, else designed
 
 
 def controller_record(ctrl_set: Dict, ctrl_vals: Dict, published: Dict,
@@ -206,10 +207,15 @@ def controller_record(ctrl_set: Dict, ctrl_vals: Dict, published: Dict,
         fast_from = f"file {gains_file} (--gains)"
     elif fg == 0 and any(k.startswith(("K1[", "K2[")) for k in overridden):
         fast_from = "--set controller.K1[i,j], K2[i,j]"
-    else:
+    elif fg in FAST_SOURCES:
         fast_from = FAST_SOURCES[fg]
-    if fg == 4 and "fast_gains" not in overridden:
-        fast_from += ", chosen by the CLI because a --set moved the design conditions"
+    if fg == 5:                          # the FMU's own rule (flexarm.gains.resolved)
+        from flexarm.gains import off_preset_point
+        from flexarm_fmi.convert import arm_params, controller_params
+        off = off_preset_point(arm_params(ctrl_vals), controller_params(ctrl_vals))
+        fast_from = ("designed at initialization for these parameters (fast_gains = 5; "
+                     f"off the presets' design point: {', '.join(off)})" if off else
+                     "preset: the parameters are the presets' design point (fast_gains = 5)")
     preset = scheme_defaults(scheme)
     slow = {k: float(ctrl_vals[k]) for k in SLOW_GAINS[scheme]}
     slow_from = {k: "--set" if k in overridden else

@@ -183,8 +183,13 @@ def test_controller_record_says_where_the_gains_came_from():
     assert list(r["gains"]["slow"]) == ["k_P", "k_D", "k_A", "k_V"]
     assert r["gains"]["slow_from"]["k_V"] == "--set"
     r = controller_record({}, dict(cv, fast_gains=4), pub, ["m_p"])
+    assert r["gains"]["fast_from"].startswith("designed at initialization")
+    # the default, fast_gains = 5: the FMU's own rule says which
+    r = controller_record({}, dict(cv, fast_gains=5), pub)
+    assert r["gains"]["fast_from"].startswith("preset: the parameters are the presets'")
+    r = controller_record({}, dict(cv, fast_gains=5, m_p=0.3), pub, ["m_p"])
     assert r["gains"]["fast_from"].startswith("designed at initialization") and \
-        "chosen by the CLI" in r["gains"]["fast_from"]
+        "off the presets' design point: arm" in r["gains"]["fast_from"]
     r = controller_record({}, dict(cv, fast_gains=2), pub, ["fast_gains"])
     assert r["gains"]["fast_from"].startswith("paper")
 
