@@ -228,8 +228,13 @@ def _cosim(args, fast_control=True, published=None, interrupt=None, prepared=Non
 
     plant_set, ctrl_set, pv, cv = prepared or _prepare(args, fast_control)
     plant_fmu, ctrl_fmu = ensure_fmus(Path(args.fmu_dir))
-    what = ("designing the fast gains K1, K2 for these parameters (fast_gains = 4)"
-            if int(cv["fast_gains"]) == 4 and fast_control else "initializing the FMUs")
+    fg = int(cv["fast_gains"])
+    if fg == 5:                              # the FMU's own rule (flexarm.gains.resolved)
+        from flexarm.gains import off_preset_point
+        from flexarm_fmi.convert import arm_params, controller_params
+        fg = 4 if off_preset_point(arm_params(cv), controller_params(cv)) else 1
+    what = ("designing the fast gains K1, K2 for these parameters (or reading them from "
+            "the design cache)" if fg == 4 and fast_control else "initializing the FMUs")
     try:
         with Ticker(f"{args.case}: {what}"):
             sim = CoSimulation(str(plant_fmu), str(ctrl_fmu), plant_set, ctrl_set,

@@ -9,6 +9,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -213,8 +214,10 @@ def test_sweep_units_sidecar_covers_every_column_and_keeps_the_csv_plain(tmp_pat
 
 
 # ---------------------------------------------------------------- in other processes
-def _cli(args, cwd, fmu_dir, **kw):
+def _cli(args, cwd, fmu_dir, cache=None, **kw):
     env = dict(os.environ, FLEXARM_FMU_DIR=str(fmu_dir))
+    if cache is not None:
+        env["FLEXARM_CACHE"] = str(cache)
     return subprocess.Popen([sys.executable, "-m", "orchestrator", *args], cwd=cwd, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
 
@@ -319,7 +322,8 @@ def test_ctrl_c_inside_the_controller_slave_is_reported_as_the_interrupt(tmp_pat
     old = tmp_path / "o"
     old.mkdir()
     (old / "summary.json").write_text('{"run_id": "earlier"}')
-    p = _cli(["run", "case1", "--set", "arm.m_p=0.3", "--out", "o"], tmp_path, fmu_dir)
+    p = _cli(["run", "case1", "--set", "arm.m_p=0.3", "--out", "o"], tmp_path, fmu_dir,
+             cache=tempfile.mkdtemp())                 # a design that is not cached yet
     code, err = _interrupt_when(p, "designing the fast gains")
     assert code == 130, err
     lines = err.strip().splitlines()
