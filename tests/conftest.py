@@ -72,17 +72,24 @@ def _fmu_names(md):
     return {v.name: v.valueReference for v in md.modelVariables}
 
 
-@pytest.fixture(scope="session")
-def host_binary(tmp_path_factory):
+def compile_c_host(name, out_dir, flags=()):
+    """tests/c_host/<name>.c compiled into out_dir (skips without a C compiler on
+    Linux); returns the executable's path."""
     if shutil.which("cc") is None or not sys.platform.startswith("linux"):
         pytest.skip("needs a C compiler on Linux")
-    exe = tmp_path_factory.mktemp("host") / "fmi2_host"
     import fmpy
 
+    exe = Path(out_dir) / name
     inc = Path(fmpy.__file__).parent / "c-code"
-    subprocess.run(["cc", "-O1", "-Wall", "-I", str(inc), str(HERE / "c_host" / "fmi2_host.c"),
-                    "-o", str(exe), "-ldl", "-lm"], check=True)
+    subprocess.run(["cc", "-O1", "-Wall", *flags, "-I", str(inc),
+                    str(HERE / "c_host" / f"{name}.c"), "-o", str(exe), "-ldl", "-lm"],
+                   check=True)
     return str(exe)
+
+
+@pytest.fixture(scope="session")
+def host_binary(tmp_path_factory):
+    return compile_c_host("fmi2_host", tmp_path_factory.mktemp("host"))
 
 
 @pytest.fixture(scope="session")

@@ -5,7 +5,6 @@ and a broken Python environment gives NULL with a message instead of ending the 
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
 import sys
 import zipfile
@@ -20,16 +19,9 @@ HERE = Path(__file__).resolve().parent
 
 @pytest.fixture(scope="module")
 def threads_binary(tmp_path_factory):
-    if shutil.which("cc") is None or not sys.platform.startswith("linux"):
-        pytest.skip("needs a C compiler on Linux")
-    import fmpy
+    from conftest import compile_c_host
 
-    exe = tmp_path_factory.mktemp("threads") / "fmi2_threads"
-    inc = Path(fmpy.__file__).parent / "c-code"
-    subprocess.run(["cc", "-O1", "-Wall", "-pthread", "-I", str(inc),
-                    str(HERE / "c_host" / "fmi2_threads.c"), "-o", str(exe), "-ldl"],
-                   check=True)
-    return str(exe)
+    return compile_c_host("fmi2_threads", tmp_path_factory.mktemp("threads"), ["-pthread"])
 
 
 def _fresh(path, tmp_path, name):

@@ -90,17 +90,24 @@ lib.fmi2FreeInstance(c)
 """
 
 
-def test_a_python_host_with_neither_numpy_nor_scipy(contained, tmp_path):
-    """Debian's /usr/bin/python3 (same version, no numpy): the FMU imports numpy and
-    scipy from its resources under their own names, since the host has none."""
+def _system_python_without(package):
+    """(Debian's /usr/bin/python3, a bare environment) when it is this Python's version
+    and cannot import ``package``; else the test is skipped."""
     exe = "/usr/bin/python3"
     if not os.path.exists(exe):
         pytest.skip("no system Python")
     env = {"PATH": "/usr/bin:/bin"}
     probe = subprocess.run([exe, "-c", "import sys; print('%d.%d' % sys.version_info[:2]);"
-                            "import numpy"], capture_output=True, text=True, env=env)
+                            f"import {package}"], capture_output=True, text=True, env=env)
     if probe.stdout.strip() != "%d.%d" % sys.version_info[:2] or probe.returncode == 0:
-        pytest.skip("needs a system Python of this version without numpy")
+        pytest.skip(f"needs a system Python of this version without {package}")
+    return exe, env
+
+
+def test_a_python_host_with_neither_numpy_nor_scipy(contained, tmp_path):
+    """Debian's /usr/bin/python3 (same version, no numpy): the FMU imports numpy and
+    scipy from its resources under their own names, since the host has none."""
+    exe, env = _system_python_without("numpy")
     uri = Path(contained[0], "resources").as_uri()
     res = subprocess.run([exe, "-c", _BARE, contained[0], contained[1], contained[2], uri],
                          capture_output=True, text=True, env=env, timeout=300, cwd=tmp_path)
@@ -116,14 +123,7 @@ def test_a_python_host_with_numpy_but_no_scipy(contained, tmp_path):
     scipy supports the host's numpy (requirements.json's bundled_requires)."""
     import numpy
 
-    exe = "/usr/bin/python3"
-    if not os.path.exists(exe):
-        pytest.skip("no system Python")
-    env = {"PATH": "/usr/bin:/bin"}
-    probe = subprocess.run([exe, "-c", "import sys; print('%d.%d' % sys.version_info[:2]);"
-                            "import scipy"], capture_output=True, text=True, env=env)
-    if probe.stdout.strip() != "%d.%d" % sys.version_info[:2] or probe.returncode == 0:
-        pytest.skip("needs a system Python of this version without scipy")
+    exe, env = _system_python_without("scipy")
     only = tmp_path / "only numpy"
     only.mkdir()
     src = Path(numpy.__file__).resolve().parent
