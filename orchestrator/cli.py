@@ -772,3 +772,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     except KeyboardInterrupt:
         print("error: interrupted (Ctrl-C); no output was written", file=sys.stderr)
         return 130
+    except BrokenPipeError:              # the reader went away (`flexarm params | head`)
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())        # no second error at exit's flush
+        return 141                                   # as a shell reports SIGPIPE

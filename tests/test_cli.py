@@ -114,3 +114,23 @@ def test_build_puts_the_fmus_where_asked_from_any_folder(tmp_path):
     assert res.stdout.split("\n")[:2] == [str(out / "FlexArmPlant.fmu"),
                                           str(out / "CompositeController.fmu")]
     assert (out / "FlexArmPlant.fmu").stat().st_size > 0
+
+
+@pytest.mark.integration
+def test_a_reader_that_goes_away_is_not_a_traceback(tmp_path):
+    """`flexarm params | head -1`: the pipe closes early; the command ends quietly
+    (exit status 141, as a shell reports SIGPIPE), no BrokenPipeError traceback."""
+    import subprocess
+    import sys
+
+    import fcntl
+
+    p = subprocess.Popen([sys.executable, "-m", "orchestrator", "params"], cwd=tmp_path,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # a pipe smaller than the listing (14 KB), set before the command has imported
+    # anything: it must block on the pipe, so the close below always breaks it
+    fcntl.fcntl(p.stdout.fileno(), getattr(fcntl, "F_SETPIPE_SZ", 1031), 4096)
+    p.stdout.readline()
+    p.stdout.close()
+    err = p.stderr.read()
+    assert p.wait(timeout=120) == 141 and "Traceback" not in err, err
