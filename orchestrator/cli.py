@@ -193,11 +193,12 @@ _GAINS = tuple(f"{K}[{i},{j}]" for K in ("K1", "K2") for i in (1, 2) for j in (1
 _PUBLISHED = _GAINS + ("rho_goal", "rho_slow")
 
 
-def _record_columns() -> int:
-    """Columns of a run's record: time and every output of both FMUs."""
+def _record_columns(disturbed: bool = False) -> int:
+    """Columns of a run's record: time and every output of both FMUs (and the plant's
+    f_ext[1..2] when a disturbance is applied)."""
     from flexarm_fmi.tables import CONTROLLER_TABLE, PLANT_TABLE
     return 1 + sum(v.causality == "output" for t in (PLANT_TABLE, CONTROLLER_TABLE)
-                   for v in t)
+                   for v in t) + (2 if disturbed else 0)
 
 
 def _prepare(args, fast_control=True):
@@ -207,7 +208,8 @@ def _prepare(args, fast_control=True):
 
     plant_set, ctrl_set, pv, cv = _case(args, fast_control)
     interval = getattr(args, "output_interval", None) or float(cv["T_s"])
-    check_memory(args.t_end, interval, _record_columns())
+    check_memory(args.t_end, interval,
+                 _record_columns(bool(getattr(args, "disturbance", ()))))
     return plant_set, ctrl_set, pv, cv
 
 
@@ -229,10 +231,9 @@ def _cosim(args, fast_control=True, published=None, interrupt=None, prepared=Non
     plant_set, ctrl_set, pv, cv = prepared or _prepare(args, fast_control)
     plant_fmu, ctrl_fmu = ensure_fmus(Path(args.fmu_dir))
     fg = int(cv["fast_gains"])
-    if fg == 5:                              # the FMU's own rule (flexarm.gains.resolved)
-        from flexarm.gains import off_preset_point
-        from flexarm_fmi.convert import arm_params, controller_params
-        fg = 4 if off_preset_point(arm_params(cv), controller_params(cv)) else 1
+    if fg == 5:                              # the FMU's own rule
+        from flexarm_fmi.convert import auto_designs
+        fg = 4 if auto_designs(cv) else 1
     what = ("designing the fast gains K1, K2 for these parameters (or reading them from "
             "the design cache)" if fg == 4 and fast_control else "initializing the FMUs")
     try:
@@ -331,6 +332,9 @@ def cmd_run(args) -> int:
     folder.check()                                       # before anything runs
     for d in args.disturbance:                           # refused before anything is built
         d.steps(args.h_plant)
+        if d.t >= args.t_end:
+            raise ValueError(f"--disturbance {d.spec()}: it starts at or after the run's end "
+                             f"(--t-end {args.t_end:g} s)")
     prepared = _prepare(args, not args.no_fast_control)
     with Interrupt() as intr, folder:
         res, pv, cv, _ = _cosim(args, not args.no_fast_control, published, intr, prepared)

@@ -209,10 +209,9 @@ def controller_record(ctrl_set: Dict, ctrl_vals: Dict, published: Dict,
         fast_from = "--set controller.K1[i,j], K2[i,j]"
     elif fg in FAST_SOURCES:
         fast_from = FAST_SOURCES[fg]
-    if fg == 5:                          # the FMU's own rule (flexarm.gains.resolved)
-        from flexarm.gains import off_preset_point
-        from flexarm_fmi.convert import arm_params, controller_params
-        off = off_preset_point(arm_params(ctrl_vals), controller_params(ctrl_vals))
+    if fg == 5:                          # the FMU's own rule
+        from flexarm_fmi.convert import auto_designs
+        off = auto_designs(ctrl_vals)
         fast_from = ("designed at initialization for these parameters (fast_gains = 5; "
                      f"off the presets' design point: {', '.join(off)})" if off else
                      "preset: the parameters are the presets' design point (fast_gains = 5)")

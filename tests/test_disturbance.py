@@ -255,6 +255,7 @@ def _cli(args, cwd, fmu_dir):
     (["--disturbance", "pulse:t=6,fy=-5"], "pulse needs dt"),
     (["--disturbance", "step:t=1", "--disturbance", "shove:t=1"], "expected pulse:"),
     (["--disturbance", "pulse:t=6.0005,dt=0.05,fy=-5"], "not a multiple of the plant step"),
+    (["--t-end", "5", "--disturbance", "pulse:t=6,dt=0.05,fy=-5"], "after the run's end"),
 ])
 def test_cli_refuses_a_bad_disturbance(tmp_path, args, text):
     res = _cli(["run", "case1", *args], tmp_path, tmp_path / "no_fmus_needed")

@@ -229,6 +229,39 @@ def test_a_gains_file_of_another_scheme_or_arm_is_refused(capsys, no_fmus):
     assert code == 2 and "designed for T_s = 0.002, this run has T_s = 0.005" in err[0], err
 
 
+def test_a_gains_file_with_only_its_scheme_is_checked_on_it(capsys, no_fmus):
+    """The robustness benchmark's files carry K1, K2 and a top-level scheme only: used
+    for the other scheme they are refused; a file that says nothing is warned about;
+    k_It is one of the values a file's gains are designed for."""
+    from flexarm.gains import gains_file_mismatch
+
+    f = no_fmus / "bare.json"
+    f.write_text(json.dumps({"K1": [[0.0] * 4] * 2, "K2": [[0.0] * 4] * 2, "scheme": 1}))
+    code, err = _one_line(capsys, cli.main, ["run", "case2", "--gains", str(f)])
+    assert code == 2 and "designed for scheme = 1, this run has scheme = 2" in err[0], err
+    errors, warnings = gains_file_mismatch({"K1": [], "K2": []}, {"scheme": 1})
+    assert not errors and "does not say what its K1, K2 were designed for" in warnings[0]
+    errors, warnings = gains_file_mismatch({"designed_for": {"k_It": 0.0}}, {"k_It": 4.0})
+    assert not errors and "k_It" in warnings[0]
+
+
+def test_bumpless_does_not_move_the_design_point():
+    """bumpless changes the washouts' first sample only: at the presets' point it keeps
+    the presets (nothing is designed), and it is not part of a design's cache key."""
+    from flexarm.design.cache import design_key
+    from flexarm.design.optimize import QUICK
+    from flexarm.gains import off_preset_point
+
+    for scheme in (1, 2):
+        prm = replace(case_params(scheme), fast_gains="auto", bumpless=True)
+        assert off_preset_point(ArmParams(), prm) == []
+    prm = replace(case_params(1), k_P=50.0)
+    assert design_key(ArmParams(), prm, QUICK) == \
+        design_key(ArmParams(), replace(prm, bumpless=True), QUICK)
+    assert design_key(ArmParams(), prm, QUICK) != \
+        design_key(ArmParams(), replace(prm, k_P=51.0), QUICK)
+
+
 def test_an_old_gains_file_is_read_by_its_controller_and_arm():
     from dataclasses import asdict
 

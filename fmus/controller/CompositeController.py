@@ -24,11 +24,17 @@ from flexarm_fmi.slave import DISCARD, WARNING, FmiError, Slave
 MAX_SAMPLES = 20_000
 
 
-def design_cache() -> str:
-    """The folder of the fast-gain design cache (flexarm.design.cache): $FLEXARM_CACHE
-    when set, else ~/.cache/flexarm/designs; never inside the FMU."""
-    return os.environ.get("FLEXARM_CACHE") or str(Path.home() / ".cache" / "flexarm"
-                                                   / "designs")
+def design_cache():
+    """The folder of the fast-gain design cache (flexarm.design.cache): designs/ in
+    $FLEXARM_CACHE when set, else in ~/.cache/flexarm; never inside the FMU; None (no
+    cache) in a process without a home folder."""
+    base = os.environ.get("FLEXARM_CACHE")
+    if not base:
+        try:
+            base = str(Path.home() / ".cache" / "flexarm")
+        except RuntimeError:
+            return None
+    return str(Path(base) / "designs")
 
 _IN = tuple(f"{n}[{i}]" for n, k in (("theta", 2), ("dtheta", 2), ("delta", 4),
                                      ("ddelta", 4), ("f", 2)) for i in range(1, k + 1))

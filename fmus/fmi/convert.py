@@ -21,6 +21,7 @@ same everywhere:
 """
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Mapping
 
 import numpy as np
@@ -81,6 +82,20 @@ def controller_params(values: Values) -> ControllerParams:
                          for i in (1, 2)) for name in ("K1", "K2")}
     return names.controller_params(values, fast_gains="designed" if src == "custom"
                                    else src, **K)
+
+
+def auto_designs(values: Values) -> list:
+    """What a controller FMU with these values and fast_gains = 5 ("auto") designs its
+    gains for: the names off the presets' design point (flexarm.gains.off_preset_point)
+    when flexarm.gains.resolved designs, else [] (the presets: at their point, or fast
+    control off)."""
+    from flexarm.gains import off_preset_point, resolved
+
+    prm = replace(controller_params(values), fast_gains="auto", K1=None, K2=None)
+    arm_p = arm_params(values)
+    if resolved(FlexibleArm(arm_p), prm).fast_gains != "quick":
+        return []
+    return off_preset_point(arm_p, prm)
 
 
 def check_reach(arm: FlexibleArm, trajectory: Trajectory) -> None:

@@ -179,7 +179,7 @@ CONTROLLER_TABLE: Tuple[Var, ...] = (
     Var("fast_gains", "parameter", 5, "source of K1, K2: 0 the K1, K2 parameters; 1 "
         "designed for the scheme's preset slow gains; 2 the paper's; 3 LQ on eqn 15 with "
         "q_z, q_dz, r; 4 designed at initialization for the present parameters (a few "
-        "seconds, kept in $FLEXARM_CACHE or ~/.cache/flexarm/designs; the gains are "
+        "seconds, kept in designs/ of $FLEXARM_CACHE (default ~/.cache/flexarm); the gains are "
         "published in K1, K2); 5 (default) 1 at the presets' design point (the default "
         "arm, the scheme's slow gains, T_s, task, k_e_nominal), 4 off it",
         type="Integer", min=0, max=5),

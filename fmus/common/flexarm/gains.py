@@ -20,10 +20,10 @@ __all__ = ["fast_gains", "controller_for", "off_preset_point", "NOT_DESIGNED_FOR
 
 #: ControllerParams fields the preset fast gains do not depend on: what selects or
 #: bounds u_f (fast_control, the gains' source, the actuator limit and u_f's share of
-#: it), the LQ weights of fast_gains = "lq", and z_s_at_state (the loop at an
-#: equilibrium is the same either way)
+#: it), the LQ weights of fast_gains = "lq", z_s_at_state (the loop at an
+#: equilibrium is the same either way) and bumpless (the washouts' first sample only)
 NOT_DESIGNED_FOR = ("fast_control", "fast_gains", "K1", "K2", "tau_max", "u_f_share",
-                    "z_s_at_state", "q_z", "q_dz", "r")
+                    "z_s_at_state", "q_z", "q_dz", "r", "bumpless")
 
 
 def off_preset_point(arm_params: ArmParams, prm: ControllerParams) -> list:
@@ -86,7 +86,8 @@ def controller_for(arm: FlexibleArm, prm: ControllerParams, cache_dir: Optional[
 #: what a gains file must match to be used: the scheme, the sample time and the arm
 _MUST_MATCH = ("scheme", "T_s")
 #: what it should match (the gains are designed for these): a warning when not
-_SHOULD_MATCH = ("k_P", "k_D", "k_F", "k_I", "k_A", "k_V", "k_e_nominal", "tau_w", "tau_v",
+_SHOULD_MATCH = ("k_P", "k_D", "k_F", "k_I", "k_A", "k_V", "k_It", "k_e_nominal", "tau_w",
+                 "tau_v",
                  "p_start[1]", "p_start[2]", "p_goal[1]", "p_goal[2]", "f_goal[1]",
                  "f_goal[2]")
 
@@ -120,7 +121,13 @@ def gains_file_mismatch(data: dict, values) -> tuple:
     scheme, T_s or arm (the gains stabilize nothing else: one line naming both), a
     warning for other slow gains, k_e_nominal, washouts or task."""
     made = designed_for(data)
+    for key in _MUST_MATCH:                  # a file's own top-level scheme and T_s
+        if key not in made and isinstance(data.get(key), (int, float)):
+            made[key] = data[key]
     errors, warnings = [], []
+    if not made:
+        warnings.append("the file does not say what its K1, K2 were designed for (no "
+                        "scheme, T_s, arm or slow gains): nothing could be checked")
 
     def differ(name):
         a, b = made.get(name), values.get(name)

@@ -37,7 +37,11 @@ def design_key(arm_params: ArmParams, prm: ControllerParams, settings) -> str:
     """Hex digest (64 characters) naming the design for ``arm_params``, ``prm`` and the
     design's ``settings`` (a NamedTuple) at :data:`DESIGN_VERSION`.  ``prm``'s
     fast_gains, K1, K2 are not part of it (they say whether to design, not what)."""
-    prm = replace(prm, fast_gains="quick", K1=None, K2=None)
+    # what says whether to design, or does not enter the design, is not part of the key
+    # (the LQ weights, the washouts' first sample); the design's own data (K_E_SET, the
+    # warm start, the gain margin) is covered by DESIGN_VERSION: raise it when they change
+    prm = replace(prm, fast_gains="quick", K1=None, K2=None, fast_control=True,
+                  bumpless=False, q_z=1.0, q_dz=1.0, r=1.0)
     content = {"version": DESIGN_VERSION, "arm": asdict(arm_params), "controller": asdict(prm),
                "settings": settings._asdict()}
     text = json.dumps(content, sort_keys=True, default=repr)   # floats as repr: exact
@@ -78,10 +82,12 @@ def store(directory, key: str, K1, K2, rho) -> bool:
             fh.write(text)
         os.replace(tmp, _path(directory, key))
         return True
-    except OSError:
+    except BaseException as exc:         # also Ctrl-C: no temporary file stays behind
         if tmp is not None:
             try:
                 os.unlink(tmp)
             except OSError:
                 pass
-        return False
+        if isinstance(exc, OSError):
+            return False
+        raise
