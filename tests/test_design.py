@@ -558,4 +558,5 @@ def test_controller_fmu_designs_itself_without_the_cli(fmu_dir, design_cache):
             assert K == designed
         else:
             assert "designing" not in text and [K[k] for k in names] == presets
-    assert [designed[k] for k in names] != presets and list(design_cache.glob("*.json"))
+    assert [designed[k] for k in names] != presets and \
+        list((design_cache / "designs").glob("*.json"))        # designs/ in $FLEXARM_CACHE
