@@ -84,3 +84,25 @@ def test_robust_sample_settles(case, k_It):
         assert row["force_error"] < 0.01, label
         assert abs(row["tip_rest"]) < 1e-4, label
         assert max(row["rho"]) < 1.0, label        # the margin agrees with the outcome
+
+
+def test_the_loop_keeps_every_component_of_the_plane_integral_it_integrates():
+    """The sampled loop's reduction drops eta's normal component only when the law does
+    not integrate it (P_t n = 0: the goal force along the plane's normal); in a
+    free-space task (f_goal = 0, P_t = I) both components are kept."""
+    from dataclasses import replace
+
+    from flexarm.closedloop import SampledLoop
+
+    arm = FlexibleArm(ArmParams())
+    plant = Plant(arm, ContactParams(k_e=50.0))
+    base = case_params(1, k_It=1.0)
+    m, nx = arm.n_delta, plant.n_x
+    eta = (nx + 6 + 2 * m, nx + 7 + 2 * m)                  # (normal, tangential)
+    _, keep = SampledLoop(plant, CompositeController(arm, base)).reduction()
+    assert eta[1] in keep and eta[0] not in keep
+    free = replace(base, trajectory=replace(base.trajectory, f_goal=(0.0, 0.0)))
+    _, keep = SampledLoop(plant, CompositeController(arm, free)).reduction()
+    assert eta[0] in keep and eta[1] in keep
+    _, keep = SampledLoop(plant, CompositeController(arm, replace(base, k_It=0.0))).reduction()
+    assert not set(eta) & set(keep)

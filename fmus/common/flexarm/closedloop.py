@@ -545,7 +545,8 @@ class SampledLoop:
         so f_d - f has no tangential part); without contact (k_e = 0) the normal one
         is neutral too.  The washout states w, v are kept when they move (tau_w > 0,
         tau_v > 0), and the tangential component of eta when k_It > 0 (its normal one
-        is neutral: the integral acts along the plane only)."""
+        too when the law's projector P_t integrates along the normal: f_goal = 0 or off
+        the plane's normal; else it is neutral)."""
         nx, nc = self.plant.n_x, self.n_ctrl
         nv = np.asarray(self.plant.contact.n, dtype=float)
         Rn = np.array([nv, [-nv[1], nv[0]]])
@@ -564,7 +565,11 @@ class SampledLoop:
         if prm.tau_v > 0 and prm.fast_control:
             keep += list(range(nx + 6 + m, nx + 6 + 2 * m))
         if prm.k_It > 0:
-            keep += [nx + 7 + 2 * m]                 # eta along the plane
+            # eta along the plane; its normal component too when the law integrates it
+            # (P_t n != 0: a free-space task, f_goal = 0, or a goal force off the normal)
+            if np.linalg.norm(self.ctrl._P_t @ nv) > 1e-12:
+                keep += [nx + 6 + 2 * m]
+            keep += [nx + 7 + 2 * m]
         if self.delay:
             keep += [nx + nc, nx + nc + 1]           # the previous torque
         return T, keep
