@@ -25,6 +25,7 @@ import importlib.machinery as _machinery
 import importlib.util as _util
 import json
 import os
+import re
 import sys
 import threading
 
@@ -84,7 +85,7 @@ def _provide_bundled(req, resources, started):
             if dep in missing:
                 continue
             try:
-                found = str(getattr(__import__(dep), "__version__", "0"))
+                found = _installed(dep)
             except ImportError:
                 continue               # checked with the FMU's own requirements
             if not _satisfies(found, spec):
@@ -97,20 +98,14 @@ def _provide_bundled(req, resources, started):
 
 
 def _version(text):
-    """Leading release numbers of a version string: '1.26.4' -> (1, 26, 4)."""
-    out = []
-    for part in text.split("."):
-        digits = ""
-        for ch in part:
-            if not ch.isdigit():
-                break
-            digits += ch
-        if not digits:
-            break
-        out.append(int(digits))
-        if len(digits) != len(part):
-            break
-    return tuple(out)
+    """Leading release numbers of a version string: '1.26.4rc1' -> (1, 26, 4)."""
+    m = re.match(r"\d+(?:\.\d+)*", text.strip())
+    return tuple(int(x) for x in m.group(0).split(".")) if m else ()
+
+
+def _installed(name):
+    """The version of importable package ``name`` (ImportError when it is not)."""
+    return str(getattr(__import__(name), "__version__", "0"))
 
 
 def _satisfies(found, spec):
@@ -156,8 +151,7 @@ def check_requirements(req, started):
         spec = need[name]
         with_ = f" (built and tested with {name} {built[name]})" if name in built else ""
         try:
-            mod = __import__(name)
-            found = str(getattr(mod, "__version__", "0"))
+            found = _installed(name)
         except ImportError as exc:
             raise ImportError(f"{name} is not importable in {here}: {exc}; this FMU needs "
                               f"{name}{spec}{with_}: {_how(started)}") from None
@@ -209,7 +203,7 @@ def create(resources, module, cls, name, extra_path, started, log_address, compo
                     req = json.load(f)
             except (OSError, ValueError) as exc:
                 raise ImportError(f"cannot read {path}: {exc}") from None
-            sys.path_importer_cache[resources] = _finder(resources)
+            sys.path_importer_cache.setdefault(resources, _finder(resources))
             _provide_bundled(req, resources, started)
             check_requirements(req, started)
             for top in req.get("load", [module]):

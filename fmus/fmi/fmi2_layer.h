@@ -70,7 +70,6 @@ typedef struct {
     const char *(*UnicodeAsUTF8)(PyObject *);
     void (*DecRef)(PyObject *);
     void (*IncRef)(PyObject *);
-    void *(*SaveThread)(void);
     void (*RestoreThread)(void *);
     /* the initialization API of Python >= 3.8 (optional; PyStatus returned by value) */
     void (*PreConfigInitPython)(void *);

@@ -58,7 +58,6 @@ static int resolve(void *lib, char *err, size_t n) {
     SYM(UnicodeAsUTF8, "PyUnicode_AsUTF8")
     SYM(DecRef, "Py_DecRef")
     SYM(IncRef, "Py_IncRef")
-    SYM(SaveThread, "PyEval_SaveThread")
     SYM(RestoreThread, "PyEval_RestoreThread")
 #undef SYM
     *(void **)&py.PreConfigInitPython = dlsym(lib, "PyPreConfig_InitPythonConfig");
@@ -214,7 +213,7 @@ int python_ready(char *err, size_t n) {
         if (boot) { py.GILRelease(g); return 1; }
         if (boot_busy) {
             /* released even when this thread held the GIL before (a PyDLL caller) */
-            void *ts = py.SaveThread();
+            void *ts = py.EvalSaveThread();
             struct timespec pause = {0, 1000000};
             nanosleep(&pause, NULL);
             py.RestoreThread(ts);

@@ -315,8 +315,10 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byt
     return fmi2OK;
 }
 
-/* Every check is made before anything is allocated from the bytes, and *FMUstate is
- * replaced only by a complete new state: on failure it is as the caller passed it. */
+/* The bytes' form (magic, GUID, counts equal to this instance's, length, checksum) is
+ * checked before anything is allocated, so every size comes from the instance; the
+ * values are checked in the new state before it is kept.  *FMUstate is replaced only by
+ * a complete valid state: on failure it is as the caller passed it. */
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[],
                                    size_t size, fmi2FMUstate *FMUstate) {
     Instance *I = (Instance *)c;
@@ -355,31 +357,26 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
             if (h != fnv1a(p, size - 8)) what = "its checksum does not match (corrupted)";
         }
     }
-    if (!what) {                       /* the values, read in place (aligned copies) */
-        double *real = malloc((nr ? nr : 1) * sizeof(double));
-        int32_t *integer = malloc((ni ? ni : 1) * sizeof(int32_t));
-        if (!real || !integer) what = "out of memory";
-        else {
-            memcpy(real, p + head, nr * 8);
-            memcpy(integer, p + head + nr * 8, ni * 4);
-            what = check_values(I, real, integer, p + head + nr * 8 + ni * 4, time, start,
-                                fs, why, sizeof why);
-        }
-        free(real); free(integer);
+    /* the blob's sizes are the instance's (checked above), so it is allocated before
+     * its values are checked, and freed when they are not valid */
+    StateBlob *s = what ? NULL : alloc_state(I, (size_t)ne);
+    if (!what && !s) return fail(I, "fmi2DeSerializeFMUstate: out of memory");
+    if (!what) {
+        const unsigned char *r = p + head;
+        memcpy(s->real, r, nr * 8);
+        memcpy(s->integer, r + nr * 8, ni * 4);
+        memcpy(s->was_set, r + nr * 8 + ni * 4, nv);
+        memcpy(s->extra, r + nr * 8 + ni * 4 + nv, ne);
+        s->time = time;
+        s->start_time = start;
+        s->fmi_state = fs;
+        what = check_values(I, s->real, s->integer, s->was_set, time, start, fs, why,
+                            sizeof why);
+        if (what) drop_state(I, s);
     }
     if (what)
         return fail(I, "fmi2DeSerializeFMUstate: the %zu bytes are not a valid state: %s",
                     size, what);
-    StateBlob *s = alloc_state(I, (size_t)ne);
-    if (!s) return fail(I, "fmi2DeSerializeFMUstate: out of memory");
-    const unsigned char *r = p + head;
-    memcpy(s->real, r, nr * 8);
-    memcpy(s->integer, r + nr * 8, ni * 4);
-    memcpy(s->was_set, r + nr * 8 + ni * 4, nv);
-    memcpy(s->extra, r + nr * 8 + ni * 4 + nv, ne);
-    s->time = time;
-    s->start_time = start;
-    s->fmi_state = fs;
     if (*FMUstate) drop_state(I, (StateBlob *)*FMUstate);
     link_state(I, s);
     *FMUstate = s;
