@@ -15,17 +15,7 @@
 #include <string.h>
 
 #include "fmi2Functions.h"
-
-static void log_message(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
-                        fmi2String category, fmi2String message, ...) {
-    va_list args;
-    (void)env;
-    fprintf(stderr, "[%s %d %s] ", name, (int)status, category);
-    va_start(args, message);
-    vfprintf(stderr, message, args);
-    va_end(args);
-    fputc('\n', stderr);
-}
+#include "host_log.h"
 
 static struct {
     fmi2InstantiateTYPE *instantiate;
