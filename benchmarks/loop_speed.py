@@ -9,9 +9,10 @@ For each case, interleaved, best of N (timing noise only ever adds time):
 - co-simulation: orchestrator.master.CoSimulation.run (fmpy, controller first, every
   output recorded every 5 ms), as ``python -m orchestrator run`` does;
 - lean master: the same FMU instances (fmi2Reset in between) stepped through the
-  FMUs' own C functions as directly as fmpy allows (the binary's fmi2DoStep,
-  fmi2GetReal, fmi2SetReal with prebuilt argument arrays, no recording); its final
-  plant outputs are checked equal, bit for bit, to the co-simulation's;
+  FMUs' own C functions as directly as the master calls them (the binary's
+  fmi2DoStep, fmi2GetReal, fmi2SetReal without argument conversion, no recording, no
+  bookkeeping); its final plant outputs are checked equal, bit for bit, to the
+  co-simulation's;
 - in-process: flexarm.closedloop.simulate_closed_loop on the same models.
 
 Prints each time and the ratios co-simulation / kernel alone, lean master / kernel
@@ -31,45 +32,38 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from orchestrator.cli import default_fmu_dir, ensure_fmus  # noqa: E402
-from orchestrator.master import CoSimulation, connections  # noqa: E402
+from orchestrator.master import (Connection, CoSimulation, RealBlock, do_step,  # noqa: E402
+                                 wired_outputs)
 from orchestrator.reference import inprocess_models, run_inprocess  # noqa: E402
 from orchestrator.scenarios import checked_values, scenario  # noqa: E402
 
 
 def lean_run(sim: CoSimulation, t_end: float) -> np.ndarray:
-    """The co-simulation's loop on the binaries' functions; returns the plant outputs
-    at t_end (in the order of the plant's output names)."""
-    p, c = sim.plant.slave, sim.controller.slave
+    """The co-simulation's loop on the binaries' functions, as the master calls them
+    (orchestrator.master's RealBlock and do_step: the C functions called without
+    argument conversion), without recording or the master's bookkeeping; returns the
+    plant outputs at t_end (in the order of the plant's output names)."""
     h, n_sub = sim.h_plant, sim.n_sub
-    def block(fmu, names):
-        n = len(names)
-        return (ctypes.c_uint * n)(*[fmu.vr[x] for x in names]), (ctypes.c_double * n)(), n
-
-    pairs = connections(sim.plant, sim.controller)
-    p_vr, p_val, p_n = block(sim.plant, [a for a, _ in pairs])
-    c_in_vr, _, _ = block(sim.controller, [b for _, b in pairs])
-    back = connections(sim.controller, sim.plant)
-    c_vr, c_val, c_n = block(sim.controller, [a for a, _ in back])
-    t_vr, _, _ = block(sim.plant, [b for _, b in back])
-    get_p = p.dll.fmi2GetReal
-    set_c = c.dll.fmi2SetReal
-    get_c = c.dll.fmi2GetReal
-    set_p = p.dll.fmi2SetReal
-    step_p, step_c = p.dll.fmi2DoStep, c.dll.fmi2DoStep
-    # fmpy has set these functions' argument types (the binary's own, shared)
-    pc, cc = p.component, c.component
+    p_out = RealBlock(sim.plant, wired_outputs(sim.plant, sim.controller))
+    c_out = RealBlock(sim.controller, wired_outputs(sim.controller, sim.plant))
+    put_c, put_p = Connection(p_out, sim.controller).put, Connection(c_out, sim.plant).put
+    y_p, y_c = np.zeros(len(p_out.names)), np.zeros(len(c_out.names))
+    a_p, a_c = ctypes.c_void_p(y_p.ctypes.data), ctypes.c_void_p(y_c.ctypes.data)
+    t, T_s, h_p = ctypes.c_double(), ctypes.c_double(n_sub * h), ctypes.c_double(h)
+    get_p, get_c = p_out.get, c_out.get
+    step_p, step_c = do_step(sim.plant), do_step(sim.controller)
     n_samples = int(round(t_end / (n_sub * h)))
     for k in range(n_samples):
         i0 = k * n_sub
-        if get_p(pc, p_vr, p_n, p_val) or set_c(cc, c_in_vr, p_n, p_val) \
-                or step_c(cc, i0 * h, n_sub * h, 1) or get_c(cc, c_vr, c_n, c_val) \
-                or set_p(pc, t_vr, c_n, c_val):
+        t.value = i0 * h
+        if get_p(a_p) or put_c(a_p) or step_c(t, T_s, 1) or get_c(a_c) or put_p(a_c):
             raise RuntimeError(f"an FMI call failed at t = {i0 * h}")
         for i in range(i0, i0 + n_sub):
-            if step_p(pc, i * h, h, 1):
+            t.value = i * h
+            if step_p(t, h_p, 1):
                 raise RuntimeError(f"the plant's doStep failed at t = {i * h}")
-    names = sim.plant.names("output")
-    return np.array(sim.plant.slave.getReal([sim.plant.vr[x] for x in names]))
+    get_p(a_p)
+    return y_p[[p_out.names.index(x) for x in sim.plant.names("output")]]
 
 
 def main(argv=None) -> int:

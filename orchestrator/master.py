@@ -36,8 +36,9 @@ from flexarm.plant import substeps
 
 from .values import SimulationError, parse_value
 
-__all__ = ["FmuInstance", "CoSimulation", "CoSimResult", "connections", "Connection",
-           "Source", "RealBlock", "Recorder", "SimulationError", "parse_value"]
+__all__ = ["FmuInstance", "CoSimulation", "CoSimResult", "connections", "wired_outputs",
+           "Connection", "Source", "RealBlock", "Recorder", "do_step", "checked", "SimulationError",
+           "parse_value"]
 
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 
@@ -116,32 +117,50 @@ def _vr_array(vrs):
     return (fmi2ValueReference * len(vrs))(*vrs)
 
 
-def _checked(name: str, call):
-    """``call`` (a function of the FMU's binary, fmpy's argument types) that raises
-    FMICallException above fmi2Warning, as fmpy's wrappers do, without their per-call
-    layer (the loop's calls go straight to the binary)."""
-    def checked(*args):
-        status = call(*args)
-        if status > 1:
-            raise FMICallException(function=name, status=status)
-    return checked
+def _unconverted(dll, name: str):
+    """Function ``name`` of the binary ``dll`` (loaded by fmpy) called without argument
+    conversion: each argument must be a ctypes object of the C type (a Python int passes
+    as a C int); returns the int status.  fmpy's prototypes convert and check every
+    argument on every call, which costs more than the plant's step."""
+    return ctypes.CFUNCTYPE(ctypes.c_int)(ctypes.cast(getattr(dll, name), ctypes.c_void_p).value)
 
 
 class RealBlock:
-    """Real variables of one instance read or written in one FMI call, with the ctypes
-    arrays made once (fmpy's getReal/setReal build new ones on every call): ``values``
-    (n,) is a numpy view of the buffer, ``read()`` fills it from the FMU (fmi2GetReal),
-    ``write()`` sends it (fmi2SetReal)."""
+    """Real variables ``names`` of one instance read or written in one FMI call from or
+    into memory at a given address: ``get(p)`` (fmi2GetReal) and ``put(p)``
+    (fmi2SetReal) take ``p``, a ctypes.c_void_p to len(names) doubles (e.g. a row of
+    the record, :meth:`Recorder.row`), and return the binary's status (the loop checks
+    them: C functions, no Python layer per call); ``read`` and ``write`` do the same and
+    raise FMICallException above fmi2Warning, as fmpy's wrappers do."""
 
     def __init__(self, fmu: FmuInstance, names: Sequence[str]):
         self.fmu, self.names = fmu, list(names)
-        n = len(self.names)
-        vr, buf = _vr_array([fmu.vr[x] for x in self.names]), (ctypes.c_double * n)()
-        self.values = np.ctypeslib.as_array(buf)
-        self.read = _checked("fmi2GetReal", partial(fmu.slave.dll.fmi2GetReal,
-                                                    fmu.slave.component, vr, n, buf))
-        self.write = _checked("fmi2SetReal", partial(fmu.slave.dll.fmi2SetReal,
-                                                     fmu.slave.component, vr, n, buf))
+        # the instance, value references and their number as ctypes objects, made once
+        # (the calls keep them alive)
+        dll, args = fmu.slave.dll, (ctypes.c_void_p(fmu.slave.component),
+                                    _vr_array([fmu.vr[x] for x in self.names]),
+                                    ctypes.c_size_t(len(self.names)))
+        self.get = partial(_unconverted(dll, "fmi2GetReal"), *args)
+        self.put = partial(_unconverted(dll, "fmi2SetReal"), *args)
+
+    def read(self, p: ctypes.c_void_p) -> None:
+        checked("fmi2GetReal", self.get(p))
+
+    def write(self, p: ctypes.c_void_p) -> None:
+        checked("fmi2SetReal", self.put(p))
+
+
+def checked(function: str, status: int) -> None:
+    """Raise FMICallException (fmpy's) for a status above fmi2Warning."""
+    if status > 1:
+        raise FMICallException(function=function, status=status)
+
+
+def do_step(fmu: FmuInstance):
+    """``step(t, h, noSetFMUStatePriorToCurrentPoint)``: fmi2DoStep of ``fmu`` straight
+    into its binary, t and h as ctypes.c_double, the flag an int; returns the status."""
+    return partial(_unconverted(fmu.slave.dll, "fmi2DoStep"),
+                   ctypes.c_void_p(fmu.slave.component))
 
 
 def connections(source: FmuInstance, target: FmuInstance) -> List[Tuple[str, str]]:
@@ -150,22 +169,26 @@ def connections(source: FmuInstance, target: FmuInstance) -> List[Tuple[str, str
     return [(n, n) for n in target.names("input") if n in outs]
 
 
+def wired_outputs(source: FmuInstance, target: FmuInstance) -> List[str]:
+    """The outputs of ``source`` in the order the loop reads them: those connected to
+    ``target`` first, in the order of its inputs (so that a read's first values are the
+    target's inputs, set without a copy: :class:`Connection`), then the others."""
+    first = [a for a, _ in connections(source, target)]
+    return first + [x for x in source.names("output") if x not in first]
+
+
 class Connection:
-    """The wiring from the outputs of one instance (a :class:`RealBlock`, read by the
-    loop) to the inputs of another with the same names: ``pairs`` are (output, input)
-    names, ``transfer()`` copies the values last read and sets them."""
+    """The wiring from the outputs of one instance to the inputs of another with the
+    same names: ``pairs`` are (output, input) names; ``put(address)`` sets the inputs
+    from the values the source's outputs (a :class:`RealBlock` of
+    :func:`wired_outputs`) were read into at ``address`` (returns the status)."""
 
     def __init__(self, outputs: RealBlock, target: FmuInstance):
         self.pairs = connections(outputs.fmu, target)
+        if [a for a, _ in self.pairs] != outputs.names[:len(self.pairs)]:
+            raise ValueError("the outputs must be read in wired_outputs order")
         self.inputs = RealBlock(target, [b for _, b in self.pairs])
-        self._source, self._target = outputs.values, self.inputs.values
-        self._index = np.array([outputs.names.index(a) for a, _ in self.pairs],
-                               dtype=np.intp)
-        self._write = self.inputs.write
-
-    def transfer(self) -> None:
-        self._target[:] = self._source[self._index]
-        self._write()
+        self.put = self.inputs.put
 
 
 class Source:
@@ -176,42 +199,46 @@ class Source:
 
     def __init__(self, values: np.ndarray, target: FmuInstance, names: Sequence[str]):
         self.inputs = RealBlock(target, names)
-        self._values = np.asarray(values, dtype=float)
+        self._values = np.ascontiguousarray(values, dtype=float)
         self._last = None
 
     def transfer(self, i: int) -> None:
         v = self._values[i]
         if self._last is None or not np.array_equal(v, self._last):
-            self.inputs.values[:] = v
-            self.inputs.write()
+            self.inputs.write(ctypes.c_void_p(v.ctypes.data))
             self._last = v
 
 
 class Recorder:
     """The outputs of the plant and the controller (two :class:`RealBlock`) on the grid
     t_r = r every h, r = 0 .. n_steps // every (fmpy.simulation's Recorder on the
-    plant's fixed step): :meth:`plant`, :meth:`controller` and :meth:`sample` (both)
-    copy the values last read into row r; a row's controller outputs are those computed
-    at t_r, or held over it.  Rows never reached stay NaN."""
+    plant's fixed step), read straight into the record: :meth:`row` is where plant step
+    i (or, ``controller=True``, the sample at plant step i) reads into, as a
+    ctypes.c_void_p: row i // every on the grid, else a scratch row; :meth:`hold`
+    copies the controller outputs of row ``r_from`` to row r (a row's controller
+    outputs are those computed at t_r, or held over it).  Rows never reached stay NaN."""
 
     def __init__(self, plant: RealBlock, controller: RealBlock, n_steps: int, every: int,
                  h: float):
         self._p, self._c = plant, controller
         self.every, self.h = every, h
         n_rows = n_steps // every + 1
-        self.P = np.full((n_rows, len(plant.names)), np.nan)
-        self.C = np.full((n_rows, len(controller.names)), np.nan)
-        self._y_p, self._y_c = plant.values, controller.values
+        self.P = np.full((n_rows + 1, len(plant.names)), np.nan)    # + a scratch row
+        self.C = np.full((n_rows + 1, len(controller.names)), np.nan)
+        self.scratch = n_rows
+        self._rows = {c: [ctypes.c_void_p(A.ctypes.data + r * A.strides[0])
+                          for r in range(n_rows + 1)]
+                      for c, A in ((False, self.P), (True, self.C))}
 
-    def plant(self, r: int) -> None:
-        self.P[r] = self._y_p
+    def index(self, i: int) -> int:
+        """The row of plant step i: i // every on the grid, else the scratch row."""
+        return self.scratch if i % self.every else i // self.every
 
-    def controller(self, r: int) -> None:
-        self.C[r] = self._y_c
+    def row(self, i: int, controller: bool = False) -> ctypes.c_void_p:
+        return self._rows[controller][self.index(i)]
 
-    def sample(self, r: int) -> None:
-        self.P[r] = self._y_p
-        self.C[r] = self._y_c
+    def hold(self, r: int, r_from: int) -> None:
+        self.C[r] = self.C[r_from]
 
     def result(self, last: int):
         """(time (N,) [s], columns {'plant.x' / 'controller.x': (N,)}, units) of the
@@ -340,47 +367,51 @@ class CoSimulation:
                 else None
         except ValueError as exc:
             raise SimulationError(f"disturbance {exc}") from None
-        # the wiring: both instances' outputs, read in one call each, to the other's inputs
-        p_out = RealBlock(self.plant, self.plant.names("output"))
-        c_out = RealBlock(self.controller, self.controller.names("output"))
+        # the wiring: both instances' outputs, read in one call each straight into the
+        # record, the connected ones first, so each sets the other's inputs from there
+        p_out = RealBlock(self.plant, wired_outputs(self.plant, self.controller))
+        c_out = RealBlock(self.controller, wired_outputs(self.controller, self.plant))
         to_controller, to_plant = Connection(p_out, self.controller), Connection(c_out,
                                                                                  self.plant)
         rec = Recorder(p_out, c_out, n_samples * n_sub, every, h)
+        row = rec.row
         f_ext = None if F is None else Source(F, self.plant, ["f_ext[1]", "f_ext[2]"])
-        # doStep straight into the binaries (fmpy's argument types), statuses checked here
-        p_step = partial(self.plant.slave.dll.fmi2DoStep, self.plant.slave.component)
-        c_step = partial(self.controller.slave.dll.fmi2DoStep, self.controller.slave.component)
+        p_step, c_step = do_step(self.plant), do_step(self.controller)
+        get_p, get_c, put_c, put_p = p_out.get, c_out.get, to_controller.put, to_plant.put
 
         error, diverged, last, failing, t = None, False, 0, "plant", 0.0
-        interrupted = False
+        interrupted, i_c = False, None                # i_c: the last sample's plant step
+        within = every < n_sub                        # rows inside a sample
+        # the times and step sizes of the doStep calls, as C doubles set in place
+        t_c, T_s, t_p, h_p = (ctypes.c_double(), ctypes.c_double(n_sub * h),
+                              ctypes.c_double(), ctypes.c_double(h))
         wall = time.perf_counter()
-        try:
-            p_out.read()                              # the plant at t_0
-            rec.plant(0)
+        try:                                          # (s := call()) > 1: it failed
+            y_p = row(0)                              # where the plant at t_k is read
+            if (s := get_p(y_p)) > 1: checked("fmi2GetReal", s)     # the plant at t_0
             for k in range(n_samples):
                 i0 = k * n_sub                        # t_k = i0 h (integer counting)
                 failing, t = "controller", i0 * h
-                to_controller.transfer()              # 1. the plant outputs at t_k
-                status = c_step(t, n_sub * h, 1)      # 2. the controller samples at t_k
-                if status > 1:
-                    raise FMICallException(function="fmi2DoStep", status=status)
-                c_out.read()
-                failing = "plant"
-                to_plant.transfer()                   # 3. tau, held over the sample
-                if i0 % every == 0:
-                    rec.controller(i0 // every)
-                for i in range(i0 + 1, i0 + n_sub + 1):    # 4. the plant in steps of h
-                    t = (i - 1) * h
+                if (s := put_c(y_p)) > 1: checked("fmi2SetReal", s)  # 1. plant at t_k
+                t_c.value = t
+                if (s := c_step(t_c, T_s, 1)) > 1: checked("fmi2DoStep", s)  # 2. sample
+                y_c = row(i0, True)
+                if (s := get_c(y_c)) > 1: checked("fmi2GetReal", s)
+                i_c, failing = i0, "plant"
+                if (s := put_p(y_c)) > 1: checked("fmi2SetReal", s)  # 3. tau, held
+                for i in range(i0, i0 + n_sub):       # 4. the plant in steps of h
                     if f_ext is not None:
-                        f_ext.transfer(i - 1)         # the force held over this step
-                    status = p_step(t, h, 1)
-                    if status > 1:
-                        raise FMICallException(function="fmi2DoStep", status=status)
-                    if i % every == 0:                # 5. record (tau held)
-                        p_out.read()
-                        rec.sample(i // every)
-                if (i0 + n_sub) % every:
-                    p_out.read()                      # the plant at t_k+1, for step 1
+                        t = i * h
+                        f_ext.transfer(i)             # the force held over this step
+                    t_p.value = i * h
+                    if (s := p_step(t_p, h_p, 1)) > 1:
+                        t = i * h
+                        checked("fmi2DoStep", s)
+                    if within and (i + 1) % every == 0 and i + 1 < i0 + n_sub:
+                        if (s := get_p(row(i + 1))) > 1: checked("fmi2GetReal", s)
+                        rec.hold((i + 1) // every, rec.index(i0))  # 5. record, tau held
+                y_p = row(i0 + n_sub)
+                if (s := get_p(y_p)) > 1: checked("fmi2GetReal", s)  # t_k+1 (and 5.)
                 last = i0 + n_sub
                 if progress is not None and progress((k + 1) / n_samples):
                     t = last * h                      # asked to stop (e.g. Ctrl-C)
@@ -390,6 +421,8 @@ class CoSimulation:
             diverged = getattr(exc, "status", None) == 2
             text = self._message(exc, failing)
             error = text + ("" if "t = " in text else f" (in the step from t = {t:.6g} s)")
+        if i_c is not None and i_c != last and last % every == 0:
+            rec.hold(last // every, rec.index(i_c))   # the last row: tau held over it
         wall = time.perf_counter() - wall
         times, cols, units = rec.result(last)
         if F is not None:

@@ -51,6 +51,34 @@ def test_cosimulation_equals_inprocess(case1_runs):
     np.testing.assert_array_equal(co.vector("plant.delta", 4), ref.x[:, 2:6])
 
 
+def test_the_record_on_any_output_interval(plant_fmu, controller_fmu):
+    """The master reads outputs straight into its record (and sets the other FMU's
+    inputs from there): on a grid finer than T_s, coarser, or not dividing it, every row
+    holds the plant at t_r and the controller outputs of the last sample at or before
+    t_r, the same bits as on the 1-ms grid; the last row holds tau over it."""
+    p, c = scenario("case1")
+    runs = {}
+    with CoSimulation(plant_fmu, controller_fmu, p, c) as sim:
+        for oi in (1e-3, 3e-3, 5e-3, 10e-3):
+            sim.reset(p, c)
+            runs[oi] = sim.run(0.5, output_interval=oi)
+            assert runs[oi].error is None
+    fine = runs[1e-3]
+    names = [k for k in fine.columns]
+    assert len(fine.time) == 501 and not any(np.isnan(fine[k]).any() for k in names)
+    tau = fine.vector("controller.tau", 2)
+    # inside a sample the controller's outputs are held from its start
+    for j in range(1, 5):
+        np.testing.assert_array_equal(tau[j::5][:100], tau[0::5][:100])
+    assert not np.array_equal(tau[0], tau[5])          # and they change at samples
+    for oi, every in ((3e-3, 3), (5e-3, 5), (10e-3, 10)):
+        res = runs[oi]
+        assert len(res.time) == 500 // every + 1
+        np.testing.assert_array_equal(res.time, fine.time[::every])
+        for k in names:
+            np.testing.assert_array_equal(res[k], fine[k][::every], err_msg=f"{k}, {oi}")
+
+
 def test_default_integrator_against_high_accuracy_reference(case1_runs):
     _, ref, (plant, ctrl, x0) = case1_runs
     acc = run_high_accuracy(plant, ctrl, x0, 10.0)
