@@ -1,20 +1,25 @@
 """How a sweep scales: 16 runs of case 2, serial and on 2 dask workers, in one run.
 
-    python benchmarks/sweep_speed.py [--workers 2] [--t-end 10]
+    python benchmarks/sweep_speed.py [--workers 2] [--t-end 10] [--cold]
 
-The grid is plant.k_e = 20, 30, 50, 100 x controller.k_P = 50, 100, 150, 200 (the
-controller's self-checks run once per k_P and worker; the FMU pair of a worker is reset
-between runs).  Prints, for serial and parallel: the cluster start, the runs' wall time,
-and per run the median of (run's wall time - its co-simulation loop), the overhead of
-reset, re-initialization, validation and summary, as a fraction of the loop; then the
-ratio parallel / serial of the runs' wall time, without and with the cluster start.
-Not a test: times depend on the machine.
+The grid is plant.k_e = 20, 30, 50, 100 x controller.k_P = 50, 100, 150, 200 (three of
+the k_P are off the presets' point: the controller FMU designs its fast gains and checks
+itself for them, and keeps both in $FLEXARM_CACHE).  Both modes start from the same
+cache, a fresh folder filled by an untimed serial pass (``--cold``: each mode starts
+from an empty one, so the designs are part of the runs).  Prints, for serial and
+parallel: the start (the cluster, and the first load of each worker's FMU pair), the
+runs' wall time, and per run the median of (run's wall time - its co-simulation loop),
+the overhead of reset, re-initialization, validation and summary, as a fraction of the
+loop; then the ratio parallel / serial of the runs' wall time, without and with the
+start.  Not a test: times depend on the machine.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
+import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -30,10 +35,22 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--t-end", type=float, default=10.0)
+    ap.add_argument("--cold", action="store_true",
+                    help="each mode starts from an empty design cache")
     args = ap.parse_args(argv)
     plant, ctrl = (str(p) for p in ensure_fmus(default_fmu_dir(), quiet=True))
+    with tempfile.TemporaryDirectory(prefix="flexarm-sweep-speed-") as base:
+        return _measure(args, plant, ctrl, base)
+
+
+def _measure(args, plant: str, ctrl: str, base: str) -> int:
+    os.environ["FLEXARM_CACHE"] = base              # the workers inherit it
+    if not args.cold:                               # designs and checks, untimed
+        run_sweep("case2", GRID, plant, ctrl, 0.1, serial=True)
     result = {}
     for mode in ("serial", "parallel"):
+        if args.cold:
+            os.environ["FLEXARM_CACHE"] = os.path.join(base, mode)
         timing: dict = {}
         rows = run_sweep("case2", GRID, plant, ctrl, args.t_end, serial=mode == "serial",
                          workers=args.workers, timing=timing)
@@ -43,13 +60,13 @@ def main(argv=None) -> int:
         over = [(r["wall_time"] - r["loop_time"]) / r["loop_time"] for r in rows]
         loop = statistics.median(r["loop_time"] for r in rows)
         result[mode] = timing
-        print(f"{mode:8s}: cluster start {timing['startup']:6.2f} s, {len(rows)} runs "
+        print(f"{mode:8s}: start {timing['startup']:6.2f} s, {len(rows)} runs "
               f"{timing['runs']:6.2f} s; per run: loop {loop * 1e3:5.0f} ms, overhead "
               f"median {statistics.median(over) * 100:4.0f} %, first {over[0] * 100:4.0f} %,"
               f" largest {max(over) * 100:4.0f} % of the loop")
     s, p = result["serial"], result["parallel"]
     print(f"{args.workers} workers / serial: runs {p['runs'] / s['runs']:.2f}, with the "
-          f"cluster start {(p['runs'] + p['startup']) / (s['runs'] + s['startup']):.2f}")
+          f"start {(p['runs'] + p['startup']) / (s['runs'] + s['startup']):.2f}")
     return 0
 
 

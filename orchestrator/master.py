@@ -226,16 +226,16 @@ class Recorder:
         self.P = np.full((n_rows + 1, len(plant.names)), np.nan)    # + a scratch row
         self.C = np.full((n_rows + 1, len(controller.names)), np.nan)
         self.scratch = n_rows
-        self._rows = {c: [ctypes.c_void_p(A.ctypes.data + r * A.strides[0])
-                          for r in range(n_rows + 1)]
-                      for c, A in ((False, self.P), (True, self.C))}
+        self._base = {False: (self.P.ctypes.data, self.P.strides[0]),
+                      True: (self.C.ctypes.data, self.C.strides[0])}
 
     def index(self, i: int) -> int:
         """The row of plant step i: i // every on the grid, else the scratch row."""
         return self.scratch if i % self.every else i // self.every
 
     def row(self, i: int, controller: bool = False) -> ctypes.c_void_p:
-        return self._rows[controller][self.index(i)]
+        base, stride = self._base[controller]
+        return ctypes.c_void_p(base + self.index(i) * stride)
 
     def hold(self, r: int, r_from: int) -> None:
         self.C[r] = self.C[r_from]

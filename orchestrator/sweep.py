@@ -25,7 +25,7 @@ from typing import Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 
-__all__ = ["parse_grid", "run_sweep", "run_one", "write_table", "write_units", "plot_sweep",
+__all__ = ["parse_grid", "run_sweep", "run_one", "warm_up", "write_table", "write_units", "plot_sweep",
            "SweepInterrupted", "DEFAULT_CONNECT_TIMEOUT", "need_dask"]
 
 #: seconds to wait for an existing scheduler (--scheduler) to answer (--connect-timeout)
@@ -171,6 +171,22 @@ def _worker_sim(plant_fmu, controller_fmu, plant_set, ctrl_set, cache=None):
     return sim
 
 
+def warm_up(case: str, plant_fmu, controller_fmu, fast_control: bool = True,
+            cache: Optional[dict] = None, fixed: Optional[Dict[str, str]] = None) -> bool:
+    """Load and initialize this worker's FMU pair (or ``cache``'s) at the case's own
+    parameters (with ``fixed``), before any run: the process's first FMU load (its own
+    copy of flexarm, numpy and scipy) then belongs to the sweep's start, not to its first
+    run.  Never raises: False when the pair could not be made (the runs then say why)."""
+    from .scenarios import scenario_with
+
+    try:
+        plant_set, ctrl_set = scenario_with(case, dict(fixed or {}), fast_control)
+        _worker_sim(_path(plant_fmu), _path(controller_fmu), plant_set, ctrl_set, cache)
+        return True
+    except Exception:                                     # noqa: BLE001 (said by the runs)
+        return False
+
+
 def run_sweep(case: str, grid: Dict[str, List[str]], plant_fmu, controller_fmu,
               t_end: float = 10.0, fast_control: bool = True,
               scheduler: Optional[str] = None, workers: int = 2,
@@ -181,9 +197,9 @@ def run_sweep(case: str, grid: Dict[str, List[str]], plant_fmu, controller_fmu,
               stop: Optional[Callable[[], bool]] = None) -> List[Dict[str, object]]:
     """Every combination of ``grid`` (over the values ``fixed``, {"FMU.NAME": value});
     rows in grid order.  The FMUs (paths or :class:`FmuBlob`) go to dask workers by
-    content, once per worker.  ``timing`` (a dict) receives 'startup' (cluster start and
-    connection) and 'runs' (the runs themselves) [s]; ``progress(done, total)`` is
-    called as runs finish.  An existing ``scheduler`` that does not answer within
+    content, once per worker.  ``timing`` (a dict) receives 'startup' (cluster start,
+    connection and each worker's first FMU load, :func:`warm_up`) and 'runs' (the runs
+    themselves) [s]; ``progress(done, total)`` is called as runs finish.  An existing ``scheduler`` that does not answer within
     ``connect_timeout`` s, or a missing dask, is a ValueError with one line.  Ctrl-C
     (KeyboardInterrupt, or ``stop()`` true after a serial run: the interrupt reached an
     FMU) raises :class:`SweepInterrupted` with the runs finished so far."""
@@ -193,9 +209,11 @@ def run_sweep(case: str, grid: Dict[str, List[str]], plant_fmu, controller_fmu,
     t0 = time.perf_counter()
     if serial:
         cache: dict = {}
-        timing["startup"] = 0.0
         rows = []
         try:
+            warm_up(case, plant_fmu, controller_fmu, fast_control, cache, fixed)
+            timing["startup"] = time.perf_counter() - t0
+            t0 = time.perf_counter()
             for c in combos:
                 row = run_one(case, c, plant_fmu, controller_fmu, t_end, fast_control,
                               cache, fixed)
@@ -234,11 +252,16 @@ def run_sweep(case: str, grid: Dict[str, List[str]], plant_fmu, controller_fmu,
         if cluster is not None:
             cluster.close()
         raise SweepInterrupted([], len(combos)) from None
-    timing["startup"] = time.perf_counter() - t0
     futures = []
+    t1 = time.perf_counter()
     try:
-        t1 = time.perf_counter()
         shipped = client.scatter(blobs, broadcast=True)     # each worker gets them once
+        # every worker loads its FMU pair first, all at once (see warm_up)
+        client.gather([client.submit(warm_up, case, *shipped, fast_control, fixed=fixed,
+                                     workers=[w], allow_other_workers=False, pure=False)
+                       for w in client.scheduler_info()["workers"]])
+        timing["startup"] = time.perf_counter() - t0
+        t1 = time.perf_counter()
         futures = [client.submit(run_one, case, c, *shipped, t_end, fast_control,
                                  fixed=fixed, pure=False) for c in combos]
         for done, _ in enumerate(as_completed(futures), 1):

@@ -13,8 +13,8 @@ from flexarm import FlexibleArm
 from flexarm.cases import scheme_defaults
 from flexarm.control import ControllerState
 from flexarm.design import (BEYOND_REACH, at_preset_point, instability_cause,
-                            nominal_plant, self_checks, task_check)
-from flexarm.design.checks import robust_radius
+                            nominal_plant, task_check)
+from flexarm.design.checks import checks_for
 from flexarm.feasibility import path_demand, static_torque
 from flexarm.gains import controller_for, off_preset_point, resolved
 from flexarm_fmi import convert, tables
@@ -24,17 +24,18 @@ from flexarm_fmi.slave import DISCARD, WARNING, FmiError, Slave
 MAX_SAMPLES = 20_000
 
 
-def design_cache():
+def design_cache(kind: str = "designs"):
     """The folder of the fast-gain design cache (flexarm.design.cache): designs/ in
-    $FLEXARM_CACHE when set, else in ~/.cache/flexarm; never inside the FMU; None (no
-    cache) in a process without a home folder."""
+    $FLEXARM_CACHE when set, else in ~/.cache/flexarm (``kind = "checks"``: checks/,
+    the self-checks' cache, beside it); never inside the FMU; None (no cache) in a
+    process without a home folder."""
     base = os.environ.get("FLEXARM_CACHE")
     if not base:
         try:
             base = str(Path.home() / ".cache" / "flexarm")
         except RuntimeError:
             return None
-    return str(Path(base) / "designs")
+    return str(Path(base) / kind)
 
 _IN = tuple(f"{n}[{i}]" for n, k in (("theta", 2), ("dtheta", 2), ("delta", 4),
                                      ("ddelta", 4), ("f", 2)) for i in range(1, k + 1))
@@ -153,7 +154,8 @@ class CompositeController(Slave):
                      f"(here {', '.join(off)} differ from it): designing K1, K2 for these "
                      "parameters")
         law = controller_for(arm, prm, cache_dir=design_cache(), progress=progress)
-        return law, why, where, self_checks(law), robust_radius(law), warnings
+        checks, rho_r = checks_for(law, cache_dir=design_cache("checks"))
+        return law, why, where, checks, rho_r, warnings
 
     def _inputs(self):
         """theta, dtheta, delta, ddelta, f as copies (the host may set new inputs)."""

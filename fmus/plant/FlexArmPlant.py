@@ -47,7 +47,11 @@ class FlexArmPlant(Slave):
         self.x = None
 
     def configure(self, values):
-        arm = FlexibleArm(convert.arm_params(values))
+        ap = convert.arm_params(values)
+        # the arm of the last build when only other parameters changed (a sweep over the
+        # plane): FlexibleArm is immutable and its modes cost most of a configuration
+        arm = self.plant.arm if self.plant is not None and self.plant.arm.params == ap \
+            else FlexibleArm(ap)
         if not (np.all(np.isfinite(arm.K)) and np.all(arm.K > 0)
                 and math.isfinite(arm.epsilon)):
             raise ValueError(f"the link parameters give no valid modes (K = "

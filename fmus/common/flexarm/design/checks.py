@@ -19,7 +19,7 @@ from .points import K_E_SET, goal_point, nominal_plant, path_equilibria, task_va
 __all__ = ["goal_spectral_radius", "slow_goal_radius", "instability_cause", "SelfChecks",
            "self_checks", "task_check", "at_preset_point", "MODEL_ERROR", "CORNERS",
            "UNCERTAINTY_SET", "ROBUST_AT_PRESETS", "perturbed_arm", "draw_model_errors", "model_error_radius",
-           "robust_radius"]
+           "robust_radius", "checks_for"]
 
 #: The model error the controller is declared to tolerate: each arm parameter of the
 #: plant may differ from the controller's model by an independent factor in
@@ -239,3 +239,22 @@ def instability_cause(prm: ControllerParams) -> str:
     return ("the designed K1, K2 do not cover this task, arm or environment (goal, payload, "
             "k_e_nominal, T_s); design gains for it with fast_gains = 4 or flexarm "
             "design --quick")
+
+
+def checks_for(ctrl: CompositeController, cache_dir=None, h_int: float = 1e-3):
+    """(:func:`self_checks`, :func:`robust_radius`) of ``ctrl``, kept in the folder
+    ``cache_dir`` (None: no cache) by :func:`flexarm.design.cache.checks_key`: a second
+    initialization with the same controller (another run, a sweep's next point on
+    another worker) computes nothing.  At a preset point the stored values, as before."""
+    from . import cache
+
+    stored = at_preset_point(ctrl.arm.params, ctrl.params) is not None and h_int == 1e-3
+    key = None if cache_dir is None or stored else cache.checks_key(
+        ctrl.arm.params, ctrl.params, ctrl.K1, ctrl.K2, h_int)
+    hit = None if key is None else cache.load_checks(cache_dir, key)
+    if hit is not None:
+        return SelfChecks(hit["rho_goal"], hit["rho_slow"], hit["k_e"]), hit["rho_robust"]
+    checks, rho_r = self_checks(ctrl, h_int), robust_radius(ctrl, h_int)
+    if key is not None:
+        cache.store_checks(cache_dir, key, *checks, rho_r)
+    return checks, rho_r
