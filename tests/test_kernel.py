@@ -235,3 +235,37 @@ def test_rigid_equivalent_step_matches_reference():
                 ref = rig.rk4_step(ref, tau, 1e-3)
             np.testing.assert_allclose(rig.advance(y, tau, 1e-3, 5), ref, rtol=1e-12,
                                        atol=1e-13)
+
+
+@pytest.mark.parametrize("label, prm", [v for v in _law_variants() if v[0] in (
+    "case 1", "case 2", "case 1, integral along the plane", "case 2, saturating",
+    "case 1, no fast control")], ids=lambda v: str(v)[:30])
+def test_sampled_loop_map_and_jacobian_are_the_reference(label, prm):
+    """flexarm_loop_jacobian (the design's linearization in one kernel call) against
+    SampledLoop's Python path on random loop states: Phi and its central-difference
+    Jacobian equal bit for bit (the same kernel calls in the same order), with the torque
+    at once, 1 ms and a sample late, on the controller's own arm and on a plant with a
+    third mode per link the controller does not model."""
+    from flexarm.cases import case_params
+    from flexarm.closedloop import SampledLoop
+    from flexarm.control import CompositeController
+    from flexarm.design.points import nominal_plant, path_equilibria
+
+    arm = FlexibleArm(ArmParams())
+    ctrl = CompositeController(arm, prm)
+    three = FlexibleArm(ArmParams(link1=LinkParams(n_modes=3), link2=LinkParams(n_modes=3)))
+    rng = np.random.default_rng(5)
+    for plant in (nominal_plant(arm, prm), Plant(three, nominal_plant(arm, prm).contact)):
+        for delay in (0, 1, 5):
+            loop = SampledLoop(plant, ctrl, delay=delay)
+            pt = path_equilibria()[4]
+            X0 = SampledLoop(nominal_plant(arm, prm), CompositeController(
+                arm, case_params(prm.scheme))).case_fixed_point(pt.p, pt.f)  # unsaturated
+            n = plant.arm.n_q
+            x = np.zeros(plant.n_x)
+            x[:2], x[n:n + 2] = X0[:2], X0[6:8]              # the rigid part of the fixed point
+            X = np.concatenate([x, X0[12:], [0.3, -0.2] if delay else []])
+            X = X + 1e-3 * rng.normal(size=X.size) * np.maximum(1.0, np.abs(X))
+            assert loop._native(X) is not None
+            np.testing.assert_array_equal(loop(X), loop.call_reference(X))
+            np.testing.assert_array_equal(loop.jacobian(X), loop.jacobian_reference(X))

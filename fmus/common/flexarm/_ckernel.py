@@ -188,6 +188,10 @@ def _bind(path: Path):
     lib.flexarm_fast_variables.restype = ctypes.c_int
     lib.flexarm_step_valid.argtypes = [vp, vp, vp, ctypes.c_double, ctypes.c_int]
     lib.flexarm_step_valid.restype = ctypes.c_int
+    lib.flexarm_loop_jacobian.argtypes = [vp, vp, vp, ctypes.c_int, ctypes.c_int,
+                                          ctypes.c_double, ctypes.c_double, ctypes.c_int,
+                                          vp, vp, vp, vp]
+    lib.flexarm_loop_jacobian.restype = ctypes.c_int
     return lib
 
 

@@ -6,6 +6,7 @@
  * Plain C99, no Python API: loaded with ctypes, independent of the Python version.
  */
 #include <math.h>
+#include <stdint.h>
 #include <string.h>
 
 #define MAXM 6
@@ -475,5 +476,69 @@ int flexarm_rigid_step(const void *model, double *y, const double *tau, double h
     double z[4];
     int err = rk4((const model_t *)model, rigid_derivative, 4, y, tau, h, nsteps, z);
     if (!err) memcpy(y, z, sizeof z);
+    return err;
+}
+
+/* ------------------------------------------------------------------ the sampled loop
+ * Phi over one sample (closedloop.SampledLoop.__call__ and jacobian, the reference: the
+ * same kernel calls in the same order, so the same bits).  X = [x (2 n_p), xi (2), p_c
+ * (2), dp_c (2), w (m), v (m), eta (2), and with delay > 0 tau_prev (2)]; the controller
+ * (L, m modes) reads theta, dtheta, the plant modes modes[0..m-1] of delta, ddelta, and
+ * the contact force of eqn 23; the sample is k_hold; the plant takes delay RK4 steps of
+ * h with tau_prev, then nsub - delay with the new torque (f_ext = 0). */
+static int loop_map(const model_t *P, const law_t *L, const int32_t *modes, int delay,
+                    int nsub, double h, double k_hold, const double *X, double *Y) {
+    const int np_ = P->n, m = L->arm.n - 2, nx = 2 * np_;
+    double meas[6 + 2 * MAXM], obs[7], S[10 + 2 * MAXM], out[12], u[4] = {0.0, 0.0, 0.0, 0.0};
+    meas[0] = X[0]; meas[1] = X[1]; meas[2] = X[np_]; meas[3] = X[np_ + 1];
+    for (int i = 0; i < m; i++) {
+        meas[4 + i] = X[2 + modes[i]];
+        meas[4 + m + i] = X[np_ + 2 + modes[i]];
+    }
+    flexarm_observe(P, X, obs);
+    meas[4 + 2 * m] = obs[4]; meas[5 + 2 * m] = obs[5];
+    S[0] = k_hold;
+    memcpy(S + 1, X + nx, sizeof(double) * (8 + 2 * m));
+    S[9 + 2 * m] = 0.0;                                   /* not the run's first sample */
+    int err = control_sample(L, S, meas, out, NULL);
+    if (err) return 10 + err;
+    memcpy(Y, X, sizeof(double) * nx);
+    if (delay) {
+        u[0] = X[nx + 8 + 2 * m]; u[1] = X[nx + 9 + 2 * m];
+        if ((err = flexarm_step(P, Y, u, h, delay, 0))) return err;
+    }
+    if (delay < nsub) {
+        u[0] = out[0]; u[1] = out[1];
+        if ((err = flexarm_step(P, Y, u, h, nsub - delay, 0))) return err;
+    }
+    memcpy(Y + nx, S + 1, sizeof(double) * (8 + 2 * m));
+    if (delay) { Y[nx + 8 + 2 * m] = out[0]; Y[nx + 9 + 2 * m] = out[1]; }
+    return 0;
+}
+
+/* Public: Y = Phi(X) (N values) and, when jac != NULL, d Phi / dX (N x N, row-major) by
+ * central differences with steps[i] along X_i: column i is (Phi(X + s e_i) - Phi(X - s
+ * e_i)) / (2 s), X +- s e_i formed as numpy does, zeros added and subtracted (so -0.0
+ * stays as there; closedloop.central_jacobian).  Returns 0, or the first failure: 1 / 2 the plant (flexarm_step),
+ * 11 / 12 the law (flexarm_control_step's 1 / 2), 20 N out of range. */
+int flexarm_loop_jacobian(const void *plant, const void *law, const int32_t *modes,
+                          int delay, int nsub, double h, double k_hold, int N,
+                          const double *X, const double *steps, double *Y, double *jac) {
+    const model_t *P = (const model_t *)plant;
+    const law_t *L = (const law_t *)law;
+    const int m = L->arm.n - 2;
+    if (N != 2 * P->n + 8 + 2 * m + (delay ? 2 : 0) || N > 4 * MAXN + 8) return 20;
+    double Xp[4 * MAXN + 8], Yp[4 * MAXN + 8], Ym[4 * MAXN + 8];
+    int err = loop_map(P, L, modes, delay, nsub, h, k_hold, X, Y);
+    for (int i = 0; jac && !err && i < N; i++) {
+        const double s = steps[i];
+        for (int j = 0; j < N; j++) Xp[j] = X[j] + 0.0;
+        Xp[i] = X[i] + s;
+        if ((err = loop_map(P, L, modes, delay, nsub, h, k_hold, Xp, Yp))) break;
+        for (int j = 0; j < N; j++) Xp[j] = X[j] - 0.0;
+        Xp[i] = X[i] - s;
+        if ((err = loop_map(P, L, modes, delay, nsub, h, k_hold, Xp, Ym))) break;
+        for (int r = 0; r < N; r++) jac[r * N + i] = (Yp[r] - Ym[r]) / (2.0 * s);
+    }
     return err;
 }

@@ -465,7 +465,7 @@ class SampledLoop:
         self.plant, self.ctrl = plant, ctrl
         self._modes = measured_modes(plant.arm, ctrl.arm)
         self.nsub, h = sample_steps(ctrl.params.T_s, h_int)
-        self.h_int = h_int
+        self.h_int, self.h = h_int, h
         self.delay = int(delay)
         self.advance = sample_advance(plant, h, self.nsub, self.delay)
         tr = ctrl.params.trajectory
@@ -500,6 +500,15 @@ class SampledLoop:
                                        X[nx + 6 + 2 * m:nx + 8 + 2 * m])
 
     def __call__(self, X) -> np.ndarray:
+        """Phi(X) (N,): :meth:`call_reference` in the compiled kernel when plant and
+        controller have it (the same kernel calls, so the same bits:
+        tests/test_kernel.py)."""
+        X = np.asarray(X, dtype=float)
+        native = self._native(X)
+        return native(X) if native is not None else self.call_reference(X)
+
+    def call_reference(self, X) -> np.ndarray:
+        """Phi(X) (N,) through the plant's and the controller's Python methods."""
         X = np.asarray(X, dtype=float)
         x, cs = self.unpack(X)
         out, cs = self._control(cs, x)
@@ -512,9 +521,47 @@ class SampledLoop:
         return newton_fixed_point(self, X0, self.jacobian, tol)
 
     def jacobian(self, X, eps: float = 1e-7) -> np.ndarray:
-        """dPhi/dX by central differences with steps eps max(1, |X_i|), (N, N)."""
+        """dPhi/dX by central differences with steps eps max(1, |X_i|), (N, N):
+        :meth:`jacobian_reference` in one call of the compiled kernel when it can
+        (``flexarm_loop_jacobian``, the same bits)."""
         X = np.asarray(X, dtype=float)
-        return central_jacobian(self, X, eps * np.maximum(1.0, np.abs(X)))
+        steps = eps * np.maximum(1.0, np.abs(X))
+        native = self._native(X)
+        return native(X, steps) if native is not None else central_jacobian(
+            self.call_reference, X, steps)
+
+    def jacobian_reference(self, X, eps: float = 1e-7) -> np.ndarray:
+        """:meth:`jacobian` by :func:`central_jacobian` over :meth:`call_reference`."""
+        X = np.asarray(X, dtype=float)
+        return central_jacobian(self.call_reference, X, eps * np.maximum(1.0, np.abs(X)))
+
+    def _native(self, X):
+        """``f(X[, steps])``: Phi(X) or its Jacobian in the compiled kernel, falling back
+        to the reference where the kernel declines (a singular system, a non-finite
+        state: the reference then says why); None without the kernel in both models or
+        for X of another size."""
+        lib, law = self.plant._lib, getattr(self.ctrl, "_law", None)
+        if lib is None or law is None or X.shape != (self.plant.n_x + self.n_ctrl
+                                                     + (2 if self.delay else 0),):
+            return None
+        N = X.size
+        modes = np.ascontiguousarray(self._modes, dtype=np.int32)
+
+        def native(X, steps=None):
+            X = np.ascontiguousarray(X, dtype=float)
+            Y = np.empty(N)
+            jac = None if steps is None else np.empty((N, N))
+            st = None if steps is None else np.ascontiguousarray(steps, dtype=float)
+            err = lib.flexarm_loop_jacobian(
+                self.plant._struct_ref, self.ctrl._law_ref, modes.ctypes.data, self.delay,
+                self.nsub, self.h, float(self.k_hold), N, X.ctypes.data,
+                None if st is None else st.ctypes.data, Y.ctypes.data,
+                None if jac is None else jac.ctypes.data)
+            if err:
+                return self.call_reference(X) if steps is None else central_jacobian(
+                    self.call_reference, X, steps)
+            return Y if steps is None else jac
+        return native
 
     def case_fixed_point(self, p_eq, f_eq) -> np.ndarray:
         """Fixed point near the static contact equilibrium (p_eq, f_eq), with the
