@@ -269,3 +269,37 @@ def test_sampled_loop_map_and_jacobian_are_the_reference(label, prm):
             assert loop._native(X) is not None
             np.testing.assert_array_equal(loop(X), loop.call_reference(X))
             np.testing.assert_array_equal(loop.jacobian(X), loop.jacobian_reference(X))
+
+
+def test_the_compiled_closed_loop_is_the_python_loop():
+    """simulate_closed_loop in one kernel call (flexarm_closed_loop) against every sample
+    taken in Python (compiled=False): every recorded array and the error the same bits,
+    with delays, a tip-force pulse, first inputs, a torque pulse, a divergence stopped by
+    the validity guard, an unmodelled third mode, and a 0-s run."""
+    from flexarm.cases import case_params
+    from flexarm.closedloop import TipForce, simulate_closed_loop
+    from flexarm.gains import controller_for
+
+    arm = FlexibleArm(ArmParams())
+    three = FlexibleArm(ArmParams(link1=LinkParams(n_modes=3, damping=(0.0,) * 3),
+                                  link2=LinkParams(n_modes=3, damping=(0.0,) * 3)))
+    wrong = FlexibleArm(ArmParams(link1=LinkParams(rho=0.9), link2=LinkParams(rho=1.1)))
+    zero = (np.zeros(2), np.zeros(2), np.zeros(4), np.zeros(4), np.zeros(2))
+    runs = [(1, arm, 2.0, {}), (2, arm, 2.0, {}), (1, arm, 1.0, {"delay": 1}),
+            (2, arm, 1.0, {"delay": 5}), (1, arm, 0.0, {}),
+            (2, arm, 6.5, {"disturbance": [TipForce(6.0, (0.0, 5.0), 0.05)]}),
+            (1, arm, 0.5, {"first_inputs": zero}),
+            (2, arm, 0.5, {"tau_pulse": (np.array([3.0, 1.0]), 4)}),
+            (1, three, 1.0, {}), (1, wrong, 1.5, {})]
+    errors = 0
+    for scheme, plant_arm, T, kw in runs:
+        ctrl = controller_for(arm, case_params(scheme))
+        plant = Plant(plant_arm, ContactParams())
+        a = simulate_closed_loop(plant, ctrl, T, **kw)
+        b = simulate_closed_loop(plant, ctrl, T, compiled=False, **kw)
+        assert a.error == b.error, (scheme, kw)
+        errors += a.error is not None
+        for name in ("t", "x", "f", "p", "tau", "u_s", "u_f", "p_d", "f_d", "f_ext"):
+            x, y = getattr(a, name), getattr(b, name)
+            assert (x is None and y is None) or np.array_equal(x, y, equal_nan=True), name
+    assert errors == 2            # the pulse in scheme 2 and the wrong densities diverge

@@ -192,6 +192,10 @@ def _bind(path: Path):
                                           ctypes.c_double, ctypes.c_double, ctypes.c_int,
                                           vp, vp, vp, vp]
     lib.flexarm_loop_jacobian.restype = ctypes.c_int
+    lib.flexarm_closed_loop.argtypes = [vp, vp, vp, ctypes.c_int, ctypes.c_int,
+                                        ctypes.c_double, ctypes.c_int, ctypes.c_int,
+                                        ctypes.c_int, vp, vp, vp, vp, vp, vp, vp, vp]
+    lib.flexarm_closed_loop.restype = ctypes.c_int
     return lib
 
 

@@ -542,3 +542,69 @@ int flexarm_loop_jacobian(const void *plant, const void *law, const int32_t *mod
     }
     return err;
 }
+
+/* Public: samples k0 .. N of the sampled closed loop (closedloop.simulate_closed_loop's
+ * loop, the reference: the same kernel calls on the same values, so the same bits), each
+ * sample taken whole or not at all.  In/out: x (2 n_p) the plant at t_k0, S (10 + 2m)
+ * the controller state (CompositeController.pack_state), held[0..1] the torque of the
+ * previous sample (held_set: whether there is one; the first acts at once), last (12)
+ * the previous sample's outputs [tau, u_s, u_f, p_d, f_d, p] (the row t_N holds them).
+ * Out: rows k of xs ((N + 1) x 2 n_p) and rec ((N + 1) x 14: f, p, tau, u_s, u_f, p_d,
+ * f_d).  F: the external tip force per plant step ((N nsub + 1) x 2, closedloop.
+ * tip_force_schedule) or NULL.  The plant takes delay steps of h with the previous
+ * torque, then nsub - delay with the new one.  Returns N + 1 when row N is written, or
+ * the sample k that the Python loop must take (nothing of it written): the law declines
+ * (a singular system, a non-finite torque), the plant step fails, or, with guard, a
+ * link tip comes within 1e-9 of its validity bound (Plant.invalid_state decides). */
+int flexarm_closed_loop(const void *plant, const void *law, const int32_t *modes,
+                        int delay, int nsub, double h, int k0, int N, int guard,
+                        const double *F, double *x, double *S, double *held, int *held_set,
+                        double *last, double *xs, double *rec) {
+    const model_t *P = (const model_t *)plant;
+    const law_t *L = (const law_t *)law;
+    const int np_ = P->n, m = L->arm.n - 2, nx = 2 * np_, ns = 10 + 2 * m;
+    double meas[6 + 2 * MAXM], obs[7], S1[10 + 2 * MAXM], out[12], u[4], y[2 * MAXN];
+    for (int k = k0; k <= N; k++) {
+        flexarm_observe(P, x, obs);
+        memcpy(S1, S, sizeof(double) * ns);
+        if (k < N || N == 0) {
+            meas[0] = x[0]; meas[1] = x[1]; meas[2] = x[np_]; meas[3] = x[np_ + 1];
+            for (int i = 0; i < m; i++) {
+                meas[4 + i] = x[2 + modes[i]];
+                meas[4 + m + i] = x[np_ + 2 + modes[i]];
+            }
+            meas[4 + 2 * m] = obs[4]; meas[5 + 2 * m] = obs[5];
+            if (control_sample(L, S1, meas, out, NULL)) return k;
+        } else {
+            memcpy(out, last, sizeof out);
+        }
+        if (k < N) {                               /* the plant over the sample, on y */
+            memcpy(y, x, sizeof(double) * nx);
+            for (int j = 0; j < nsub; j++) {
+                const double *tau = (j < delay && *held_set) ? held : out;
+                u[0] = tau[0]; u[1] = tau[1];
+                u[2] = F ? F[2 * (k * nsub + j)] : 0.0;
+                u[3] = F ? F[2 * (k * nsub + j) + 1] : 0.0;
+                if (flexarm_step(P, y, u, h, 1, 0)) return k;
+            }
+            if (guard) {
+                const double w1 = dot(P->phi1e, y + 2, P->m1);
+                const double w2 = dot(P->phi2e, y + 2 + P->m1, P->m2);
+                const double s = 1.0 - 1e-9;
+                if (!(fabs(w1) <= s * P->w_max[0] && fabs(w2) <= s * P->w_max[1])) return k;
+                for (int i = 0; i < nx; i++) if (!isfinite(y[i])) return k;
+            }
+        }
+        /* the sample is taken: write it */
+        memcpy(xs + (size_t)k * nx, x, sizeof(double) * nx);
+        double *r = rec + (size_t)k * 14;
+        r[0] = obs[4]; r[1] = obs[5]; r[2] = obs[0]; r[3] = obs[1];
+        memcpy(r + 4, out, sizeof(double) * 10);
+        memcpy(last, out, sizeof out);
+        memcpy(S, S1, sizeof(double) * ns);
+        if (k == N) return N + 1;
+        memcpy(x, y, sizeof(double) * nx);
+        held[0] = out[0]; held[1] = out[1]; *held_set = 1;
+    }
+    return N + 1;
+}

@@ -8,13 +8,14 @@ FMU co-simulation must reproduce.
 """
 from __future__ import annotations
 
+import ctypes
 import math
 from dataclasses import dataclass
 from typing import NamedTuple, Sequence
 
 import numpy as np
 
-from .control import CompositeController, ControllerState
+from .control import CompositeController, ControlOutput, ControllerState
 from .plant import Plant, substeps
 from .statics import static_equilibrium
 
@@ -313,11 +314,39 @@ def _measure(x, n: int, modes):
     return x[:2], x[n:n + 2], x[2:n][modes], x[n + 2:][modes]
 
 
+def _native_samples(plant, ctrl, modes, delay, nsub, h, k, N, guard, F, x, cs, held,
+                    out, xs, R):
+    """Samples k .. of :func:`simulate_closed_loop`'s loop in the compiled kernel
+    (``flexarm_closed_loop``) until it ends or reaches a sample it leaves to the Python
+    loop; returns (that sample or N + 1, x, cs, out) with ``held`` (the loop's previous
+    torque and sample count), xs and R (the record) updated."""
+    x = np.array(x, dtype=float)
+    S = ctrl.pack_state(cs)
+    tau = np.array(held.get("tau", np.zeros(2)), dtype=float)
+    has = ctypes.c_int(1 if "tau" in held else 0)
+    last = np.zeros(12) if out is None else np.concatenate(
+        [out.tau, out.u_s, out.u_f, out.p_d, out.f_d, out.p])
+    m32 = np.ascontiguousarray(modes, dtype=np.int32)
+    Fc = None if F is None else np.ascontiguousarray(F, dtype=float)
+    k1 = plant._lib.flexarm_closed_loop(
+        plant._struct_ref, ctrl._law_ref, m32.ctypes.data, int(delay), int(nsub), float(h),
+        int(k), int(N), int(bool(guard)), None if Fc is None else Fc.ctypes.data,
+        x.ctypes.data, S.ctypes.data, tau.ctypes.data, ctypes.byref(has), last.ctypes.data,
+        xs.ctypes.data, R.ctypes.data)
+    if has.value:
+        held["tau"] = tau
+    held["k"] = min(k1, N)
+    if k1 > k:                                   # the last sample it took
+        out = ControlOutput(*(last[2 * i:2 * i + 2].copy() for i in range(6)))
+    return k1, x, ctrl.unpack_state(S), out
+
+
 def simulate_closed_loop(plant: Plant, ctrl: CompositeController, t_end: float,
                          h_int: float = 1e-3, x0=None, advance=None,
                          delay: int = 0, first_inputs=None,
                          tau_pulse=None, guard: bool = True,
-                         disturbance: Sequence[TipForce] = ()) -> ClosedLoopResult:
+                         disturbance: Sequence[TipForce] = (),
+                         compiled: bool = True) -> ClosedLoopResult:
     """Run the sampled closed loop for t_end [s]; stops early (``error`` set) if the
     plant diverges or, with ``guard`` (default), if at a sample its state leaves the
     model's validity (:meth:`Plant.invalid_state`: a link tip deflected by more than 0.3
@@ -346,11 +375,18 @@ def simulate_closed_loop(plant: Plant, ctrl: CompositeController, t_end: float,
     ``disturbance``: a sequence of :class:`TipForce`, the external tip force f_ext of the plant
     FMU, applied to the plant steps of :func:`tip_force_schedule` (as the co-simulation
     master applies them: the same bits) and returned as ``f_ext``.
+
+    With the compiled kernel in plant and controller (and the default integrator) the
+    samples run in one kernel call (``flexarm_closed_loop``), those it cannot take here;
+    ``compiled=False`` takes every sample here: the reference, the same bits
+    (tests/test_kernel.py), about ten times slower.
     """
     T_s = ctrl.params.T_s
     nsub, h = sample_steps(T_s, h_int)
     N = int(round(t_end / T_s))
     F = tip_force_schedule(disturbance, h, N * nsub + 1) if disturbance else None
+    native = compiled and advance is None and plant._lib is not None \
+        and ctrl._law is not None
     if advance is None:
         late = sample_advance(plant, h, nsub, delay, F)
         held = {"k": 0}
@@ -367,10 +403,24 @@ def simulate_closed_loop(plant: Plant, ctrl: CompositeController, t_end: float,
         else np.array(x0, dtype=float)
     cs = ctrl.initial_state()
     n, modes = plant.arm.n_q, measured_modes(plant.arm, ctrl.arm)
-    rec = {k: np.full((N + 1, 2), np.nan) for k in ("f", "p", "tau", "u_s", "u_f", "p_d", "f_d")}
+    R = np.full((N + 1, 14), np.nan)               # f, p, tau, u_s, u_f, p_d, f_d
+    rec = {k: R[:, 2 * i:2 * i + 2] for i, k in
+           enumerate(("f", "p", "tau", "u_s", "u_f", "p_d", "f_d"))}
     xs = np.full((N + 1, plant.n_x), np.nan)
-    error = None
-    for k in range(N + 1):
+    error, out = None, None
+    # the samples the compiled loop cannot take (the first ones with first_inputs or
+    # tau_pulse, one where the law declines, the plant fails or nears its validity
+    # bound) are taken here, the others by flexarm_closed_loop: the same kernel calls on
+    # the same values either way, so the same bits (tests/test_kernel.py)
+    python_until = max(1 if first_inputs is not None else 0,
+                       tau_pulse[1] if tau_pulse is not None else 0)
+    k = 0
+    while k <= N:
+        if native and k >= python_until:
+            k, x, cs, out = _native_samples(plant, ctrl, modes, delay, nsub, h, k, N, guard,
+                                            F, x, cs, held, out, xs, R)
+            if k > N:
+                break
         p, _, f = plant.outputs(x)
         if k < N or N == 0:           # no sample at t_end: its row holds the last one
             if k == 0 and first_inputs is not None:
@@ -394,6 +444,8 @@ def simulate_closed_loop(plant: Plant, ctrl: CompositeController, t_end: float,
             error = f"t = {(k + 1) * T_s:.3f} s: {why}"
             N = k
             break
+        k += 1
+    rec = {k_: np.ascontiguousarray(v) for k_, v in rec.items()}
     t = np.arange(N + 1) * T_s
     cut = slice(0, N + 1)
     return ClosedLoopResult(t, xs[cut], *(rec[k][cut] for k in
