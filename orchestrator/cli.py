@@ -551,11 +551,13 @@ SELF_CONTAINED_HELP = ("the FMUs also carry numpy and scipy for this Python (abo
                        "each): they run where the build environment is not")
 
 
-def build_into(out, fmus_dir=None, prog: str = "error", self_contained: bool = False) -> int:
+def build_into(out, fmus_dir=None, prog: str = "error", self_contained: bool = False,
+               fmi: str = "2") -> int:
     """Both FMUs into the folder ``out`` (made if missing; refused, before anything is
     built, when it is a file or cannot be written), from the slave scripts in
-    ``fmus_dir`` (default: flexarm_fmi.build's); prints their paths.  Exit status 0, or
-    2 with one line on stderr.  ``flexarm build`` and ``build_fmus.py`` both run this."""
+    ``fmus_dir`` (default: flexarm_fmi.build's); prints their paths.  ``fmi``: "2" (into
+    ``out``), "3" (into ``out``/fmi3) or "both".  Exit status 0, or 2 with one line on
+    stderr.  ``flexarm build`` and ``build_fmus.py`` both run this."""
     from flexarm_fmi.build import BuildError, build_fmus
 
     out = Path(out)
@@ -568,7 +570,10 @@ def build_into(out, fmus_dir=None, prog: str = "error", self_contained: bool = F
             raise BuildError(f"--out {out}: cannot be made ({exc.strerror})") from None
         if not os.access(out, os.W_OK | os.X_OK):
             raise BuildError(f"--out {out}: cannot be written")
-        paths = build_fmus(out, fmus_dir, self_contained=self_contained)
+        editions = {"2": (2,), "3": (3,), "both": (2, 3)}[str(fmi)]
+        paths = [p for e in editions
+                 for p in build_fmus(out / "fmi3" if e == 3 else out, fmus_dir,
+                                     self_contained=self_contained, fmi=e)]
     except BuildError as exc:
         print(f"{prog}: {exc}", file=sys.stderr)
         return 2

@@ -1,7 +1,9 @@
-"""Build the flexarm FMUs (FMI 2.0 co-simulation, binary for this platform).
+"""Build the flexarm FMUs (FMI 2.0 or FMI 3.0 co-simulation, binary for this platform):
+both editions from the same variable tables, slaves and native core.
 
 Each FMU holds
-- ``binaries/<platform>/<Model>.so``: the native layer ``fmi2native.c``, compiled here
+- ``binaries/<platform>/<Model>.so``: the native layer ``fmi2native.c`` (and
+  ``fmi3native.c`` for FMI 3.0, binaries/<arch>-<os>/), compiled here
   with the system C compiler; it records this build's GUID, the slave's module and class
   and where this Python lives (libpython, home, site-packages);
 - ``resources/``: the slave script, the ``flexarm`` package (with its C kernel compiled
@@ -37,10 +39,10 @@ from xml.etree import ElementTree as ET
 import flexarm
 
 from . import tables
-from .variables import UNITS
+from .variables import FMI3_TYPES, UNITS, fmi3_variables
 
 __all__ = ["build_fmus", "build_fmu", "FMUS", "python_environment", "BuildError",
-           "vendored", "source_tag"]
+           "vendored", "source_tag", "EDITIONS", "CLOCKS"]
 
 HERE = Path(__file__).resolve().parent
 PKG_FLEXARM = Path(flexarm.__file__).resolve().parent
@@ -51,8 +53,16 @@ FMUS = {
     "CompositeController": ("controller/CompositeController.py", tables.CONTROLLER_TABLE),
 }
 
-#: the native layer's C sources (with the headers beside them)
+#: the native layer's C sources (with the headers beside them), per FMI edition
 NATIVE_SOURCES = ("fmi2native.c", "fmi2_python.c", "fmi2_states.c")
+NATIVE_SOURCES_3 = NATIVE_SOURCES + ("fmi3native.c",)
+
+#: the FMI editions build_fmus makes
+EDITIONS = (2, 3)
+
+#: model -> (name of its clock, the parameter that is its interval): FMI 3.0's periodic
+#: time-based Clock of the sampled controller, whose outputs are clocked by it
+CLOCKS = {"CompositeController": ("sample", "T_s")}
 
 _NAMESPACE = uuid.UUID("5b1f2d8e-6c4e-4d55-9a7e-2f1e0c3b9a11")
 
@@ -61,13 +71,23 @@ class BuildError(RuntimeError):
     """The FMUs could not be built (no compiler, a compile error)."""
 
 
-def _platform_dir() -> str:
+def _platform_dir(fmi: int = 2) -> str:
+    """binaries/ folder: FMI 2.0's linux64, FMI 3.0's platform tuple x86_64-linux."""
     bits = "64" if sys.maxsize > 2 ** 32 else "32"
     if sys.platform.startswith("linux"):
-        return "linux" + bits
-    if sys.platform == "darwin":
-        return "darwin" + bits
-    raise BuildError(f"building the native FMI layer is not supported on {sys.platform}")
+        os_name = "linux"
+    elif sys.platform == "darwin":
+        os_name = "darwin"
+    else:
+        raise BuildError(f"building the native FMI layer is not supported on {sys.platform}")
+    if fmi == 2:
+        return os_name + bits
+    import platform
+    arch = {"x86_64": "x86_64", "amd64": "x86_64", "aarch64": "aarch64",
+            "arm64": "aarch64", "i686": "x86", "i386": "x86"}.get(platform.machine().lower())
+    if arch is None:
+        raise BuildError(f"no FMI 3.0 platform tuple for the machine {platform.machine()}")
+    return f"{arch}-{os_name}"
 
 
 def python_environment() -> Dict[str, str]:
@@ -111,17 +131,19 @@ def _c_literal(text: str) -> str:
 def _fmi_headers() -> Path:
     import fmpy
     inc = Path(fmpy.__file__).resolve().parent / "c-code"
-    if not (inc / "fmi2Functions.h").exists():
-        raise BuildError(f"the FMI 2.0 headers are not in {inc}")
+    if not ((inc / "fmi2Functions.h").exists() and (inc / "fmi3Functions.h").exists()):
+        raise BuildError(f"the FMI 2.0 and 3.0 headers are not in {inc}")
     return inc
 
 
 def compile_native(dest: Path, model: str, module: str, cls: str, guid: str,
-                   extra_cflags=()) -> Path:
+                   extra_cflags=(), fmi: int = 2, table=None) -> Path:
     """Compile the native layer (:data:`NATIVE_SOURCES`, with the bootstrap boot.py
     embedded) into dest (the FMU's shared library ``<model>.so``, whose slave is class
     ``cls`` of module ``module`` in resources/); returns its path.  ``extra_cflags``:
-    more compiler flags (e.g. the tests' sanitizers)."""
+    more compiler flags (e.g. the tests' sanitizers).  ``fmi`` 3: the FMI 3.0 entry
+    points (:data:`NATIVE_SOURCES_3`), with the model's clock (:data:`CLOCKS`) at the
+    value reference after ``table``'s variables (default: the model's table)."""
     cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
     if not cc:
         raise BuildError("no C compiler found (cc or $CC): the FMUs' native FMI layer is "
@@ -132,6 +154,18 @@ def compile_native(dest: Path, model: str, module: str, cls: str, guid: str,
     defs = {"FLEXARM_GUID": guid, "FLEXARM_MODULE": module, "FLEXARM_CLASS": cls,
             "FLEXARM_LIBPYTHON": env["libpython"], "FLEXARM_PYTHONHOME": env["home"],
             "FLEXARM_PYTHONPATH": env["pythonpath"]}
+    ints = {"FLEXARM_FMI": fmi}
+    if fmi == 3:
+        table = dict(FMUS)[model][1] if table is None else table
+        ints["FLEXARM_TIME_VR"] = len(table)
+        ints["FLEXARM_HAS_EVENT_MODE"] = int(model in CLOCKS)
+        if model in CLOCKS:
+            names = [v.name for v in table]
+            ints["FLEXARM_CLOCK_VR"] = len(table) + 1
+            ints["FLEXARM_CLOCK_INTERVAL_VR"] = names.index(CLOCKS[model][1])
+    elif fmi != 2:
+        raise BuildError(f"FMI edition {fmi!r}: 2 or 3")
+    sources = NATIVE_SOURCES_3 if fmi == 3 else NATIVE_SOURCES
     with tempfile.TemporaryDirectory(prefix="flexarm_cc_") as gen:
         # the bootstrap's source as a C string (fmi2_boot.h)
         boot = (HERE / "boot.py").read_text(encoding="utf-8")
@@ -141,7 +175,8 @@ def compile_native(dest: Path, model: str, module: str, cls: str, guid: str,
                "-D_GNU_SOURCE", "-Wall", "-Werror=implicit-function-declaration",
                "-I", str(_fmi_headers()), "-I", gen, "-I", str(HERE),
                *(f"-D{k}={_c_string(v)}" for k, v in defs.items()),
-               *extra_cflags, *(str(HERE / f) for f in NATIVE_SOURCES), "-o", str(out),
+               *(f"-D{k}={v}" for k, v in ints.items()),
+               *extra_cflags, *(str(HERE / f) for f in sources), "-o", str(out),
                "-lm", "-pthread"]
         if sys.platform.startswith("linux"):
             # no Python symbol is linked; libdl stays a dependency (dlopen before glibc 2.34)
@@ -304,13 +339,13 @@ def _stage_resources(res: Path, script: Path, tag: str, bundle=None) -> str:
     return module
 
 
-def _guid(model: str, res: Path) -> str:
-    h = hashlib.sha256(model.encode())
+def _guid(model: str, res: Path, fmi: int = 2) -> str:
+    h = hashlib.sha256(model.encode() + (b"" if fmi == 2 else f"/fmi{fmi}".encode()))
     for f in sorted(res.rglob("*")):
         if f.is_file():
             h.update(str(f.relative_to(res)).encode())
             h.update(f.read_bytes())
-    for f in sorted(HERE.glob("fmi2*.[ch]")):              # the native layer
+    for f in sorted(HERE.glob("fmi[23]*.[ch]")):           # the native layer
         h.update(f.read_bytes())
     return str(uuid.uuid5(_NAMESPACE, h.hexdigest()))
 
@@ -325,21 +360,39 @@ def _fmt(x) -> str:
 
 _STATES = ("Instantiated", "InitializationMode", "StepComplete", "StepFailed", "Terminated",
            "Error")
+#: FMI 3.0's names of the same states (fmi2native.c: state_name), and Event Mode
+_STATES_3 = {"Instantiated": "Instantiated", "InitializationMode": "InitializationMode",
+             "EventMode": "EventMode", "StepComplete": "StepMode",
+             "StepFailed": "StepDiscarded", "Terminated": "Terminated", "Error": "Error"}
+_OTHER_TYPES = "Float32, Int8, UInt8, Int16, UInt16, UInt32, Int64, UInt64, Binary"
 
 
-def calls_table() -> str:
-    """The Markdown table of which FMI call is allowed in which state, read from the
-    native layer's one table (fmi2_calls.h); docs/fmi.md holds it."""
+def calls_table(fmi: int = 2) -> str:
+    """The Markdown table of which FMI call of edition ``fmi`` is allowed in which state,
+    read from the native layer's one table for both editions (fmi2_calls.h);
+    docs/fmi.md holds both."""
     text = (HERE / "fmi2_calls.h").read_text(encoding="utf-8")
     sets = {name: set(re.findall(r"\w+", body.replace("\\", " ")))
             for name, body in re.findall(r"#define (S_\w+) \(([^)]*)\)", text, re.S)}
-    rows = ["| call | " + " | ".join(_STATES) + " |", "|---" * (len(_STATES) + 1) + "|"]
-    for call, mask in re.findall(r"X\((fmi2\w+), ([^)]*)\)", text):
+    body = text[text.index("#define FMI_CALLS"):text.index("#define FMI_MASK_B")]
+    states_of = list(_STATES_3) if fmi == 3 else list(_STATES)
+    names = [_STATES_3[st] for st in states_of] if fmi == 3 else states_of
+    rows = ["| call | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
+    for kind, args in re.findall(r"\b(B|F2|F3)\(([^()]*(?:\([^()]*\))?[^()]*)\)",
+                                 body.replace("\\\n", " ")):
+        parts = [a.strip() for a in re.split(r",\s*", args, maxsplit=2 if kind == "B" else 1)]
+        calls = {"B": {2: parts[0], 3: parts[1]}, "F2": {2: parts[0]},
+                 "F3": {3: parts[0]}}[kind]
+        if fmi not in calls:
+            continue
+        call = calls[fmi]
+        if call.endswith("OtherType"):
+            call = call.replace("OtherType", f"{{{_OTHER_TYPES}}}")
         states = set()
-        for tok in re.findall(r"\w+", mask):
+        for tok in re.findall(r"\w+", parts[-1]):
             states |= sets.get(tok, {tok})
         rows.append(f"| {call} | " + " | ".join("x" if st in states else ""
-                                                for st in _STATES) + " |")
+                                                for st in states_of) + " |")
     return "\n".join(rows)
 
 
@@ -418,6 +471,129 @@ def model_description(model: str, cls, table, guid: str) -> bytes:
     return ET.tostring(root, encoding="utf-8", xml_declaration=True)
 
 
+def _start3(v3) -> str:
+    """The start of an FMI 3.0 variable: its elements' starts, space-separated."""
+    table_starts = v3.starts
+    v = v3.var
+    return " ".join(_fmt(bool(x) if v.type == "Boolean" else int(x) if v.type == "Integer"
+                         else float(x)) for x in table_starts)
+
+
+def model_description3(model: str, cls, table, token: str) -> bytes:
+    """FMI 3.0 modelDescription.xml for the slave class ``cls`` and its variable ``table``
+    (the same table as FMI 2.0's): the runs x[1..n] / x[i,j] become Float64 arrays with
+    <Dimension> (:func:`flexarm_fmi.variables.fmi3_variables`), value reference = the
+    table index of the first element; Real/Integer/Boolean are Float64/Int32/Boolean, with
+    the same units and ranges; the model's clock (:data:`CLOCKS`) is a periodic
+    time-based input Clock (intervalVariability fixed: its interval is the parameter
+    T_s) at value reference len(table) + 1, and the outputs are clocked by it (and so not
+    initial unknowns); the independent variable time is at len(table)."""
+    root = ET.Element("fmiModelDescription", {
+        "fmiVersion": "3.0", "modelName": model, "instantiationToken": token,
+        "description": cls.DESCRIPTION, "author": "flexarm developers",
+        "version": flexarm.__version__, "license": "MIT",
+        "generationTool": f"flexarm_fmi {flexarm.__version__}",
+        "generationDateAndTime": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "variableNamingConvention": "structured"})
+    clock = CLOCKS.get(model)
+    ET.SubElement(root, "CoSimulation", {
+        "modelIdentifier": model, "needsExecutionTool": "false",
+        "canBeInstantiatedOnlyOncePerProcess": "false", "canGetAndSetFMUState": "true",
+        "canSerializeFMUState": "true", "providesDirectionalDerivatives": "false",
+        "providesAdjointDerivatives": "false", "providesPerElementDependencies": "false",
+        "canHandleVariableCommunicationStepSize": "true", "maxOutputDerivativeOrder": "0",
+        "providesIntermediateUpdate": "false", "mightReturnEarlyFromDoStep": "false",
+        "canReturnEarlyAfterIntermediateUpdate": "false",
+        "hasEventMode": "true" if clock else "false",
+        "providesEvaluateDiscreteStates": "false"})
+    units = sorted({v.unit or "1" for v in table if v.type == "Real"})
+    defs = ET.SubElement(root, "UnitDefinitions")
+    for u in units:
+        el = ET.SubElement(defs, "Unit", name=u)
+        if UNITS[u]:
+            ET.SubElement(el, "BaseUnit", {k: str(e) for k, e in UNITS[u].items()})
+    cats = ET.SubElement(root, "LogCategories")
+    for name, text in (("logStatusWarning", "messages with fmi3Warning"),
+                       ("logStatusDiscard", "messages with fmi3Discard"),
+                       ("logStatusError", "messages with fmi3Error (always reported)"),
+                       ("logStatusFatal", "messages with fmi3Fatal (always reported)"),
+                       ("logAll", "all messages")):
+        ET.SubElement(cats, "Category", name=name, description=text)
+    t0, t1, dt = cls.DEFAULT_EXPERIMENT
+    ET.SubElement(root, "DefaultExperiment", startTime=_fmt(t0), stopTime=_fmt(t1),
+                  stepSize=_fmt(dt))
+    mv = ET.SubElement(root, "ModelVariables")
+    outputs, unknowns = [], []
+    clock_vr = len(table) + 1
+    ET.SubElement(mv, "Float64", {"name": "time", "valueReference": str(len(table)),
+                                  "description": "simulation time", "causality":
+                                  "independent", "variability": "continuous", "unit": "s"})
+    for v3 in fmi3_variables(table):
+        v = v3.var
+        attrs = {"name": v3.name, "valueReference": str(v3.first),
+                 "description": _array_description(v3, table),
+                 "causality": v.causality, "variability": v.fmi_variability}
+        computed = v.causality in ("output", "calculatedParameter")
+        if computed:
+            attrs["initial"] = "calculated"
+            if v.causality == "output":
+                outputs.append(v3.first)
+                if clock:               # held from the last sample: clocked by the clock
+                    attrs["variability"] = "discrete"
+                    attrs["clocks"] = str(clock_vr)
+            if "clocks" not in attrs:   # clocked variables are no initial unknowns
+                unknowns.append(v3.first)
+        if v.type == "Real":
+            attrs["unit"] = v.unit or "1"
+        if v.min is not None and v.type != "Boolean":
+            attrs["min"] = _fmt(declared_min(v))
+        if v.max is not None and v.type != "Boolean":
+            attrs["max"] = _fmt(v.max if v.type == "Real" else int(v.max))
+        if not computed:
+            attrs["start"] = _start3(v3)
+        el = ET.SubElement(mv, FMI3_TYPES[v.type], attrs)
+        for n in v3.shape:
+            ET.SubElement(el, "Dimension", start=str(n))
+    if clock:
+        ET.SubElement(mv, "Clock", {
+            "name": clock[0], "valueReference": str(clock_vr),
+            "description": f"the controller's sampling instants t_k = k {clock[1]}: a "
+                           f"periodic time-based Clock of interval {clock[1]} (a fixed "
+                           "parameter); with eventModeUsed the host takes each sample in "
+                           "Event Mode, otherwise fmi3DoStep samples internally",
+            "causality": "input", "variability": "discrete",
+            "intervalVariability": "fixed", "canBeDeactivated": "false",
+            "supportsFraction": "false"})
+    ms = ET.SubElement(root, "ModelStructure")
+    for vr in outputs:
+        ET.SubElement(ms, "Output", valueReference=str(vr))
+    for vr in unknowns:
+        ET.SubElement(ms, "InitialUnknown", valueReference=str(vr))
+    ET.indent(root)
+    return ET.tostring(root, encoding="utf-8", xml_declaration=True)
+
+
+def _array_description(v3, table) -> str:
+    """An FMI 3.0 variable's description: a scalar's own; an array's from its first and
+    last elements' (the numbers that differ between them are the indices i, j), with the
+    index ranges and, for a matrix, the element order."""
+    d = v3.var.description
+    if not v3.shape:
+        return d
+    last = table[v3.first + v3.size - 1].description
+    a, b = list(re.finditer(r"\d+", d)), list(re.finditer(r"\d+", last))
+    if len(a) == len(b):
+        letters, out, pos = iter("ij"), [], 0
+        for ma, mb in zip(a, b):
+            if ma.group() != mb.group():
+                out += [d[pos:ma.start()], next(letters, "k")]
+                pos = ma.end()
+        d = "".join(out) + d[pos:]
+    if len(v3.shape) == 1:
+        return d + f" (i = 1..{v3.shape[0]})"
+    return d + f" (i = 1..{v3.shape[0]}, j = 1..{v3.shape[1]}; row-major)"
+
+
 _HOST_NOTE = """
 <h2>What a host needs</h2>
 <p>The model runs as Python code behind a native FMI 2.0 layer of its own
@@ -450,7 +626,19 @@ messages are always logged; others when logging is on.</p>
 """
 
 
-def _documentation(model: str, cls, table, doc: Path) -> None:
+def _host_note(fmi: int) -> str:
+    """The documentation's host notes, in the edition's call names."""
+    if fmi == 2:
+        return _HOST_NOTE
+    return (_HOST_NOTE.replace("FMI 2.0", "FMI 3.0").replace("fmi2Instantiate",
+                                                              "fmi3InstantiateCoSimulation")
+            .replace("fmi2native.c", "fmi3native.c").replace("fmi2SetFMUstate",
+                                                              "fmi3SetFMUState")
+            .replace("exitInitializationMode", "fmi3ExitInitializationMode")
+            .replace("fmi2", "fmi3"))
+
+
+def _documentation(model: str, cls, table, doc: Path, fmi: int = 2) -> None:
     rows = "\n".join(
         f"<tr><td><code>{html.escape(v.name)}</code></td><td>{v.causality}</td>"
         f"<td>{v.unit or ''}</td><td>{'' if v.min is None else ('> ' if v.lo_open else '') + str(v.min)}</td>"
@@ -476,7 +664,7 @@ the flexarm package in <code>resources/flexarm_&lt;tag&gt;</code>.</p>
 <th>description</th></tr>
 {rows}
 </table>
-{_HOST_NOTE.format(env=env_text, req=req_text)}
+{_host_note(fmi).format(env=env_text, req=req_text)}
 </body></html>
 """, encoding="utf-8")
 
@@ -491,12 +679,16 @@ def _load_slave_class(script: Path, model: str, res: Path):
 
 
 def build_fmu(model: str, script: Path, out: Path, tag: Optional[str] = None,
-              self_contained: bool = False, bundle=None) -> Path:
+              self_contained: bool = False, bundle=None, fmi: int = 2) -> Path:
     """Build one FMU ``out/<model>.fmu`` from its slave script, its packages named with
     ``tag`` (default :func:`source_tag` of the script's slave folder); returns its path.
     ``self_contained``: the FMU also carries numpy and scipy (:data:`BUNDLED`) for this
     Python's ABI in ``resources/site-packages`` (``bundle``: a folder :func:`_bundle`
-    made, with its versions, to share between builds)."""
+    made, with its versions, to share between builds).  ``fmi``: the edition, 2 or 3 (the
+    same table, slave and resources; the model description, the binary's entry points
+    and its folder differ)."""
+    if fmi not in EDITIONS:
+        raise BuildError(f"FMI edition {fmi!r}: one of {', '.join(map(str, EDITIONS))}")
     table = dict(FMUS)[model][1]
     out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="flexarm_build_") as td:
@@ -506,11 +698,13 @@ def build_fmu(model: str, script: Path, out: Path, tag: Optional[str] = None,
         if self_contained and bundle is None:
             bundle = (Path(td) / "bundle", _bundle(Path(td) / "bundle"))
         module = _stage_resources(res, script, tag, bundle)
-        guid = _guid(model, res)
+        guid = _guid(model, res, fmi)
         cls = _load_slave_class(script, model, res)
-        compile_native(root / "binaries" / _platform_dir(), model, module, model, guid)
-        (root / "modelDescription.xml").write_bytes(model_description(model, cls, table, guid))
-        _documentation(model, cls, table, root / "documentation")
+        compile_native(root / "binaries" / _platform_dir(fmi), model, module, model, guid,
+                       fmi=fmi, table=table)
+        md = model_description3 if fmi == 3 else model_description
+        (root / "modelDescription.xml").write_bytes(md(model, cls, table, guid))
+        _documentation(model, cls, table, root / "documentation", fmi)
         fmu = out / f"{model}.fmu"
         tmp = fmu.with_suffix(".fmu.tmp")
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
@@ -524,14 +718,16 @@ def build_fmu(model: str, script: Path, out: Path, tag: Optional[str] = None,
     return fmu
 
 
-def build_fmus(out, fmus_dir: Optional[Path] = None, self_contained: bool = False) -> List[Path]:
-    """Build both FMUs into ``out``; ``fmus_dir`` holds plant/ and controller/ (default:
-    the slave scripts shipped with this package, else the checkout's fmus/)."""
+def build_fmus(out, fmus_dir: Optional[Path] = None, self_contained: bool = False,
+               fmi: int = 2) -> List[Path]:
+    """Build both FMUs of edition ``fmi`` (2 or 3) into ``out``; ``fmus_dir`` holds
+    plant/ and controller/ (default: the slave scripts shipped with this package, else
+    the checkout's fmus/)."""
     base = Path(fmus_dir) if fmus_dir else _slave_scripts_dir()
     tag = source_tag(base)
     with tempfile.TemporaryDirectory(prefix="flexarm_bundle_") as td:
         bundle = (Path(td), _bundle(Path(td))) if self_contained else None
-        return [build_fmu(m, base / rel, Path(out).resolve(), tag, bundle=bundle)
+        return [build_fmu(m, base / rel, Path(out).resolve(), tag, bundle=bundle, fmi=fmi)
                 for m, (rel, _) in FMUS.items()]
 
 

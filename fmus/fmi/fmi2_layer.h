@@ -1,6 +1,8 @@
-/* fmi2_layer.h: what the parts of the native FMI layer share (fmi2native.c: the FMI
- * entry points; fmi2_python.c: the embedded interpreter; fmi2_states.c: FMU states;
- * fmi2_calls.h: which call is allowed in which state). */
+/* fmi2_layer.h: what the parts of the native FMI layer share (fmi2native.c: the shared
+ * core and the FMI 2.0 entry points; fmi3native.c: the FMI 3.0 entry points on the same
+ * core; fmi2_python.c: the embedded interpreter; fmi2_states.c: FMU states;
+ * fmi2_calls.h: which call is allowed in which state).  FLEXARM_FMI (2, the default, or
+ * 3) chooses the edition a binary is built for: one edition's entry points per binary. */
 #ifndef FLEXARM_FMI2_LAYER_H
 #define FLEXARM_FMI2_LAYER_H
 #include <dlfcn.h>
@@ -14,7 +16,16 @@
 #include <sys/types.h>
 #include <time.h>
 
-#include "fmi2Functions.h"
+#ifndef FLEXARM_FMI
+#define FLEXARM_FMI 2
+#endif
+#include "fmi2Functions.h"          /* the core's types (fmi2Status ...) in both editions */
+#if FLEXARM_FMI == 3
+#include "fmi3Functions.h"
+#define FMI_PREFIX "fmi3"
+#else
+#define FMI_PREFIX "fmi2"
+#endif
 
 /* glibc 2.34 moved dlopen, dlsym and dlerror into libc under the version GLIBC_2.34.
  * The binary binds the base versions instead (libdl.so.2 provides them before 2.34,
@@ -94,7 +105,8 @@ PyObject *boot_module(void);
 /* ------------------------------------------------------------------ instance */
 typedef enum {
     Instantiated = 1 << 0, InitializationMode = 1 << 1, StepComplete = 1 << 2,
-    StepFailed = 1 << 3, Terminated = 1 << 4, Error = 1 << 5, Fatal = 1 << 6
+    StepFailed = 1 << 3, Terminated = 1 << 4, Error = 1 << 5, Fatal = 1 << 6,
+    EventMode = 1 << 7                         /* FMI 3.0 only */
 } State;
 
 /* A slave's native stepper (flexarm_fmi.slave.NativeStepper): fmi2DoStep advances the
@@ -150,7 +162,8 @@ struct StateBlob {
 
 typedef struct {
     char *name;
-    fmi2CallbackLogger logger;
+    fmi2CallbackLogger logger;    /* FMI 2.0's logger, or NULL */
+    void *logger3;                /* FMI 3.0's fmi3LogMessageCallback, or NULL */
     fmi2ComponentEnvironment env;
     int logging_on;
     int categories;               /* bit mask over CATEGORIES */
@@ -170,6 +183,11 @@ typedef struct {
     const NativeStepper *native;  /* doStep's fast path (advance 0: none) */
     const NativeSampler *sampler; /* or this one (sample 0: none) */
     uint8_t *was_set;             /* [vr]: set by the host since instantiation or reset */
+    const int32_t *dims;          /* FMI 3.0: [vr] the number of elements of the variable
+                                     whose value reference is vr (its first element), 0
+                                     for the other elements of an array */
+    int event_mode_used;          /* FMI 3.0: the host handles events (Event Mode) */
+    int clock_active;             /* FMI 3.0: the sample clock set active in Event Mode */
     StateBlob *states;
     int interrupted;              /* a KeyboardInterrupt is on its way to the host: this
                                      call logs nothing more */
@@ -190,6 +208,36 @@ const char *repr(double x, char *buf, size_t n);
 int in_range(Instance *I, fmi2ValueReference v, double x);
 void range_text(Instance *I, fmi2ValueReference v, char *buf, size_t n);
 void free_states(Instance *I);
+
+/* the core of the calls, shared by both editions (fmi2native.c, fmi2_states.c); `call`
+ * is the name of the entry point, for messages */
+Instance *instance_new(const char *name, int logging_on);
+int instance_start(Instance *I, const char *call, const char *guid, const char *resources);
+void free_instance(Instance *I);
+fmi2Status core_set_debug_logging(Instance *I, const char *call, int on, size_t n,
+                                  const char *const categories[]);
+fmi2Status core_setup(Instance *I, const char *call, double start, int stop_defined,
+                      double stop);
+fmi2Status core_enter_initialization(Instance *I);
+fmi2Status core_exit_initialization(Instance *I, int state_after);
+fmi2Status core_terminate(Instance *I, const char *call);
+fmi2Status core_reset(Instance *I);
+fmi2Status core_get(Instance *I, const char *call, const fmi2ValueReference vr[], size_t nvr,
+                    void *value, int t);
+fmi2Status core_set(Instance *I, const char *call, const fmi2ValueReference vr[], size_t nvr,
+                    const void *value, int t);
+fmi2Status core_do_step(Instance *I, const char *call, double t, double h);
+fmi2Status core_sample_at(Instance *I, const char *call);
+int core_sample_due(Instance *I, double t);
+fmi2Status core_get_state(Instance *I, const char *call, void **state);
+fmi2Status core_set_state(Instance *I, const char *call, void *state);
+fmi2Status core_free_state(Instance *I, const char *call, void **state);
+fmi2Status core_state_size(Instance *I, const char *call, void *state, size_t *size);
+fmi2Status core_serialize(Instance *I, const char *call, void *state, char data[],
+                          size_t size);
+fmi2Status core_deserialize(Instance *I, const char *call, const char data[], size_t size,
+                            void **state);
+extern const char *const TYPE_NAMES[3];
 
 #include "fmi2_calls.h"
 

@@ -288,7 +288,7 @@ void report_failure(Instance *I) {
 /* Call a slave method returning a status int; the GIL is taken here.  A Python-level
  * failure of the call itself (the slave never raises) is slave_failed. */
 fmi2Status call_slave(Instance *I, const char *method, const char *fmt, ...) {
-    /* only the argument patterns used below: "", "dd", "did" */
+    /* only the argument patterns used below: "", "i", "dd", "did" */
     PyGILState g = py.GILEnsure();
     PyObject *r;
     va_list ap;
@@ -301,6 +301,9 @@ fmi2Status call_slave(Instance *I, const char *method, const char *fmt, ...) {
         int b = va_arg(ap, int);
         double d = va_arg(ap, double);
         r = py.CallMethod(I->slave, method, "did", a, b, d);
+    } else if (!strcmp(fmt, "i")) {
+        int a = va_arg(ap, int);
+        r = py.CallMethod(I->slave, method, "i", a);
     } else {
         r = py.CallMethod(I->slave, method, NULL);
     }

@@ -92,22 +92,19 @@ static char *slave_state(Instance *I, const char *call, size_t *n, fmi2Status *s
     return out;
 }
 
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
-    Instance *I = (Instance *)c;
-    ALLOWED(fmi2GetFMUstate);
-    if (!FMUstate) return fail(I, "fmi2GetFMUstate: FMUstate is NULL");
+fmi2Status core_get_state(Instance *I, const char *call, void **FMUstate) {
+    if (!FMUstate) return fail(I, "%s: FMUstate is NULL", call);
     StateBlob *s = *FMUstate ? find_state(I, *FMUstate) : NULL;
     if (*FMUstate && !s)
-        return fail(I, "fmi2GetFMUstate: *FMUstate is neither NULL nor a state of this "
-                    "instance");
+        return fail(I, "%s: *FMUstate is neither NULL nor a state of this instance", call);
     size_t n = 0;
     fmi2Status st;
-    char *extra = slave_state(I, "fmi2GetFMUstate", &n, &st);
+    char *extra = slave_state(I, call, &n, &st);
     if (!extra) return st == fmi2Fatal ? st
-        : fail(I, "fmi2GetFMUstate: the slave's state could not be taken (see above)");
+        : fail(I, "%s: the slave's state could not be taken (see above)", call);
     if (!s) {
-        if (!(s = alloc_state(I, 0))) { free(extra); return fail(I, "fmi2GetFMUstate: out "
-                                                                 "of memory"); }
+        if (!(s = alloc_state(I, 0))) { free(extra); return fail(I, "%s: out of memory",
+                                                                 call); }
         link_state(I, s);
     }
     free(s->extra);
@@ -240,22 +237,24 @@ static fmi2Status restore(Instance *I, const char *call, const StateBlob *s) {
     return st;
 }
 
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
-    Instance *I = (Instance *)c;
-    ALLOWED(fmi2SetFMUstate);
+#if FLEXARM_FMI == 3
+#define GET_STATE_CALLS "fmi3GetFMUState or fmi3DeserializeFMUState"
+#else
+#define GET_STATE_CALLS "fmi2GetFMUstate or fmi2DeSerializeFMUstate"
+#endif
+
+fmi2Status core_set_state(Instance *I, const char *call, void *FMUstate) {
     StateBlob *s = find_state(I, FMUstate);
-    if (!s) return fail(I, "fmi2SetFMUstate: not a state of this instance (from "
-                        "fmi2GetFMUstate or fmi2DeSerializeFMUstate, not yet freed)");
-    return restore(I, "fmi2SetFMUstate", s);
+    if (!s) return fail(I, "%s: not a state of this instance (from " GET_STATE_CALLS
+                        ", not yet freed)", call);
+    return restore(I, call, s);
 }
 
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
-    Instance *I = (Instance *)c;
-    ALLOWED(fmi2FreeFMUstate);
-    if (!FMUstate) return fail(I, "fmi2FreeFMUstate: FMUstate is NULL");
+fmi2Status core_free_state(Instance *I, const char *call, void **FMUstate) {
+    if (!FMUstate) return fail(I, "%s: FMUstate is NULL", call);
     if (!*FMUstate) return fmi2OK;
     StateBlob *s = find_state(I, *FMUstate);
-    if (!s) return fail(I, "fmi2FreeFMUstate: *FMUstate is not a state of this instance");
+    if (!s) return fail(I, "%s: *FMUstate is not a state of this instance", call);
     drop_state(I, s);
     *FMUstate = NULL;
     return fmi2OK;
@@ -280,28 +279,23 @@ static size_t ser_size(Instance *I, const StateBlob *s) {
     return ser_head() + I->n_real * 8 + I->n_int * 4 + I->n_vars + s->n_extra + 8;
 }
 
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size) {
-    Instance *I = (Instance *)c;
-    ALLOWED(fmi2SerializedFMUstateSize);
+fmi2Status core_state_size(Instance *I, const char *call, void *FMUstate, size_t *size) {
     StateBlob *s = find_state(I, FMUstate);
-    if (!s) return fail(I, "fmi2SerializedFMUstateSize: not a state of this instance");
-    if (!size) return fail(I, "fmi2SerializedFMUstateSize: size is NULL");
+    if (!s) return fail(I, "%s: not a state of this instance", call);
+    if (!size) return fail(I, "%s: size is NULL", call);
     *size = ser_size(I, s);
     return fmi2OK;
 }
 
 #define PUT(ptr, n) do { memcpy(q, (ptr), (n)); q += (n); } while (0)
 
-fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte data[],
-                                 size_t size) {
-    Instance *I = (Instance *)c;
-    ALLOWED(fmi2SerializeFMUstate);
+fmi2Status core_serialize(Instance *I, const char *call, void *FMUstate, char data[],
+                          size_t size) {
     StateBlob *s = find_state(I, FMUstate);
-    if (!s) return fail(I, "fmi2SerializeFMUstate: not a state of this instance");
+    if (!s) return fail(I, "%s: not a state of this instance", call);
     size_t need = ser_size(I, s);
     if (!data || size < need)
-        return fail(I, "fmi2SerializeFMUstate: the buffer has %zu bytes, the state needs %zu",
-                    size, need);
+        return fail(I, "%s: the buffer has %zu bytes, the state needs %zu", call, size, need);
     unsigned char *q = (unsigned char *)data;
     uint32_t gl = (uint32_t)strlen(FLEXARM_GUID);
     uint64_t nr = I->n_real, ni = I->n_int, nv = I->n_vars, ne = s->n_extra;
@@ -319,10 +313,8 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byt
  * checked before anything is allocated, so every size comes from the instance; the
  * values are checked in the new state before it is kept.  *FMUstate is replaced only by
  * a complete valid state: on failure it is as the caller passed it. */
-fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[],
-                                   size_t size, fmi2FMUstate *FMUstate) {
-    Instance *I = (Instance *)c;
-    ALLOWED(fmi2DeSerializeFMUstate);
+fmi2Status core_deserialize(Instance *I, const char *call, const char serializedState[],
+                            size_t size, void **FMUstate) {
     const unsigned char *p = (const unsigned char *)serializedState;
     const char *what = NULL;
     char why[300];
@@ -331,10 +323,9 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     double time = 0, start = 0;
     int32_t fs = 0;
     size_t glen = strlen(FLEXARM_GUID), head = ser_head();
-    if (!FMUstate) return fail(I, "fmi2DeSerializeFMUstate: FMUstate is NULL");
+    if (!FMUstate) return fail(I, "%s: FMUstate is NULL", call);
     if (*FMUstate && !find_state(I, *FMUstate))
-        return fail(I, "fmi2DeSerializeFMUstate: *FMUstate is neither NULL nor a state of "
-                    "this instance");
+        return fail(I, "%s: *FMUstate is neither NULL nor a state of this instance", call);
     if (!p) what = "serializedState is NULL";
     else if (size < head + 8) what = "it is too short to be a state of this FMU";
     else if (memcmp(p, SER_MAGIC, 8)) what = "it is not a flexarm FMU state of this version";
@@ -360,7 +351,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     /* the blob's sizes are the instance's (checked above), so it is allocated before
      * its values are checked, and freed when they are not valid */
     StateBlob *s = what ? NULL : alloc_state(I, (size_t)ne);
-    if (!what && !s) return fail(I, "fmi2DeSerializeFMUstate: out of memory");
+    if (!what && !s) return fail(I, "%s: out of memory", call);
     if (!what) {
         const unsigned char *r = p + head;
         memcpy(s->real, r, nr * 8);
@@ -375,10 +366,50 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
         if (what) drop_state(I, s);
     }
     if (what)
-        return fail(I, "fmi2DeSerializeFMUstate: the %zu bytes are not a valid state: %s",
-                    size, what);
+        return fail(I, "%s: the %zu bytes are not a valid state: %s", call, size, what);
     if (*FMUstate) drop_state(I, (StateBlob *)*FMUstate);
     link_state(I, s);
     *FMUstate = s;
     return fmi2OK;
 }
+
+/* ------------------------------------------------------------------ FMI 2.0 entry points */
+#if FLEXARM_FMI == 2
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
+    Instance *I = (Instance *)c;
+    ALLOWED(fmi2GetFMUstate);
+    return core_get_state(I, "fmi2GetFMUstate", FMUstate);
+}
+
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
+    Instance *I = (Instance *)c;
+    ALLOWED(fmi2SetFMUstate);
+    return core_set_state(I, "fmi2SetFMUstate", FMUstate);
+}
+
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
+    Instance *I = (Instance *)c;
+    ALLOWED(fmi2FreeFMUstate);
+    return core_free_state(I, "fmi2FreeFMUstate", FMUstate);
+}
+
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size) {
+    Instance *I = (Instance *)c;
+    ALLOWED(fmi2SerializedFMUstateSize);
+    return core_state_size(I, "fmi2SerializedFMUstateSize", FMUstate, size);
+}
+
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte data[],
+                                 size_t size) {
+    Instance *I = (Instance *)c;
+    ALLOWED(fmi2SerializeFMUstate);
+    return core_serialize(I, "fmi2SerializeFMUstate", FMUstate, data, size);
+}
+
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[],
+                                   size_t size, fmi2FMUstate *FMUstate) {
+    Instance *I = (Instance *)c;
+    ALLOWED(fmi2DeSerializeFMUstate);
+    return core_deserialize(I, "fmi2DeSerializeFMUstate", serializedState, size, FMUstate);
+}
+#endif

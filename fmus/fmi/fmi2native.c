@@ -1,4 +1,5 @@
-/* fmi2native.c: the FMI 2.0 co-simulation entry points of the flexarm FMUs' native layer.
+/* fmi2native.c: the core of the flexarm FMUs' native layer, and its FMI 2.0
+ * co-simulation entry points (the FMI 3.0 ones, on the same core: fmi3native.c).
  *
  * Generic plumbing, no physics: the calls that need the model go to a Python slave
  * (flexarm_fmi.slave.Slave, through fmi2_python.c); everything else is done here.  The
@@ -45,8 +46,14 @@ const char *state_name(int s) {
     switch (s) {
     case Instantiated: return "Instantiated";
     case InitializationMode: return "InitializationMode";
+#if FLEXARM_FMI == 3
+    case StepComplete: return "StepMode";
+    case StepFailed: return "StepDiscarded";         /* Step Mode after fmi3Discard */
+    case EventMode: return "EventMode";
+#else
     case StepComplete: return "StepComplete";
     case StepFailed: return "StepFailed";
+#endif
     case Terminated: return "Terminated";
     case Error: return "Error";
     default: return "Fatal";
@@ -60,7 +67,7 @@ static const char *CATEGORIES[] = {"logStatusWarning", "logStatusDiscard",
 
 /* The host logger treats the message as a format: pass it with '%' escaped. */
 void emit(Instance *I, fmi2Status status, const char *category, const char *msg) {
-    if (!I || !I->logger || I->interrupted) return;
+    if (!I || !(I->logger || I->logger3) || I->interrupted) return;
     if (status < fmi2Error) {
         if (!I->logging_on) return;
         int want = 1 << 4;                                  /* logAll */
@@ -76,7 +83,11 @@ void emit(Instance *I, fmi2Status status, const char *category, const char *msg)
         buf[k++] = msg[i];
     }
     buf[k] = 0;
-    I->logger(I->env, I->name, status, category, buf);
+    if (I->logger3)
+        ((void (*)(void *, int, const char *, const char *))I->logger3)(I->env, (int)status,
+                                                                          category, buf);
+    else
+        I->logger(I->env, I->name, status, category, buf);
     free(buf);
 }
 
@@ -130,10 +141,10 @@ static int take_layout(Instance *I, char *err, size_t n) {
     static const char *attrs[] = {"_n_vars", "_addr_info", "_addr_range", "_addr_real",
                                   "_addr_integer", "_addr_flags", "_names_blob",
                                   "_n_real", "_n_integer", "_addr_native",
-                                  "_addr_was_set", "_addr_sampler"};
-    PyObject *o[12] = {0};
+                                  "_addr_was_set", "_addr_sampler", "_addr_dims"};
+    PyObject *o[13] = {0};
     int ok = 1;
-    for (int i = 0; i < 12 && ok; i++) {
+    for (int i = 0; i < 13 && ok; i++) {
         o[i] = py.GetAttrString(I->slave, attrs[i]);
         if (!o[i]) { fetch_error(err, n); ok = 0; }
     }
@@ -149,9 +160,10 @@ static int take_layout(Instance *I, char *err, size_t n) {
         I->native = py.LongAsVoidPtr(o[9]);
         I->was_set = py.LongAsVoidPtr(o[10]);
         I->sampler = py.LongAsVoidPtr(o[11]);
+        I->dims = py.LongAsVoidPtr(o[12]);
         const char *blob = py.BytesAsString(o[6]);       /* kept alive by the slave */
         if (py.ErrOccurred() || !blob || !I->info || !I->range || !I->flags
-            || !I->was_set) {
+            || !I->was_set || !I->dims) {
             snprintf(err, n, "the slave's layout is incomplete");
             py.ErrClear();
             ok = 0;
@@ -164,11 +176,12 @@ static int take_layout(Instance *I, char *err, size_t n) {
             }
         }
     }
-    for (int i = 0; i < 12; i++) if (o[i]) py.DecRef(o[i]);
+    for (int i = 0; i < 13; i++) if (o[i]) py.DecRef(o[i]);
     return ok;
 }
 
 /* ------------------------------------------------------------------ URI */
+#if FLEXARM_FMI == 2
 static int hexval(char ch) {
     if (ch >= '0' && ch <= '9') return ch - '0';
     if (ch >= 'a' && ch <= 'f') return ch - 'a' + 10;
@@ -200,13 +213,11 @@ static char *uri_to_path(const char *uri) {
     while (q > out + 1 && q[-1] == '/') *--q = 0;     /* no trailing slash */
     return out;
 }
+#endif
 
 /* ------------------------------------------------------------------ lifecycle */
-const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
-const char *fmi2GetVersion(void) { return fmi2Version; }
 
-
-static void free_instance(Instance *I) {
+void free_instance(Instance *I) {
     if (!I) return;
     if (I->slave && py_api && py.IsInitialized()) {
         PyGILState g = py.GILEnsure();
@@ -219,46 +230,53 @@ static void free_instance(Instance *I) {
     free(I);
 }
 
-fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
-                              fmi2String fmuResourceLocation,
-                              const fmi2CallbackFunctions *functions, fmi2Boolean visible,
-                              fmi2Boolean loggingOn) {
-    (void)visible;
-    if (!functions || !functions->logger) return NULL;
+/* A new instance (no slave yet; the caller sets its logger), or NULL. */
+Instance *instance_new(const char *name, int logging_on) {
     Instance *I = calloc(1, sizeof(Instance));
     if (!I) return NULL;
-    I->logger = functions->logger;
-    I->env = functions->componentEnvironment;
-    I->logging_on = loggingOn ? 1 : 0;
+    I->logging_on = logging_on ? 1 : 0;
     I->categories = (1 << N_CATEGORIES) - 1;
     I->state = I->phase = Instantiated;
-    I->name = strdup(instanceName ? instanceName : "");
+    I->name = strdup(name ? name : "");
     if (!I->name) { free(I); return NULL; }
+    return I;
+}
+
+/* The checks of instantiation (name, GUID or instantiation token, resources) and the
+ * Python slave: 1, or 0 after logging why (the caller frees the instance). */
+int instance_start(Instance *I, const char *call, const char *guid, const char *location) {
     char err[1024];
     char *resources = NULL;
-    if (!instanceName || !*instanceName) {
-        logf_(I, fmi2Error, "fmi2Instantiate: the instance name must not be empty");
-        goto fail;
+    if (!*I->name) {
+        logf_(I, fmi2Error, "%s: the instance name must not be empty", call);
+        return 0;
     }
-    if (fmuType != fmi2CoSimulation) {
-        logf_(I, fmi2Error, "fmi2Instantiate: %s supports co-simulation only (fmuType = "
-              "fmi2CoSimulation)", FLEXARM_CLASS);
-        goto fail;
-    }
-    if (!fmuGUID || strcmp(fmuGUID, FLEXARM_GUID) != 0) {
-        logf_(I, fmi2Error, "fmi2Instantiate: GUID '%s' does not match this FMU's '%s' "
-              "(modelDescription.xml and binary differ)", fmuGUID ? fmuGUID : "(null)",
+    if (!guid || strcmp(guid, FLEXARM_GUID) != 0) {
+        logf_(I, fmi2Error, "%s: %s '%s' does not match this FMU's '%s' "
+              "(modelDescription.xml and binary differ)", call,
+              FLEXARM_FMI == 3 ? "instantiationToken" : "GUID", guid ? guid : "(null)",
               FLEXARM_GUID);
-        goto fail;
+        return 0;
     }
-    if (!fmuResourceLocation || !(resources = uri_to_path(fmuResourceLocation))) {
-        logf_(I, fmi2Error, "fmi2Instantiate: fmuResourceLocation '%s' is not a file URI",
-              fmuResourceLocation ? fmuResourceLocation : "(null)");
-        goto fail;
+#if FLEXARM_FMI == 3
+    /* FMI 3.0 passes a path (with a trailing separator), not a URI */
+    if (location && *location && (resources = strdup(location)) != NULL) {
+        size_t n = strlen(resources);
+        while (n > 1 && resources[n - 1] == '/') resources[--n] = 0;
+    }
+#else
+    if (location) resources = uri_to_path(location);
+#endif
+    if (!resources) {
+        logf_(I, fmi2Error, "%s: %s '%s' is not a file %s", call,
+              FLEXARM_FMI == 3 ? "resourcePath" : "fmuResourceLocation",
+              location ? location : "(null)", FLEXARM_FMI == 3 ? "path" : "URI");
+        return 0;
     }
     if (!python_ready(err, sizeof err)) {
-        logf_(I, fmi2Error, "fmi2Instantiate: no Python: %s", err);
-        goto fail;
+        logf_(I, fmi2Error, "%s: no Python: %s", call, err);
+        free(resources);
+        return 0;
     }
     PyGILState g = py.GILEnsure();
     /* FLEXARM_PYTHONPATH (else the recorded build's site-packages) is appended to sys.path
@@ -273,68 +291,85 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     else ok = take_layout(I, err, sizeof err);
     py.GILRelease(g);
     if (!ok) {
-        logf_(I, fmi2Error, "fmi2Instantiate: cannot create the Python slave %s.%s from "
-              "'%s': %s", FLEXARM_MODULE, FLEXARM_CLASS, resources, err);
-        goto fail;
+        logf_(I, fmi2Error, "%s: cannot create the Python slave %s.%s from "
+              "'%s': %s", call, FLEXARM_MODULE, FLEXARM_CLASS, resources, err);
+        free(resources);
+        return 0;
     }
     free(resources);
+#if FLEXARM_FMI == 3
+    /* the slave's messages name the FMI 3.0 calls */
+    if (call_slave(I, "fmi_edition", "i", 3) != fmi2OK) return 0;
+#endif
+    return 1;
+}
+
+#if FLEXARM_FMI == 2
+fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+                              fmi2String fmuResourceLocation,
+                              const fmi2CallbackFunctions *functions, fmi2Boolean visible,
+                              fmi2Boolean loggingOn) {
+    (void)visible;
+    if (!functions || !functions->logger) return NULL;
+    Instance *I = instance_new(instanceName, loggingOn);
+    if (!I) return NULL;
+    I->logger = functions->logger;
+    I->env = functions->componentEnvironment;
+    if (instanceName && *instanceName && fmuType != fmi2CoSimulation) {
+        logf_(I, fmi2Error, "fmi2Instantiate: %s supports co-simulation only (fmuType = "
+              "fmi2CoSimulation)", FLEXARM_CLASS);
+        free_instance(I);
+        return NULL;
+    }
+    if (!instance_start(I, "fmi2Instantiate", fmuGUID, fmuResourceLocation)) {
+        free_instance(I);
+        return NULL;
+    }
     return I;
-fail:
-    free(resources);
-    free_instance(I);
-    return NULL;
 }
 
 void fmi2FreeInstance(fmi2Component c) {
     free_instance((Instance *)c);
 }
+#endif
 
-fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
-                               const fmi2String categories[]) {
-    Instance *I = (Instance *)c;
-    ALLOWED(fmi2SetDebugLogging);
+/* ------------------------------------------------------------------ the core */
+fmi2Status core_set_debug_logging(Instance *I, const char *call, int on, size_t n,
+                                  const char *const categories[]) {
     int mask = 0;
-    if (nCategories > 0 && !categories)
-        return fail(I, "fmi2SetDebugLogging: categories is NULL with nCategories = %zu",
-                    nCategories);
-    for (size_t i = 0; i < nCategories; i++) {
+    if (n > 0 && !categories)
+        return fail(I, "%s: categories is NULL with nCategories = %zu", call, n);
+    for (size_t i = 0; i < n; i++) {
         int k = 0;
         while (k < N_CATEGORIES && !(categories[i] && !strcmp(categories[i], CATEGORIES[k])))
             k++;
         if (k == N_CATEGORIES)
-            return fail(I, "fmi2SetDebugLogging: unknown log category '%s' (known: "
+            return fail(I, "%s: unknown log category '%s' (known: "
                         "logStatusWarning, logStatusDiscard, logStatusError, "
-                        "logStatusFatal, logAll)", categories[i] ? categories[i] : "(null)");
+                        "logStatusFatal, logAll)", call, categories[i] ? categories[i] : "(null)");
         mask |= 1 << k;
     }
-    I->logging_on = loggingOn ? 1 : 0;
-    I->categories = nCategories ? mask : (1 << N_CATEGORIES) - 1;
+    I->logging_on = on ? 1 : 0;
+    I->categories = n ? mask : (1 << N_CATEGORIES) - 1;
     return fmi2OK;
 }
 
-fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
-                               fmi2Real tolerance, fmi2Real startTime,
-                               fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
-    Instance *I = (Instance *)c;
+fmi2Status core_setup(Instance *I, const char *call, double start, int stop_defined,
+                      double stop) {
     char b1[40], b2[40];
-    (void)toleranceDefined; (void)tolerance;
-    ALLOWED(fmi2SetupExperiment);
-    if (!isfinite(startTime))
-        return fail(I, "fmi2SetupExperiment: startTime = %s is not finite",
-                    repr(startTime, b1, sizeof b1));
-    if (stopTimeDefined && !(isfinite(stopTime) && stopTime >= startTime))
-        return fail(I, "fmi2SetupExperiment: stopTime = %s must be finite and >= startTime "
-                    "= %s", repr(stopTime, b1, sizeof b1), repr(startTime, b2, sizeof b2));
-    fmi2Status s = call_slave(I, "fmi_setup_experiment", "did", startTime,
-                              stopTimeDefined ? 1 : 0, stopTime);
+    if (!isfinite(start))
+        return fail(I, "%s: startTime = %s is not finite", call, repr(start, b1, sizeof b1));
+    if (stop_defined && !(isfinite(stop) && stop >= start))
+        return fail(I, "%s: stopTime = %s must be finite and >= startTime = %s", call,
+                    repr(stop, b1, sizeof b1), repr(start, b2, sizeof b2));
+    fmi2Status s = call_slave(I, "fmi_setup_experiment", "did", start, stop_defined ? 1 : 0,
+                              stop);
     if (s >= fmi2Error) return errored(I, s);
-    I->start_time = I->time = startTime;
+    I->start_time = I->time = start;
     return s;
 }
 
-fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
-    Instance *I = (Instance *)c;
-    ALLOWED(fmi2EnterInitializationMode);
+fmi2Status core_enter_initialization(Instance *I) {
     fmi2Status s = call_slave(I, "fmi_enter_initialization_mode", "");
     if (s >= fmi2Error) return errored(I, s);
     I->state = I->phase = InitializationMode;
@@ -342,45 +377,47 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
     return s;
 }
 
-fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
-    Instance *I = (Instance *)c;
-    ALLOWED(fmi2ExitInitializationMode);
+/* state_after: StepComplete, or EventMode (FMI 3.0 with eventModeUsed); the phase (what
+ * a state taken now resumes in) is StepComplete either way */
+fmi2Status core_exit_initialization(Instance *I, int state_after) {
     fmi2Status s = call_slave(I, "fmi_exit_initialization_mode", "");
     if (s >= fmi2Discard) return errored(I, s == fmi2Discard ? fmi2Error : s);
-    I->state = I->phase = StepComplete;
+    I->phase = StepComplete;
+    I->state = state_after;
     return s;
 }
 
 static void native_outputs(Instance *I);
 
-fmi2Status fmi2Terminate(fmi2Component c) {
-    Instance *I = (Instance *)c;
-    ALLOWED(fmi2Terminate);
+fmi2Status core_terminate(Instance *I, const char *call) {
     if (I->state != Error && I->flags[1]) native_outputs(I);
     if (I->state != Error && I->flags[0]) {
         /* the getters of Terminated give the final values: compute them now */
         fmi2Status s = call_slave(I, "fmi_refresh", "");
         if (s == fmi2Fatal) return s;
         if (s >= fmi2Error)
-            return fail(I, "fmi2Terminate: the final values could not be computed (see "
-                        "the message above)");
+            return fail(I, "%s: the final values could not be computed (see "
+                        "the message above)", call);
     }
     I->state = Terminated;
     return fmi2OK;
 }
 
-fmi2Status fmi2Reset(fmi2Component c) {
-    Instance *I = (Instance *)c;
-    ALLOWED(fmi2Reset);
+fmi2Status core_reset(Instance *I) {
     fmi2Status s = call_slave(I, "fmi_reset", "");
     if (s >= fmi2Error) return errored(I, s);
     I->state = I->phase = Instantiated;
     I->time = I->start_time = 0.0;
+    I->clock_active = 0;
     return s;
 }
 
 /* ------------------------------------------------------------------ values */
-static const char *TYPE_NAMES[] = {"Real", "Integer", "Boolean"};
+#if FLEXARM_FMI == 3
+const char *const TYPE_NAMES[3] = {"Float64", "Int32", "Boolean"};
+#else
+const char *const TYPE_NAMES[3] = {"Real", "Integer", "Boolean"};
+#endif
 
 
 /* check vr[] against the table for a get or set of type t; NULL-safe */
@@ -434,28 +471,18 @@ static fmi2Status refresh(Instance *I, const char *call, const fmi2ValueReferenc
     return fmi2OK;
 }
 
-#define GETTER(T, FN, CTYPE, STORE) \
-fmi2Status FN(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, CTYPE value[]) { \
-    Instance *I = (Instance *)c; \
-    ALLOWED(FN); \
-    if (check_vrs(I, #FN, vr, nvr, value, T) != fmi2OK) return fmi2Error; \
-    fmi2Status r_ = refresh(I, #FN, vr, nvr); \
-    if (r_ != fmi2OK) return r_; \
-    for (size_t i = 0; i < nvr; i++) value[i] = (CTYPE)I->STORE[I->info[3 * vr[i] + 2]]; \
-    return fmi2OK; \
-}
-
-GETTER(T_REAL, fmi2GetReal, fmi2Real, real)
-GETTER(T_INTEGER, fmi2GetInteger, fmi2Integer, integer)
-GETTER(T_BOOLEAN, fmi2GetBoolean, fmi2Boolean, integer)
-
-fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                         fmi2String value[]) {
-    Instance *I = (Instance *)c;
-    ALLOWED(fmi2GetString);
-    if (nvr == 0) return fmi2OK;
-    return fail(I, "fmi2GetString: this FMU has no String variables (value reference %u)",
-                vr ? vr[0] : 0u);
+/* value[i] (double for T_REAL, int32 for T_INTEGER and T_BOOLEAN) of scalar vr[i] */
+fmi2Status core_get(Instance *I, const char *call, const fmi2ValueReference vr[], size_t nvr,
+                    void *value, int t) {
+    if (check_vrs(I, call, vr, nvr, value, t) != fmi2OK) return fmi2Error;
+    fmi2Status r = refresh(I, call, vr, nvr);
+    if (r != fmi2OK) return r;
+    for (size_t i = 0; i < nvr; i++) {
+        int off = I->info[3 * vr[i] + 2];
+        if (t == T_REAL) ((double *)value)[i] = I->real[off];
+        else ((int32_t *)value)[i] = I->integer[off];
+    }
+    return fmi2OK;
 }
 
 /* may variable vr be set in the present state? */
@@ -468,8 +495,8 @@ static fmi2Status check_settable(Instance *I, const char *call, fmi2ValueReferen
         return fail(I, "%s: %s (value reference %u) is computed by the FMU and cannot be "
                     "set", call, I->names[v], v);
     return fail(I, "%s: %s (value reference %u) is a fixed parameter: set it before "
-                "fmi2ExitInitializationMode (the FMU is in state %s)", call, I->names[v], v,
-                state_name(I->state));
+                FMI_PREFIX "ExitInitializationMode (the FMU is in state %s)", call,
+                I->names[v], v, state_name(I->state));
 }
 
 void range_text(Instance *I, fmi2ValueReference v, char *buf, size_t n) {
@@ -503,64 +530,39 @@ static void mark_set(Instance *I, const fmi2ValueReference vr[], size_t nvr) {
     if (nvr && (I->state == Instantiated || I->state == InitializationMode)) I->flags[0] = 1;
 }
 
-fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                       const fmi2Real value[]) {
-    Instance *I = (Instance *)c;
-    ALLOWED(fmi2SetReal);
-    if (check_vrs(I, "fmi2SetReal", vr, nvr, value, T_REAL) != fmi2OK) return fmi2Error;
+/* set scalar vr[i] to value[i] (double for T_REAL, int32 for T_INTEGER and T_BOOLEAN):
+ * all checked first, then all written */
+fmi2Status core_set(Instance *I, const char *call, const fmi2ValueReference vr[], size_t nvr,
+                    const void *value, int t) {
+    if (check_vrs(I, call, vr, nvr, value, t) != fmi2OK) return fmi2Error;
     for (size_t i = 0; i < nvr; i++) {
-        if (check_settable(I, "fmi2SetReal", vr[i]) != fmi2OK) return fmi2Error;
-        if (!isfinite(value[i]) || !in_range(I, vr[i], value[i])) {
-            char rng[100], x[40];
-            range_text(I, vr[i], rng, sizeof rng);
-            return fail(I, "fmi2SetReal: %s = %s is outside the valid range %s",
-                        I->names[vr[i]], repr(value[i], x, sizeof x), rng);
+        if (check_settable(I, call, vr[i]) != fmi2OK) return fmi2Error;
+        if (t == T_REAL) {
+            double x = ((const double *)value)[i];
+            if (!isfinite(x) || !in_range(I, vr[i], x)) {
+                char rng[100], xs[40];
+                range_text(I, vr[i], rng, sizeof rng);
+                return fail(I, "%s: %s = %s is outside the valid range %s", call,
+                            I->names[vr[i]], repr(x, xs, sizeof xs), rng);
+            }
+        } else if (t == T_INTEGER) {
+            int32_t x = ((const int32_t *)value)[i];
+            if (!in_range(I, vr[i], (double)x)) {
+                char rng[100];
+                range_text(I, vr[i], rng, sizeof rng);
+                return fail(I, "%s: %s = %d is outside the valid range %s", call,
+                            I->names[vr[i]], x, rng);
+            }
         }
     }
-    for (size_t i = 0; i < nvr; i++) I->real[I->info[3 * vr[i] + 2]] = value[i];
-    mark_set(I, vr, nvr);
-    return fmi2OK;
-}
-
-fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          const fmi2Integer value[]) {
-    Instance *I = (Instance *)c;
-    ALLOWED(fmi2SetInteger);
-    if (check_vrs(I, "fmi2SetInteger", vr, nvr, value, T_INTEGER) != fmi2OK) return fmi2Error;
     for (size_t i = 0; i < nvr; i++) {
-        if (check_settable(I, "fmi2SetInteger", vr[i]) != fmi2OK) return fmi2Error;
-        if (!in_range(I, vr[i], (double)value[i])) {
-            char rng[100];
-            range_text(I, vr[i], rng, sizeof rng);
-            return fail(I, "fmi2SetInteger: %s = %d is outside the valid range %s",
-                        I->names[vr[i]], value[i], rng);
-        }
+        int off = I->info[3 * vr[i] + 2];
+        if (t == T_REAL) I->real[off] = ((const double *)value)[i];
+        else if (t == T_INTEGER) I->integer[off] = ((const int32_t *)value)[i];
+        else I->integer[off] = ((const int32_t *)value)[i] ? 1 : 0;
     }
-    for (size_t i = 0; i < nvr; i++) I->integer[I->info[3 * vr[i] + 2]] = value[i];
     mark_set(I, vr, nvr);
     return fmi2OK;
-}
-
-fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          const fmi2Boolean value[]) {
-    Instance *I = (Instance *)c;
-    ALLOWED(fmi2SetBoolean);
-    if (check_vrs(I, "fmi2SetBoolean", vr, nvr, value, T_BOOLEAN) != fmi2OK) return fmi2Error;
-    for (size_t i = 0; i < nvr; i++)
-        if (check_settable(I, "fmi2SetBoolean", vr[i]) != fmi2OK) return fmi2Error;
-    for (size_t i = 0; i < nvr; i++) I->integer[I->info[3 * vr[i] + 2]] = value[i] ? 1 : 0;
-    mark_set(I, vr, nvr);
-    return fmi2OK;
-}
-
-fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                         const fmi2String value[]) {
-    Instance *I = (Instance *)c;
-    (void)value;
-    ALLOWED(fmi2SetString);
-    if (nvr == 0) return fmi2OK;
-    return fail(I, "fmi2SetString: this FMU has no String variables (value reference %u)",
-                vr ? vr[0] : 0u);
 }
 
 /* ------------------------------------------------------------------ stepping */
@@ -571,24 +573,43 @@ static double substeps(double h, double h_int) {
     return n < 1.0 ? 1.0 : n;
 }
 
-fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
-                      fmi2Real communicationStepSize,
-                      fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
-    Instance *I = (Instance *)c;
-    double t = currentCommunicationPoint, h = communicationStepSize;
+/* The sampled law's native path (NativeSampler) at every t_k = k T_s in [t, t + h) not
+ * yet taken: 1 when it took them all (committed), 0 when the Python step must repeat
+ * and report them (nothing changed). */
+static int native_samples(Instance *I, double t, double h) {
+    const NativeSampler *S = I->sampler;
+    if (!(S && S->sample && S->n_state <= 64)) return 0;
+    /* the sampled law at every t_k in [t, t + h), as the slave's Python step */
+    int (*sample)(const void *, double *, const double *, double *) =
+        (int (*)(const void *, double *, const double *, double *))(uintptr_t)S->sample;
+    double *state = (double *)(uintptr_t)S->state, copy[64], T_s = S->T_s;
+    double tol = 1e-9 * T_s, k = ceil((t - tol) / T_s);
+    double k_end = ceil((t + h - tol) / T_s);
+    int ok = 1;
+    memcpy(copy, state, sizeof(double) * (size_t)S->n_state);
+    if (k < copy[0]) k = copy[0];
+    /* beyond 2^52 samples k + 1 is no longer exact: the Python step refuses it */
+    if (k_end - k > S->max_samples || k_end > 4503599627370496.0) ok = 0;
+    copy[0] = k;
+    while (ok && copy[0] < k_end)
+        ok = sample((const void *)(uintptr_t)S->law, copy, (const double *)(uintptr_t)S->u,
+                    (double *)(uintptr_t)S->y) == 0;
+    if (ok) memcpy(state, copy, sizeof(double) * (size_t)S->n_state);
+    return ok;
+}
+
+fmi2Status core_do_step(Instance *I, const char *call, double t, double h) {
     char b1[40], b2[40];
-    (void)noSetFMUStatePriorToCurrentPoint;
-    ALLOWED(fmi2DoStep);
     if (!(isfinite(h) && h > 0.0))
-        return fail(I, "fmi2DoStep: communicationStepSize = %s must be finite and > 0",
+        return fail(I, "%s: communicationStepSize = %s must be finite and > 0", call,
                     repr(h, b1, sizeof b1));
     double tol = 1e-9 * (fabs(I->time) > h ? fabs(I->time) : h);
     if (!isfinite(t) || fabs(t - I->time) > tol)
-        return fail(I, "fmi2DoStep: currentCommunicationPoint = %s is not the FMU's time "
-                    "%s (steps must follow each other; restore a state to go back)",
+        return fail(I, "%s: currentCommunicationPoint = %s is not the FMU's time "
+                    "%s (steps must follow each other; restore a state to go back)", call,
                     repr(t, b1, sizeof b1), repr(I->time, b2, sizeof b2));
     if (!isfinite(t + h))
-        return fail(I, "fmi2DoStep: t + h = %s is not finite", repr(t + h, b1, sizeof b1));
+        return fail(I, "%s: t + h = %s is not finite", call, repr(t + h, b1, sizeof b1));
     const NativeStepper *N = I->native;
     if (N && N->advance) {
         /* the slave's native stepper on its state buffer: 0 when it took the step (the
@@ -613,28 +634,9 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
             return fmi2OK;
         }
     }
-    const NativeSampler *S = I->sampler;
-    if (S && S->sample && S->n_state <= 64) {
-        /* the sampled law at every t_k in [t, t + h), as the slave's Python step */
-        int (*sample)(const void *, double *, const double *, double *) =
-            (int (*)(const void *, double *, const double *, double *))(uintptr_t)S->sample;
-        double *state = (double *)(uintptr_t)S->state, copy[64], T_s = S->T_s;
-        double tol = 1e-9 * T_s, k = ceil((I->time - tol) / T_s);
-        double k_end = ceil((I->time + h - tol) / T_s);
-        int ok = 1;
-        memcpy(copy, state, sizeof(double) * (size_t)S->n_state);
-        if (k < copy[0]) k = copy[0];
-        /* beyond 2^52 samples k + 1 is no longer exact: the Python step refuses it */
-        if (k_end - k > S->max_samples || k_end > 4503599627370496.0) ok = 0;
-        copy[0] = k;
-        while (ok && copy[0] < k_end)
-            ok = sample((const void *)(uintptr_t)S->law, copy, (const double *)(uintptr_t)S->u,
-                        (double *)(uintptr_t)S->y) == 0;
-        if (ok) {
-            memcpy(state, copy, sizeof(double) * (size_t)S->n_state);
-            I->time = I->time + h;
-            return fmi2OK;
-        }
+    if (native_samples(I, I->time, h)) {
+        I->time = I->time + h;
+        return fmi2OK;
     }
     fmi2Status s = call_slave(I, "fmi_do_step", "dd", I->time, h);
     if (s == fmi2OK || s == fmi2Warning) {
@@ -645,6 +647,127 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     return errored(I, s);
 }
 
+/* Whether the sampled law has a sample at t not yet taken (FMI 3.0's clock: a step that
+ * ends there asks for Event Mode). */
+int core_sample_due(Instance *I, double t) {
+    const NativeSampler *S = I->sampler;
+    if (!(S && S->sample && S->n_state >= 1)) return 0;
+    double T_s = S->T_s, k = floor(t / T_s + 0.5);
+    if (fabs(t - k * T_s) > 1e-9 * T_s) return 0;
+    return k >= ((const double *)(uintptr_t)S->state)[0];
+}
+
+/* FMI 3.0's Event Mode at the FMU's time t: the sample at t (the clock's tick) if it is
+ * due, natively or by the Python step over [t, t + 2e-9 T_s), which takes the same
+ * samples; the time does not move.  fmi2OK also when no sample is due. */
+fmi2Status core_sample_at(Instance *I, const char *call) {
+    const NativeSampler *S = I->sampler;
+    (void)call;
+    if (!core_sample_due(I, I->time)) return fmi2OK;
+    double h = 2e-9 * S->T_s;
+    if (native_samples(I, I->time, h)) return fmi2OK;
+    fmi2Status s = call_slave(I, "fmi_do_step", "dd", I->time, h);
+    if (s == fmi2OK || s == fmi2Warning) return s;
+    if (s == fmi2Discard) { I->state = StepFailed; return s; }
+    return errored(I, s);
+}
+
+/* ------------------------------------------------------------------ FMI 2.0 entry points */
+#if FLEXARM_FMI == 2
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char *fmi2GetVersion(void) { return fmi2Version; }
+
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
+                               const fmi2String categories[]) {
+    Instance *I = (Instance *)c;
+    ALLOWED(fmi2SetDebugLogging);
+    return core_set_debug_logging(I, "fmi2SetDebugLogging", loggingOn, nCategories,
+                                  categories);
+}
+
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
+                               fmi2Real tolerance, fmi2Real startTime,
+                               fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
+    Instance *I = (Instance *)c;
+    (void)toleranceDefined; (void)tolerance;
+    ALLOWED(fmi2SetupExperiment);
+    return core_setup(I, "fmi2SetupExperiment", startTime, stopTimeDefined, stopTime);
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
+    Instance *I = (Instance *)c;
+    ALLOWED(fmi2EnterInitializationMode);
+    return core_enter_initialization(I);
+}
+
+fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
+    Instance *I = (Instance *)c;
+    ALLOWED(fmi2ExitInitializationMode);
+    return core_exit_initialization(I, StepComplete);
+}
+
+fmi2Status fmi2Terminate(fmi2Component c) {
+    Instance *I = (Instance *)c;
+    ALLOWED(fmi2Terminate);
+    return core_terminate(I, "fmi2Terminate");
+}
+
+fmi2Status fmi2Reset(fmi2Component c) {
+    Instance *I = (Instance *)c;
+    ALLOWED(fmi2Reset);
+    return core_reset(I);
+}
+
+#define GETTER(T, FN, CTYPE) \
+fmi2Status FN(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, CTYPE value[]) { \
+    Instance *I = (Instance *)c; \
+    ALLOWED(FN); \
+    return core_get(I, #FN, vr, nvr, value, T); \
+}
+#define SETTER(T, FN, CTYPE) \
+fmi2Status FN(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, \
+              const CTYPE value[]) { \
+    Instance *I = (Instance *)c; \
+    ALLOWED(FN); \
+    return core_set(I, #FN, vr, nvr, value, T); \
+}
+
+/* fmi2Real is double, fmi2Integer and fmi2Boolean are int: the core's buffers' types */
+GETTER(T_REAL, fmi2GetReal, fmi2Real)
+GETTER(T_INTEGER, fmi2GetInteger, fmi2Integer)
+GETTER(T_BOOLEAN, fmi2GetBoolean, fmi2Boolean)
+SETTER(T_REAL, fmi2SetReal, fmi2Real)
+SETTER(T_INTEGER, fmi2SetInteger, fmi2Integer)
+SETTER(T_BOOLEAN, fmi2SetBoolean, fmi2Boolean)
+
+fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                         fmi2String value[]) {
+    Instance *I = (Instance *)c;
+    ALLOWED(fmi2GetString);
+    (void)value;
+    if (nvr == 0) return fmi2OK;
+    return fail(I, "fmi2GetString: this FMU has no String variables (value reference %u)",
+                vr ? vr[0] : 0u);
+}
+
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                         const fmi2String value[]) {
+    Instance *I = (Instance *)c;
+    (void)value;
+    ALLOWED(fmi2SetString);
+    if (nvr == 0) return fmi2OK;
+    return fail(I, "fmi2SetString: this FMU has no String variables (value reference %u)",
+                vr ? vr[0] : 0u);
+}
+
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
+                      fmi2Real communicationStepSize,
+                      fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
+    Instance *I = (Instance *)c;
+    (void)noSetFMUStatePriorToCurrentPoint;
+    ALLOWED(fmi2DoStep);
+    return core_do_step(I, "fmi2DoStep", currentCommunicationPoint, communicationStepSize);
+}
 fmi2Status fmi2CancelStep(fmi2Component c) {
     Instance *I = (Instance *)c;
     ALLOWED(fmi2CancelStep);
@@ -721,3 +844,4 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
     return fail(I, "fmi2GetDirectionalDerivative: providesDirectionalDerivative is false");
 }
 
+#endif

@@ -1,5 +1,5 @@
-"""Python half of the native FMI 2.0 layer (``fmi2native.c``): the base class of the
-two slaves.
+"""Python half of the native FMI layer (``fmi2native.c``, and ``fmi3native.c`` for the
+FMI 3.0 edition): the base class of the two slaves, the same for both editions.
 
 The native layer owns the FMI state machine and the value access; this class owns the
 values and the lifecycle that both FMUs share:
@@ -26,7 +26,7 @@ from typing import Dict, Tuple
 
 import numpy as np
 
-from .variables import Var
+from .variables import Var, fmi3_variables
 
 __all__ = ["Slave", "FmiError", "OK", "WARNING", "DISCARD", "ERROR"]
 
@@ -138,6 +138,13 @@ class Slave:
         self._sampler_keep = None
         #: [vr] 1 once the host has set the variable (native layer; cleared by reset)
         self._was_set = np.zeros(len(table), dtype=np.uint8)
+        #: FMI 3.0: [vr] the element count of the variable whose value reference is vr
+        #: (its first element), 0 for an array's other elements
+        self._dims = np.zeros(len(table), dtype=np.int32)
+        for v3 in fmi3_variables(table):
+            self._dims[v3.first] = v3.size
+        #: the edition's call names in messages (fmi_edition)
+        self.fmi = "fmi2"
         #: name -> (buffer, offset) for by-name access
         self._where = {v.name: (self.real if v.type == "Real" else self.integer, info[i, 2])
                        for i, v in enumerate(table)}
@@ -155,6 +162,7 @@ class Slave:
         self._addr_native = ctypes.addressof(self._native)
         self._addr_sampler = ctypes.addressof(self._sampler)
         self._addr_was_set = self._was_set.ctypes.data
+        self._addr_dims = self._dims.ctypes.data
         self._names_blob = b"".join(v.name.encode() + b"\0" for v in table)
         self._load_starts()
 
@@ -318,6 +326,17 @@ class Slave:
         return ERROR
 
     # ------------------------------------------------------------------ FMI (native)
+    def fmi_edition(self, version: int) -> int:
+        """The native layer's edition (2 or 3): the call names the messages use."""
+        self.fmi = f"fmi{int(version)}"
+        return OK
+
+    def _call_name(self, call: str) -> str:
+        """The name of an FMI call in this edition (``call`` without the prefix)."""
+        if self.fmi == "fmi3":
+            call = {"GetFMUstate": "GetFMUState", "SetFMUstate": "SetFMUState"}.get(call, call)
+        return self.fmi + call
+
     def fmi_setup_experiment(self, start: float, stop_defined: int, stop: float) -> int:
         self.start_time = float(start)
         return OK
@@ -347,13 +366,13 @@ class Slave:
         self.mode = "step"
 
     def fmi_exit_initialization_mode(self) -> int:
-        return self._guard("fmi2ExitInitializationMode", self._exit_init)
+        return self._guard(self._call_name("ExitInitializationMode"), self._exit_init)
 
     def fmi_do_step(self, t: float, h: float) -> int:
-        return self._guard("fmi2DoStep at t = {0:.9g} s", self.step, t, h)
+        return self._guard(self._call_name("DoStep") + " at t = {0:.9g} s", self.step, t, h)
 
     def fmi_reset(self) -> int:
-        return self._guard("fmi2Reset", self._load_starts)
+        return self._guard(self._call_name("Reset"), self._load_starts)
 
     def fmi_get_state(self):
         """The internal state as bytes (the native layer copies the buffers itself):
@@ -364,7 +383,7 @@ class Slave:
         try:
             return np.ascontiguousarray(self.internal_state(), dtype=np.float64).tobytes()
         except Exception as exc:                          # noqa: BLE001 (FMI boundary)
-            self.log(f"fmi2GetFMUstate: {type(exc).__name__}: {exc}", ERROR)
+            self.log(f"{self._call_name('GetFMUstate')}: {type(exc).__name__}: {exc}", ERROR)
             return None
 
     _MODES = ("instantiated", "initialization", "step")
@@ -394,4 +413,5 @@ class Slave:
         self.flags[0] = 1
 
     def fmi_set_state(self, data: bytes, time: float, start_time: float, mode: int) -> int:
-        return self._guard("fmi2SetFMUstate", self._set_state, data, time, start_time, mode)
+        return self._guard(self._call_name("SetFMUstate"), self._set_state, data, time,
+                           start_time, mode)

@@ -8,10 +8,12 @@ orchestrator's parameter listing and validation (:func:`check_range`).
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from typing import Dict, Iterable, Optional, Tuple
 
-__all__ = ["Var", "vector", "check_range", "range_text", "UNITS"]
+__all__ = ["Var", "vector", "check_range", "range_text", "UNITS", "Fmi3Var",
+           "fmi3_variables"]
 
 #: Unit definitions used by the FMUs: name -> SI base-unit exponents
 #: (kg, m, s, A, K, mol, cd, rad).
@@ -88,3 +90,68 @@ def check_range(var: Var, value) -> Optional[str]:
         bad = bad or v > var.max
     return f"{var.name} = {value!r} is outside the valid range {range_text(var)}" \
         if bad else None
+
+
+#: FMI 3.0 type names of the table's types
+FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
+
+_ELEMENT = re.compile(r"^(\w+)\[(\d+)(?:,(\d+))?\]$")
+
+
+@dataclass(frozen=True)
+class Fmi3Var:
+    """One FMI 3.0 variable made of the table's scalars ``first .. first + size - 1``:
+    a scalar (``shape`` ()) or an array (``shape`` (n,) or (rows, columns), its elements
+    in row-major order, FMI 3.0's flattening).  Its value reference is ``first``, the
+    index of its first element in the table (FMI 3.0 value references need not be
+    contiguous), so both editions share one table and one set of buffers."""
+    name: str
+    first: int
+    shape: Tuple[int, ...]
+    var: Var                      # the first element: causality, type, unit, range
+
+    #: the elements' start values, in order
+    starts: Tuple[object, ...] = ()
+
+    @property
+    def size(self) -> int:
+        return math.prod(self.shape)
+
+
+def fmi3_variables(table: Tuple[Var, ...]) -> Tuple[Fmi3Var, ...]:
+    """The FMI 3.0 variables of ``table``: consecutive scalars ``x[1]``, ``x[2]``, ...
+    (or ``x[i,j]``, row-major) of one type, causality and unit become the array ``x``
+    (FMI 3.0's <Dimension>); the others stay scalars."""
+    out, i = [], 0
+    while i < len(table):
+        m = _ELEMENT.match(table[i].name)
+        if not m:
+            out.append(Fmi3Var(table[i].name, i, (), table[i], (table[i].start,)))
+            i += 1
+            continue
+        base, j = m.group(1), i
+        idx = []
+        while j < len(table):
+            mj = _ELEMENT.match(table[j].name)
+            if not mj or mj.group(1) != base:
+                break
+            v = table[j]
+            if (v.type, v.causality, v.unit) != (table[i].type, table[i].causality,
+                                                 table[i].unit):
+                raise ValueError(f"{v.name}: the elements of {base} differ in type, "
+                                 "causality or unit")
+            idx.append((int(mj.group(2)),) + ((int(mj.group(3)),) if mj.group(3) else ()))
+            j += 1
+        shape = tuple(max(k[d] for k in idx) for d in range(len(idx[0])))
+        want = [(a,) for a in range(1, shape[0] + 1)] if len(shape) == 1 else \
+            [(a, b) for a in range(1, shape[0] + 1) for b in range(1, shape[1] + 1)]
+        if idx != want:
+            raise ValueError(f"the elements of {base} are not {base}[1..] in row-major "
+                             "order")
+        out.append(Fmi3Var(base, i, shape, table[i], tuple(v.start for v in table[i:j])))
+        i = j
+    names = [v.name for v in out]
+    if len(set(names)) != len(names):
+        raise ValueError("an FMI 3.0 variable name occurs twice: "
+                         + ", ".join(sorted({n for n in names if names.count(n) > 1})))
+    return tuple(out)
