@@ -53,19 +53,19 @@ def default_fmu_dir() -> Path:
     return cache / "fmus" / f"{flexarm.__version__}-{source_digest()[:12]}"
 
 
-def ensure_fmus(fmu_dir: Path, quiet: bool = False) -> tuple[Path, Path]:
-    """The two FMUs in fmu_dir, (re)built from the sources this package runs from when
-    missing or older than them."""
+def ensure_fmus(fmu_dir: Path, quiet: bool = False, fmi="2") -> tuple[Path, Path]:
+    """The two FMUs in fmu_dir (FMI 3.0: in fmu_dir/fmi3), (re)built from the sources
+    this package runs from when missing or older than them."""
     from flexarm_fmi.build import build_fmus, source_files
 
-    fmu_dir = Path(fmu_dir)
+    fmu_dir = Path(fmu_dir) / ("fmi3" if str(fmi) == "3" else "")
     paths = tuple(fmu_dir / n for n in FMU_NAMES)
     newest = max(p.stat().st_mtime for p in source_files())
     if all(p.exists() and p.stat().st_mtime >= newest for p in paths):
         return paths
     if not quiet:
         print(f"building the FMUs into {fmu_dir} ...", file=sys.stderr)
-    build_fmus(fmu_dir)
+    build_fmus(fmu_dir, fmi=int(fmi))
     return paths
 
 
@@ -229,7 +229,7 @@ def _cosim(args, fast_control=True, published=None, interrupt=None, prepared=Non
     from .values import SimulationError
 
     plant_set, ctrl_set, pv, cv = prepared or _prepare(args, fast_control)
-    plant_fmu, ctrl_fmu = ensure_fmus(Path(args.fmu_dir))
+    plant_fmu, ctrl_fmu = ensure_fmus(Path(args.fmu_dir), fmi=args.fmi)
     fg = int(cv["fast_gains"])
     if fg == 5:                              # the FMU's own rule
         from flexarm_fmi.convert import auto_designs
@@ -438,7 +438,7 @@ def cmd_export_ssp(args) -> int:
     out = Path(args.out or default / f"flexarm_{args.case}.ssp")
     check_out_file(out)                                  # before anything is built
     plant_set, ctrl_set, _, cv = _case(args, not args.no_fast_control)
-    plant_fmu, ctrl_fmu = ensure_fmus(Path(args.fmu_dir))
+    plant_fmu, ctrl_fmu = ensure_fmus(Path(args.fmu_dir), fmi=args.fmi)
     export_ssp(out, plant_fmu, ctrl_fmu, plant_set, ctrl_set, name=f"flexarm_{args.case}",
                h_plant=args.h_plant, T_s=float(cv["T_s"]), stop_time=args.t_end)
     print(out)
@@ -479,7 +479,7 @@ def cmd_sweep(args) -> int:
 
     timing: dict = {}
     with Interrupt() as intr, folder:
-        plant_fmu, ctrl_fmu = ensure_fmus(Path(args.fmu_dir))
+        plant_fmu, ctrl_fmu = ensure_fmus(Path(args.fmu_dir), fmi=args.fmi)
         interrupted = False
         try:
             with Ticker(f"sweep {args.case}", lambda: state["now"]):
@@ -696,6 +696,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="plant step [s]; divides the controller's T_s")
         p.add_argument("--fmu-dir", default=None, help="folder of the FMUs (default: "
                        "$FLEXARM_FMU_DIR, the checkout's dist/, or a cache folder)")
+        p.add_argument("--fmi", choices=("2", "3"), default="2",
+                       help="FMI edition of the FMUs (3: those in FMU_DIR/fmi3)")
 
     p = sub.add_parser("run", help="run a case study through the FMUs")
     common(p)

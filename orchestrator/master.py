@@ -11,7 +11,10 @@ At every controller sample t_k = k T_s (controller first):
    sets the plant's f_ext, the external tip force of a disturbance, when it changes),
 5. record the outputs every output interval (default T_s; any multiple of h_plant).
 
-Times are counted in integer plant steps (t = i h_plant), never accumulated.  Both
+Times are counted in integer plant steps (t = i h_plant), never accumulated.  Either
+FMI edition: :func:`open_fmu` chooses the instance once, by the FMU's fmiVersion
+(:class:`FmuInstance` for FMI 2.0, :class:`orchestrator.fmi3.FmuInstance3` for FMI 3.0,
+with the same interface), and the loop is the same.  Both
 FMUs are instantiated with logging on; their log reaches :attr:`CoSimulation.log`.  A
 failing FMU call ends the run with one readable message; what was recorded stays.
 """
@@ -36,14 +39,24 @@ from flexarm.plant import substeps
 
 from .values import SimulationError, parse_value
 
-__all__ = ["FmuInstance", "CoSimulation", "CoSimResult", "connections", "Connection",
+__all__ = ["FmuInstance", "open_fmu", "CoSimulation", "CoSimResult", "connections", "Connection",
            "Source", "RealBlock", "Recorder", "SimulationError", "parse_value"]
 
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 
 
+def open_fmu(path: str, instance_name: str, log: List[str]):
+    """The instance of the FMU at ``path`` for its edition (FMI 2.0 or 3.0)."""
+    if read_model_description(path).fmiVersion.startswith("3"):
+        from .fmi3 import FmuInstance3
+        return FmuInstance3(path, instance_name, log)
+    return FmuInstance(path, instance_name, log)
+
+
 class FmuInstance:
     """One instantiated FMU: its FMU2Slave, value references and captured log."""
+
+    edition = 2
 
     def __init__(self, path: str, instance_name: str, log: List[str]):
         from fmpy import calloc, free
@@ -100,6 +113,29 @@ class FmuInstance:
             out[name] = getter([v.valueReference])[0]
         return out
 
+    def real_io(self, names: Sequence[str], buf):
+        """(read, write): fmi2GetReal / fmi2SetReal of ``names`` into / from the ctypes
+        array ``buf``, straight into the binary (:func:`_checked`)."""
+        vr, n = _vr_array([self.vr[x] for x in names]), len(names)
+        return (_checked("fmi2GetReal", partial(self.slave.dll.fmi2GetReal,
+                                                self.slave.component, vr, n, buf)),
+                _checked("fmi2SetReal", partial(self.slave.dll.fmi2SetReal,
+                                                self.slave.component, vr, n, buf)))
+
+    def step_function(self):
+        """doStep(t, h, noSetFMUStatePriorToCurrentPoint) -> status, straight into the
+        binary (fmpy's argument types)."""
+        return partial(self.slave.dll.fmi2DoStep, self.slave.component)
+
+    def initialize(self, start: float = 0.0) -> None:
+        """setupExperiment, enter and exit Initialization Mode."""
+        self.slave.setupExperiment(None, start)
+        self.slave.enterInitializationMode()
+        self.slave.exitInitializationMode()
+
+    def reset(self) -> None:
+        self.slave.reset()
+
     def free(self) -> None:
         """Terminate (where the FMU's state allows it) and free the instance."""
         if self.alive:
@@ -135,13 +171,9 @@ class RealBlock:
 
     def __init__(self, fmu: FmuInstance, names: Sequence[str]):
         self.fmu, self.names = fmu, list(names)
-        n = len(self.names)
-        vr, buf = _vr_array([fmu.vr[x] for x in self.names]), (ctypes.c_double * n)()
+        buf = (ctypes.c_double * len(self.names))()
         self.values = np.ctypeslib.as_array(buf)
-        self.read = _checked("fmi2GetReal", partial(fmu.slave.dll.fmi2GetReal,
-                                                    fmu.slave.component, vr, n, buf))
-        self.write = _checked("fmi2SetReal", partial(fmu.slave.dll.fmi2SetReal,
-                                                     fmu.slave.component, vr, n, buf))
+        self.read, self.write = fmu.real_io(self.names, buf)
 
 
 def connections(source: FmuInstance, target: FmuInstance) -> List[Tuple[str, str]]:
@@ -271,8 +303,8 @@ class CoSimulation:
         self.h_plant = float(h_plant)
         self.plant = self.controller = None
         try:
-            self.plant = FmuInstance(plant_fmu, "plant", self.log)
-            self.controller = FmuInstance(controller_fmu, "controller", self.log)
+            self.plant = open_fmu(plant_fmu, "plant", self.log)
+            self.controller = open_fmu(controller_fmu, "controller", self.log)
             self._initialize(plant_params, controller_params)
         except BaseException:
             self.free()
@@ -290,9 +322,7 @@ class CoSimulation:
                 raise SimulationError(f"h_plant = {self.h_plant} s must divide the "
                                       f"controller's T_s = {T_s} s")
             for fmu in (self.plant, self.controller):
-                fmu.slave.setupExperiment(None, 0.0)
-                fmu.slave.enterInitializationMode()
-                fmu.slave.exitInitializationMode()
+                fmu.initialize(0.0)
         except FMICallException as exc:
             raise SimulationError(self._message(exc)) from None
 
@@ -302,7 +332,7 @@ class CoSimulation:
         of instances serves many runs, e.g. in a sweep)."""
         self.log.clear()
         for fmu in (self.plant, self.controller):
-            fmu.slave.reset()
+            fmu.reset()
         self._initialize(plant_params, controller_params)
 
     def _message(self, exc: Exception, who: Optional[str] = None) -> str:
@@ -348,8 +378,7 @@ class CoSimulation:
         rec = Recorder(p_out, c_out, n_samples * n_sub, every, h)
         f_ext = None if F is None else Source(F, self.plant, ["f_ext[1]", "f_ext[2]"])
         # doStep straight into the binaries (fmpy's argument types), statuses checked here
-        p_step = partial(self.plant.slave.dll.fmi2DoStep, self.plant.slave.component)
-        c_step = partial(self.controller.slave.dll.fmi2DoStep, self.controller.slave.component)
+        p_step, c_step = self.plant.step_function(), self.controller.step_function()
 
         error, diverged, last, failing, t = None, False, 0, "plant", 0.0
         interrupted = False
