@@ -56,6 +56,18 @@ def fmu_dir(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def fmu3_dir(tmp_path_factory):
+    """Both FMUs as FMI 3.0 (build_fmus.py --fmi 3), built once per session in a
+    subprocess; the folder holding fmi3/."""
+    out = tmp_path_factory.mktemp("fmus3")
+    root = Path(__file__).resolve().parents[1]
+    res = subprocess.run([sys.executable, str(root / "build_fmus.py"), "--out", str(out),
+                          "--fmi", "3"], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    return out / "fmi3"
+
+
+@pytest.fixture(scope="session")
 def plant_fmu(fmu_dir):
     return str(fmu_dir / "FlexArmPlant.fmu")
 
@@ -69,7 +81,24 @@ HERE = Path(__file__).resolve().parent
 
 
 def _fmu_names(md):
-    return {v.name: v.valueReference for v in md.modelVariables}
+    """name -> value reference token for the hosts' scripts: FMI 2.0's value reference;
+    for FMI 3.0 also each element x[i] / x[i,j] of an array x of N elements as 'VR*N'
+    (the whole array: tests/c_host/fmi3_host.c)."""
+    out = {v.name: v.valueReference for v in md.modelVariables}
+    if md.fmiVersion.startswith("3"):
+        for v in md.modelVariables:
+            shape = [int(d.start) for d in (v.dimensions or [])]
+            if not shape:
+                continue
+            n = 1
+            for k in shape:
+                n *= k
+            idx = ([f"[{i}]" for i in range(1, shape[0] + 1)] if len(shape) == 1 else
+                   [f"[{i},{j}]" for i in range(1, shape[0] + 1)
+                    for j in range(1, shape[1] + 1)])
+            for ix in idx:
+                out[v.name + ix] = f"{v.valueReference}*{n}"
+    return out
 
 
 def compile_c_host(name, out_dir, flags=()):
@@ -93,11 +122,13 @@ def host_binary(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
-def extracted(plant_fmu, controller_fmu, tmp_path_factory):
-    """kind -> (folder, model identifier, GUID, name -> value reference)."""
-    base = tmp_path_factory.mktemp("unzip") / "dir with space #+ é"
+def host3_binary(tmp_path_factory):
+    return compile_c_host("fmi3_host", tmp_path_factory.mktemp("host3"))
+
+
+def _extract(paths, base):
     out = {}
-    for kind, path in (("plant", plant_fmu), ("controller", controller_fmu)):
+    for kind, path in paths:
         d = base / kind
         zipfile.ZipFile(path).extractall(d)
         from fmpy import read_model_description
@@ -107,11 +138,33 @@ def extracted(plant_fmu, controller_fmu, tmp_path_factory):
     return out
 
 
+@pytest.fixture(scope="session")
+def extracted(plant_fmu, controller_fmu, tmp_path_factory):
+    """kind -> (folder, model identifier, GUID, name -> value reference)."""
+    base = tmp_path_factory.mktemp("unzip") / "dir with space #+ é"
+    return _extract((("plant", plant_fmu), ("controller", controller_fmu)), base)
+
+
+@pytest.fixture(scope="session")
+def extracted3(fmu3_dir, tmp_path_factory):
+    """The FMI 3.0 FMUs: kind -> (folder, model identifier, instantiation token, name ->
+    value reference token, see _fmu_names)."""
+    base = tmp_path_factory.mktemp("unzip3") / "dir with space #+ é"
+    return _extract((("plant", str(fmu3_dir / "FlexArmPlant.fmu")),
+                     ("controller", str(fmu3_dir / "CompositeController.fmu"))), base)
+
+
+def fmi_edition(folder) -> int:
+    """3 for an extracted FMI 3.0 FMU (its binaries/<arch>-<os>), else 2."""
+    return 3 if any(Path(folder, "binaries").glob("*-*")) else 2
+
+
 def _run_script(host: str, fmu, script: str, env=None, timeout=120):
     """(statuses, values per line, stderr, exit status) of a script in one process."""
     d, model, guid, _ = fmu
     if host == "fmpy":
-        cmd = [sys.executable, str(HERE / "fmi_script.py"), d, model, guid]
+        script_py = "fmi3_script.py" if fmi_edition(d) == 3 else "fmi_script.py"
+        cmd = [sys.executable, str(HERE / script_py), d, model, guid]
     else:
         cmd = [host, d, model, guid]
         env = env or {"PATH": "/usr/bin:/bin"}           # nothing inherited from Python

@@ -11,6 +11,15 @@ case is still its own test reading its part of that batch.  The cases in ISOLATE
 in a fresh process each: the first instantiation in a process, and how a process ends
 after a normal run, a discarded step, an error with a state left allocated, and a
 resume in another process.
+
+The FMI 3.0 builds (the same core, tables and slaves) run a representative subset of
+the cases, SUBSET3, and the cases of FMI 3.0 alone, CASES3, through
+tests/c_host/fmi3_host.c and fmpy's FMU3Slave (tests/fmi3_script.py): a script's
+``{x[i]}`` is then the whole array x (``VR*N``: a set gives every element the value,
+which is what these cases need), ``setup T`` gives the start time of
+fmi3EnterInitializationMode, and the expected texts name the FMI 3.0 calls, states and
+types (:func:`_text3`).  The rest of the cases exercise the same core code through the
+FMI 2.0 entry points.
 """
 from __future__ import annotations
 
@@ -184,24 +193,98 @@ CASES = [
 ]
 
 
+#: the cases also run against the FMI 3.0 builds (the module's docstring): every kind of
+#: misuse (state machine, value references and types, ranges, step arguments, the
+#: communication point, a discarded step, FMU states and their serialization, forged
+#: and refused states, a resume in a new process)
+SUBSET3 = {
+    "doStep_before_initialization", "doStep_in_initialization_mode_then_reset",
+    "doStep_after_terminate", "getReal_before_initialization", "exitInitializationMode_twice",
+    "terminate_twice", "instantiate_with_a_wrong_GUID", "setReal_unknown_value_reference",
+    "setReal_on_a_Boolean", "setInteger_on_a_Real", "setReal_on_an_output",
+    "fixed_parameter_after_initialization", "parameter_out_of_range", "input_nan",
+    "Integer_out_of_range", "link_length_1e300", "start_beyond_reach", "step_size_zero",
+    "step_size_1e300", "communication_point_goes_back", "diverging_plant_is_discarded",
+    "state_round_trip", "state_truncated", "state_of_the_other_FMU",
+    "setFMUstate_with_a_foreign_pointer", "freeFMUstate_twice",
+    "restore_a_state_after_fmi2Error", "getFMUstate_in_initialization_mode_then_restore",
+    "getFMUstate_in_Error_resumes_in_StepComplete", "state_forged_parameter_out_of_range",
+    "state_refused_by_the_slave_keeps_the_previous_values",
+    "resume_from_a_saved_state_in_a_new_instance",
+}
+
+#: cases of FMI 3.0 alone (the same form as CASES; run by the FMI 3.0 hosts only)
+CASES3 = [
+    ("nValues_of_an_array_short", "both", INIT + "getr {out_head}\n", OK4 + [3],
+     "nValues = 1, but the 1 variables have 2 values"),
+    ("an_array_element_is_no_value_reference", "both", "inst\nsetr {out_second} 1\n",
+     [0, 3], "unknown value reference"),
+    ("Float32_on_a_Float64", "both", INIT + "getf32 {param}\n", OK4 + [3],
+     "is a Float64 variable, not Float32"),
+    ("time_cannot_be_set", "both", "inst\nsetr {time} 1\n", [0, 3],
+     "is the independent variable time"),
+    ("configuration_mode_refused", "both", "inst\nconfig\n", [0, 3],
+     "has no structural parameters"),
+    ("event_mode_without_eventModeUsed", "controller", INIT + "event\n", OK4 + [3],
+     "the instance was created with eventModeUsed = false"),
+    ("eventModeUsed_on_the_plant", "plant", "inst_em\n", [3],
+     "has no Event Mode (hasEventMode = false"),
+    ("event_mode_samples_at_the_tick", "controller",
+     "inst_em\nsetup 0\nenter\ninterval {sample}\nexit\nupdate\nstepmode\nstep 0 0.005\n"
+     "event\nsetclock {sample}\nupdate\nstepmode\nstep 0.005 0.002\n",
+     [0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0], None),
+    ("clock_set_off_the_tick", "controller",
+     "inst_em\nsetup 0\nenter\nexit\nupdate\nstepmode\nstep 0 0.002\nevent\n"
+     "setclock {sample}\n", [0, 0, 0, 0, 0, 0, 0, 0, 3], "ticks at t_k = k T_s only"),
+    ("doStep_in_event_mode", "controller", "inst_em\nsetup 0\nenter\nexit\nstep 0 0.005\n",
+     [0, 0, 0, 0, 3], "fmi3DoStep is not allowed in state EventMode"),
+]
+
+
+def _text3(text):
+    """An expected FMI 2.0 text in FMI 3.0's names."""
+    for a, b in (("fmi2", "fmi3"), ("GetReal", "GetFloat64"), ("SetReal", "SetFloat64"),
+                 ("state StepComplete", "state StepMode"),
+                 ("variable, not Real", "variable, not Float64"),
+                 ("is a Real variable, not Integer", "is a Float64 variable, not Int32")):
+        text = text.replace(a, b)
+    return text
+
+
 #: cases run in a fresh process each (see the module's docstring)
 ISOLATED = {"instantiate_with_a_wrong_GUID", "instantiate_for_model_exchange", "happy_path",
             "diverging_plant_is_discarded", "state_corrupted",
             "resume_from_a_saved_state_in_a_new_instance"}
 
 
+def _edition(request, edition):
+    """(C host, extracted FMUs) of an FMI edition (the FMI 3.0 ones built on first use)."""
+    if edition == 3:
+        return request.getfixturevalue("host3_binary"), request.getfixturevalue("extracted3")
+    return request.getfixturevalue("host_binary"), request.getfixturevalue("extracted")
+
+
 @pytest.fixture(scope="module")
-def saved_states(host_binary, extracted, run_fmi, tmp_path_factory):
-    """A serialized state of each FMU at t = 0.004 s."""
-    d = tmp_path_factory.mktemp("states")
-    out = {}
-    for kind in ("plant", "controller"):
-        path = d / f"{kind}.state"
-        st, _, err, rc = run_fmi(host_binary, extracted[kind],
-                                    INIT + "step 0 0.004\ngets\nser\nsave " + str(path) + "\n")
-        assert rc == 0 and st == OK4 + [0, 0, 0, 0], err
-        out[kind] = str(path)
-    return out
+def saved_states(request, run_fmi, tmp_path_factory):
+    """saved_states(edition) -> kind -> a serialized state of each FMU at t = 0.004 s
+    (made on first use)."""
+    done = {}
+
+    def get(edition=2):
+        if edition not in done:
+            host, extracted = _edition(request, edition)
+            d = tmp_path_factory.mktemp(f"states{edition}")
+            out = {}
+            for kind in ("plant", "controller"):
+                path = d / f"{kind}.state"
+                st, _, err, rc = run_fmi(host, extracted[kind], INIT + "step 0 0.004\ngets\n"
+                                         "ser\nsave " + str(path) + "\n")
+                assert rc == 0 and st == OK4 + [0, 0, 0, 0], err
+                out[kind] = str(path)
+            done[edition] = out
+        return done[edition]
+
+    return get
 
 
 def _applies(which):
@@ -230,6 +313,10 @@ def _body(script, kind, fmu, saved_states):
     value NAMES gives), {@name} by the byte offset of its value in a serialized state,
     {foreign}/{saved} by state files, {{ }} by braces."""
     names = dict(fmu[3])
+    if "time" in names:                       # FMI 3.0: the tokens CASES3 uses
+        out = NAMES[kind]["out"]
+        head = names[out].split("*")[0]
+        names.update(out_head=head, out_second=str(int(head) + 1))
     other = "controller" if kind == "plant" else "plant"
     subst = {**{k: (str(names[v]) if v in names else v) for k, v in NAMES[kind].items()
                 if v is not None}, **{k: str(v) for k, v in names.items()},
@@ -260,50 +347,65 @@ def _split(stdout: str, stderr: str):
     return out
 
 
+def _cases(edition):
+    """(id, FMUs, script, statuses, text) of the cases an edition runs."""
+    if edition == 2:
+        return CASES
+    return [c for c in CASES if c[0] in SUBSET3] + CASES3
+
+
 @pytest.fixture(scope="module")
-def batch(host_binary, extracted, saved_states):
-    """batch(host, kind) -> (case -> (statuses, stderr), exit status, whole stderr): every
-    case not in ISOLATED that applies to the FMU, run in one process of that host (run
-    once, on first use)."""
+def batch(request, saved_states):
+    """batch(host, kind, edition) -> (case -> (statuses, stderr), exit status, whole
+    stderr): every case of the edition not in ISOLATED that applies to the FMU, run in
+    one process of that host (run once, on first use)."""
     done = {}
 
-    def get(host, kind):
-        if (host, kind) not in done:
+    def get(host, kind, edition=2):
+        if (host, kind, edition) not in done:
+            host_binary, extracted = _edition(request, edition)
             fmu = extracted[kind]
             script = "".join(f"case {cid}\n"
-                             + _body(sc, kind, fmu, saved_states)
-                             for cid, which, sc, _, _ in CASES
+                             + _body(sc, kind, fmu, saved_states(edition))
+                             for cid, which, sc, _, _ in _cases(edition)
                              if cid not in ISOLATED and kind in _applies(which))
             d, model, guid, _ = fmu
-            cmd = ([sys.executable, str(HERE / "fmi_script.py"), d, model, guid]
+            py = "fmi3_script.py" if edition == 3 else "fmi_script.py"
+            cmd = ([sys.executable, str(HERE / py), d, model, guid]
                    if host == "fmpy" else [host_binary, d, model, guid])
             env = None if host == "fmpy" else {"PATH": "/usr/bin:/bin"}
             res = subprocess.run(cmd, input=script, capture_output=True, text=True,
                                  timeout=900, env=env)
-            done[host, kind] = (_split(res.stdout, res.stderr), res.returncode, res.stderr)
-        return done[host, kind]
+            done[host, kind, edition] = (_split(res.stdout, res.stderr), res.returncode,
+                                         res.stderr)
+        return done[host, kind, edition]
 
     return get
 
 
 def _params():
-    for cid, which, script, expected, text in CASES:
-        for kind in _applies(which):
-            for host in ("c", "fmpy"):
-                yield pytest.param(cid, kind, host, script, expected, text,
-                                   id=f"{cid}-{kind}-{host}")
+    for edition in (2, 3):
+        for cid, which, script, expected, text in _cases(edition):
+            for kind in _applies(which):
+                for host in ("c", "fmpy"):
+                    yield pytest.param(cid, kind, host, script, expected, text, edition,
+                                       id=f"{cid}-{kind}-{host}" + ("-fmi3" if edition == 3
+                                                                    else ""))
 
 
-@pytest.mark.parametrize("cid,kind,host,script,expected,text", list(_params()))
-def test_misuse(cid, kind, host, script, expected, text, host_binary, extracted,
-                saved_states, run_fmi, batch):
+@pytest.mark.parametrize("cid,kind,host,script,expected,text,edition", list(_params()))
+def test_misuse(cid, kind, host, script, expected, text, edition, request, saved_states,
+                run_fmi, batch):
+    host_binary, extracted = _edition(request, edition)
     fmu = extracted[kind]
     text = text.format(**NAMES[kind]) if text else None
+    if text and edition == 3:
+        text = _text3(text)
     if cid in ISOLATED:
-        body = _body(script, kind, fmu, saved_states)
+        body = _body(script, kind, fmu, saved_states(edition))
         statuses, _, err, rc = run_fmi(host_binary if host == "c" else "fmpy", fmu, body)
     else:
-        cases, rc, log = batch(host, kind)
+        cases, rc, log = batch(host, kind, edition)
         assert cid in cases, f"the batch (exit status {rc}) never reached this case:\n{log}"
         statuses, err = cases[cid]
     assert rc == 0, f"the host process ended with {rc}:\n{err}"

@@ -65,7 +65,8 @@ static const char *CATEGORIES[] = {"logStatusWarning", "logStatusDiscard",
                                    "logStatusError", "logStatusFatal", "logAll"};
 #define N_CATEGORIES 5
 
-/* The host logger treats the message as a format: pass it with '%' escaped. */
+/* FMI 2.0's logger treats the message as a format: pass it with '%' escaped (FMI 3.0's
+ * takes it as it is). */
 void emit(Instance *I, fmi2Status status, const char *category, const char *msg) {
     if (!I || !(I->logger || I->logger3) || I->interrupted) return;
     if (status < fmi2Error) {
@@ -79,7 +80,7 @@ void emit(Instance *I, fmi2Status status, const char *category, const char *msg)
     char *buf = malloc(2 * n + 1);
     if (!buf) return;
     for (size_t i = 0; i < n; i++) {
-        if (msg[i] == '%') buf[k++] = '%';
+        if (msg[i] == '%' && !I->logger3) buf[k++] = '%';   /* FMI 3.0's is plain text */
         buf[k++] = msg[i];
     }
     buf[k] = 0;
