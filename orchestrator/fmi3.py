@@ -179,12 +179,19 @@ class FmuInstance3:
     def step_function(self) -> Callable[[float, float, int], int]:
         """doStep(t, h, noSetFMUStatePriorToCurrentPoint) -> status, straight into the
         binary (fmi3DoStep's out-arguments made once)."""
-        f, comp = self.slave.dll.fmi3DoStep, self.slave.component
-        ev, term, early, last = fmi3Boolean(), fmi3Boolean(), fmi3Boolean(), fmi3Float64()
-        refs = tuple(ctypes.byref(x) for x in (ev, term, early, last))
+        # a prototype of our own: the out-arguments as ready-made addresses (fmpy's
+        # POINTER argument types check every byref on every call)
+        vp = ctypes.c_void_p
+        proto = ctypes.CFUNCTYPE(ctypes.c_int, vp, ctypes.c_double, ctypes.c_double,
+                                 ctypes.c_bool, vp, vp, vp, vp)
+        f = proto(ctypes.cast(self.slave.dll.fmi3DoStep, vp).value)
+        comp = vp(self.slave.component)
+        out = (fmi3Boolean(), fmi3Boolean(), fmi3Boolean(), fmi3Float64())
+        r0, r1, r2, r3 = (vp(ctypes.addressof(x)) for x in out)
 
         def step(t, h, no_set=1):
-            return f(comp, t, h, bool(no_set), *refs)
+            return f(comp, t, h, no_set, r0, r1, r2, r3)
+        step.out = out                   # eventHandlingNeeded, ..., lastSuccessfulTime
         return step
 
     def initialize(self, start: float = 0.0) -> None:

@@ -8,6 +8,11 @@ the case's parameter bindings, an OSP ``StepSizeHint`` of T_s for the controller
 exchanges values afterwards (libcosim) hands each new torque to the plant one
 controller step late; the default fast gains are designed to tolerate that delay
 (see the README), and tests/test_ssp.py runs the exported file in libcosim.
+
+Either FMI edition: FMI 3.0 FMUs are carried as they are, their connectors named by
+their (array) variables and typed in SSP 1.0's names (Float64: Real, Int32: Integer);
+a parameter binding of an array element keeps the element's name (``p_goal[1]``); the
+controller's Clock is no connector (SSP 1.0 has no clocks).
 """
 from __future__ import annotations
 
@@ -39,6 +44,28 @@ def _q(tag: str) -> str:
     return f"{{{NS[prefix]}}}{name}"
 
 
+#: FMI 3.0 type -> SSP 1.0 connector type (FMI 2.0's names are SSP 1.0's)
+_SSP_TYPES = {"Float64": "Real", "Int32": "Integer"}
+
+
+def _types(md) -> Dict[str, str]:
+    """name -> SSP 1.0 type of every variable, and of every element x[i] / x[i,j] of an
+    FMI 3.0 array x (the names the parameter sets use)."""
+    out = {}
+    for v in md.modelVariables:
+        if v.type == "Clock":
+            continue
+        t = _SSP_TYPES.get(v.type, v.type)
+        out[v.name] = t
+        shape = [int(d.start) for d in (getattr(v, "dimensions", None) or [])]
+        if len(shape) == 1:
+            out.update({f"{v.name}[{i}]": t for i in range(1, shape[0] + 1)})
+        elif len(shape) == 2:
+            out.update({f"{v.name}[{i},{j}]": t for i in range(1, shape[0] + 1)
+                        for j in range(1, shape[1] + 1)})
+    return out
+
+
 def _component(parent, name, source, md, params: Dict[str, object], step_hint=None,
                driven=()):
     """The component ``name`` with its outputs and the inputs in ``driven`` (those a
@@ -49,9 +76,9 @@ def _component(parent, name, source, md, params: Dict[str, object], step_hint=No
     for v in md.modelVariables:
         if v.causality == "output" or (v.causality == "input" and v.name in driven):
             c = ET.SubElement(conns, _q("ssd:Connector"), name=v.name, kind=v.causality)
-            ET.SubElement(c, _q(f"ssc:{v.type}"))
+            ET.SubElement(c, _q(f"ssc:{_SSP_TYPES.get(v.type, v.type)}"))
     if params:
-        types = {v.name: v.type for v in md.modelVariables}
+        types = _types(md)
         pb = ET.SubElement(ET.SubElement(comp, _q("ssd:ParameterBindings")),
                            _q("ssd:ParameterBinding"))
         ps = ET.SubElement(ET.SubElement(pb, _q("ssd:ParameterValues")),

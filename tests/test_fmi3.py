@@ -264,3 +264,65 @@ def test_fmusim_runs_the_fmi3_controller_with_and_without_event_mode(fmu3_dir, t
     assert len(plain) == 41 and len(after) == 41
     np.testing.assert_array_equal(after[:-1, 1:], plain[1:, 1:])
     assert np.ptp(plain[:, 3]) > 0                         # u_s changes: samples happen
+
+
+@pytest.mark.integration
+def test_fmpy_simulate_fmu_samples_the_same_with_and_without_event_mode(fmu3_dir):
+    """fmpy's simulate_fmu on the controller FMU alone: with use_event_mode (Event Mode
+    at every tick the FMU asks for, fmi3UpdateDiscreteStates takes the sample) and
+    without (the default: fmi3DoStep samples internally) the samples are the same; with
+    Event Mode fmpy records each tick twice (before and after the event), the sample of
+    t_k after the event at t_k, without it at t_k+1."""
+    from fmpy import simulate_fmu
+
+    path = str(fmu3_dir / "CompositeController.fmu")
+    plain = simulate_fmu(path, stop_time=0.1, output_interval=0.005, output=["u_s"])
+    em = simulate_fmu(path, stop_time=0.1, output_interval=0.005, output=["u_s"],
+                      use_event_mode=True)
+    u_plain = np.array([list(r[1]) for r in plain])
+    u_em = np.array([list(r[1]) for r in em])
+    after = np.array([u_em[0]] + [u_em[i] for i in range(2, len(u_em), 2)])
+    assert len(u_plain) == len(after) == 21
+    np.testing.assert_array_equal(after[:-1], u_plain[1:])
+    assert np.ptp(u_plain[:, 0]) > 0
+
+
+def _cli(args, cwd, fmu_dir):
+    env = dict(os.environ, FLEXARM_FMU_DIR=str(fmu_dir))
+    return subprocess.run([sys.executable, "-m", "orchestrator", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=300)
+
+
+@pytest.mark.integration
+def test_ssp_export_carries_the_fmi3_fmus(fmu3_dir, tmp_path):
+    """export-ssp --fmi 3: the SSP 1.0 file passes fmpy's schema check and carries the
+    FMI 3.0 FMUs, connected by their array variables (5 measurements + the torque),
+    an array element's parameter binding under the element's name."""
+    from fmpy.ssp.ssd import read_ssd
+
+    out = tmp_path / "case1.ssp"
+    res = _cli(["export-ssp", "case1", "--fmi", "3", "--out", str(out),
+                "--set", "controller.p_goal[2]=-0.36"], tmp_path, fmu3_dir.parent)
+    assert res.returncode == 0, res.stderr
+    ssd = read_ssd(str(out), validate=True)
+    assert [c.name for c in ssd.system.elements] == ["plant", "controller"]
+    assert sorted(c.endConnector for c in ssd.system.connections) == \
+        ["ddelta", "delta", "dtheta", "f", "tau", "theta"]
+    with zipfile.ZipFile(out) as z:
+        text = z.read("SystemStructure.ssd").decode()
+        for name in ("FlexArmPlant", "CompositeController"):
+            fmu = zipfile.ZipFile(z.open(f"resources/{name}.fmu"))
+            assert b'fmiVersion="3.0"' in fmu.read("modelDescription.xml")
+    assert 'name="p_goal[2]"' in text and "ssc:Float64" not in text
+
+
+def test_docs_hold_the_fmi3_calls_table():
+    """docs/fmi.md's FMI 3.0 table of calls and states is the one fmi2_calls.h holds."""
+    import re
+
+    from flexarm_fmi.build import calls_table
+
+    doc = (HERE.parent / "docs" / "fmi.md").read_text(encoding="utf-8")
+    m = re.search(r"<!-- calls table 3: flexarm_fmi.build.calls_table\(3\) -->\n(.*?)\n"
+                  r"<!-- end calls table 3 -->", doc, re.S)
+    assert m and m.group(1) == calls_table(3)

@@ -212,13 +212,17 @@ fmi3Status fmi3Reset(fmi3Instance c) {
 /* ------------------------------------------------------------------ values */
 #define CLOCK_NAME "the sample clock"
 
-/* vr[] expanded into the scalars of the table (*out, malloc'ed, *n of them), with nValues
- * checked against their total; fmi2OK, or fmi2Error after fail. */
+/* the scalars of vr[] when they are a few (no allocation on the host's usual calls) */
+#define FEW 64
+
+/* vr[] expanded into the scalars of the table (*out, *n of them: `few` when they fit, FEW
+ * entries, else malloc'ed), with nValues checked against their total; fmi2OK, or
+ * fmi2Error after fail. */
 static fmi2Status expand(Instance *I, const char *call, const fmi3ValueReference vr[],
                          size_t nvr, size_t nValues, const void *values,
-                         fmi2ValueReference **out, size_t *n) {
+                         fmi2ValueReference *few, fmi2ValueReference **out, size_t *n) {
     size_t total = 0;
-    *out = NULL;
+    *out = few;
     *n = 0;
     if (nvr == 0 && nValues == 0) return fmi2OK;
     if (!vr || (nValues && !values))
@@ -240,7 +244,7 @@ static fmi2Status expand(Instance *I, const char *call, const fmi3ValueReference
     if (total != nValues)
         return fail(I, "%s: nValues = %zu, but the %zu variables have %zu values (arrays "
                     "count all their elements)", call, nValues, nvr, total);
-    fmi2ValueReference *s = malloc((total ? total : 1) * sizeof *s);
+    fmi2ValueReference *s = total <= FEW ? few : malloc(total * sizeof *s);
     if (!s) return fail(I, "%s: out of memory", call);
     size_t k = 0;
     for (size_t i = 0; i < nvr; i++)
@@ -252,7 +256,7 @@ static fmi2Status expand(Instance *I, const char *call, const fmi3ValueReference
 
 static fmi2Status get3(Instance *I, const char *call, const fmi3ValueReference vr[],
                        size_t nvr, void *values, size_t nValues, int t) {
-    fmi2ValueReference *s;
+    fmi2ValueReference *s, few[FEW];
     size_t n;
     if (t == T_REAL && vr && values)
         for (size_t i = 0; i < nvr; i++)
@@ -276,19 +280,19 @@ static fmi2Status get3(Instance *I, const char *call, const fmi3ValueReference v
                 return fail(I, "%s: nValues = %zu does not match the %zu variables' values",
                             call, nValues, nvr);
             }
-    if (expand(I, call, vr, nvr, nValues, values, &s, &n) != fmi2OK) return fmi2Error;
+    if (expand(I, call, vr, nvr, nValues, values, few, &s, &n) != fmi2OK) return fmi2Error;
     fmi2Status r = core_get(I, call, s, n, values, t);
-    free(s);
+    if (s != few) free(s);
     return r;
 }
 
 static fmi2Status set3(Instance *I, const char *call, const fmi3ValueReference vr[],
                        size_t nvr, const void *values, size_t nValues, int t) {
-    fmi2ValueReference *s;
+    fmi2ValueReference *s, few[FEW];
     size_t n;
-    if (expand(I, call, vr, nvr, nValues, values, &s, &n) != fmi2OK) return fmi2Error;
+    if (expand(I, call, vr, nvr, nValues, values, few, &s, &n) != fmi2OK) return fmi2Error;
     fmi2Status r = core_set(I, call, s, n, values, t);
-    free(s);
+    if (s != few) free(s);
     return r;
 }
 
