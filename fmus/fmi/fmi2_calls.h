@@ -79,14 +79,21 @@
 #define FMI_MASK_1(fn, mask) MASK_##fn = (mask),
 enum { FMI_CALLS(FMI_MASK_B, FMI_MASK_1, FMI_MASK_1) MASK_none = 0 };
 
-/* the state check at the top of every call (c: the instance handle, I: the instance);
- * ALLOWED_AS names the call `call` (a string) and checks the states of row fn */
+/* the state check at the top of every entry point (c: the instance handle, I: the
+ * instance); ALLOWED_AS names the call `call` (a string) and checks the states of row fn;
+ * the status in the edition's type */
+#if FLEXARM_FMI == 3
+#define CALL_STATUS(s) ((fmi3Status)(s))
+#else
+#define CALL_STATUS(s) (s)
+#endif
 #define ALLOWED_AS(fn, call) do { \
-    if (!c) return fmi2Error; \
+    if (!c) return CALL_STATUS(fmi2Error); \
     I->interrupted = 0; \
-    if (I->state == Fatal) return fmi2Fatal; \
+    if (I->state == Fatal) return CALL_STATUS(fmi2Fatal); \
     if (!(I->state & MASK_##fn)) \
-        return fail(I, "%s is not allowed in state %s", call, state_name(I->state)); \
+        return CALL_STATUS(fail(I, "%s is not allowed in state %s", call, \
+                                state_name(I->state))); \
 } while (0)
 #define ALLOWED(fn) ALLOWED_AS(fn, #fn)
 

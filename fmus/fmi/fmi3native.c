@@ -235,8 +235,8 @@ static fmi2Status expand(Instance *I, const char *call, const fmi3ValueReference
                         "fmi3SetClock, fmi3GetIntervalDecimal)", call, vr[i]);
 #endif
         if (vr[i] == FLEXARM_TIME_VR)
-            return fail(I, "%s: value reference %u is the independent variable time (a Float64 that "
-                        "cannot be set)", call, vr[i]);
+            return fail(I, "%s: value reference %u is the independent variable time (a "
+                        "Float64 that cannot be set)", call, vr[i]);
         if (vr[i] >= I->n_vars || I->dims[vr[i]] <= 0)
             return fail(I, "%s: unknown value reference %u", call, vr[i]);
         total += (size_t)I->dims[vr[i]];
@@ -719,7 +719,8 @@ fmi3Status fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte serializedStat
 fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance c) {
     CS_ONLY("fmi3EnterContinuousTimeMode");
 }
-fmi3Status fmi3CompletedIntegratorStep(fmi3Instance c, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+fmi3Status fmi3CompletedIntegratorStep(fmi3Instance c,
+                                       fmi3Boolean noSetFMUStatePriorToCurrentPoint,
                                        fmi3Boolean *enterEventMode,
                                        fmi3Boolean *terminateSimulation) {
     (void)noSetFMUStatePriorToCurrentPoint; (void)enterEventMode; (void)terminateSimulation;
