@@ -50,6 +50,20 @@ def test_fmi3_variables_group_the_tables_into_arrays():
     assert names == [f"K1[{i},{j}]" for i in (1, 2) for j in (1, 2, 3, 4)]   # row-major
 
 
+def test_a_run_that_cannot_be_one_array_is_refused():
+    """An FMI 3.0 array has one range, unit and causality: elements that differ, or that
+    are out of order, are refused with the element named."""
+    from flexarm_fmi.variables import Var
+
+    ok = (Var("x[1]", "parameter", 0.0, "", min=0.0), Var("x[2]", "parameter", 0.0, "",
+                                                          min=0.0))
+    assert [v.shape for v in fmi3_variables(ok)] == [(2,)]
+    with pytest.raises(ValueError, match="x\\[2\\]: the elements of x differ"):
+        fmi3_variables((ok[0], Var("x[2]", "parameter", 0.0, "", min=1.0)))
+    with pytest.raises(ValueError, match="row-major"):
+        fmi3_variables((ok[1], ok[0]))
+
+
 @pytest.mark.integration
 def test_fmpy_validates_the_fmi3_fmus(fmu3_dir):
     from fmpy.validation import validate_fmu

@@ -120,8 +120,9 @@ class Fmi3Var:
 
 def fmi3_variables(table: Tuple[Var, ...]) -> Tuple[Fmi3Var, ...]:
     """The FMI 3.0 variables of ``table``: consecutive scalars ``x[1]``, ``x[2]``, ...
-    (or ``x[i,j]``, row-major) of one type, causality and unit become the array ``x``
-    (FMI 3.0's <Dimension>); the others stay scalars."""
+    (or ``x[i,j]``, row-major), which must share type, causality, unit, range and
+    variability, become the array ``x`` (FMI 3.0's <Dimension>); the others stay
+    scalars.  ValueError for a run that cannot be one array."""
     out, i = [], 0
     while i < len(table):
         m = _ELEMENT.match(table[i].name)
@@ -136,10 +137,11 @@ def fmi3_variables(table: Tuple[Var, ...]) -> Tuple[Fmi3Var, ...]:
             if not mj or mj.group(1) != base:
                 break
             v = table[j]
-            if (v.type, v.causality, v.unit) != (table[i].type, table[i].causality,
-                                                 table[i].unit):
+            key = ("type", "causality", "unit", "min", "max", "lo_open", "fmi_variability")
+            if any(getattr(v, k) != getattr(table[i], k) for k in key):
                 raise ValueError(f"{v.name}: the elements of {base} differ in type, "
-                                 "causality or unit")
+                                 "causality, unit, range or variability (an FMI 3.0 array "
+                                 "has one of each)")
             idx.append((int(mj.group(2)),) + ((int(mj.group(3)),) if mj.group(3) else ()))
             j += 1
         shape = tuple(max(k[d] for k in idx) for d in range(len(idx[0])))
