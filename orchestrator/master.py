@@ -11,7 +11,10 @@ At every controller sample t_k = k T_s (controller first):
    sets the plant's f_ext, the external tip force of a disturbance, when it changes),
 5. record the outputs every output interval (default T_s; any multiple of h_plant).
 
-Times are counted in integer plant steps (t = i h_plant), never accumulated.  Both
+Times are counted in integer plant steps (t = i h_plant), never accumulated.  Either
+FMI edition: :func:`open_fmu` chooses the instance once, by the FMU's fmiVersion
+(:class:`FmuInstance` for FMI 2.0, :class:`orchestrator.fmi3.FmuInstance3` for FMI 3.0,
+with the same interface), and the loop is the same.  Both
 FMUs are instantiated with logging on; their log reaches :attr:`CoSimulation.log`.  A
 failing FMU call ends the run with one readable message; what was recorded stays.
 """
@@ -36,15 +39,25 @@ from flexarm.plant import substeps
 
 from .values import SimulationError, parse_value
 
-__all__ = ["FmuInstance", "CoSimulation", "CoSimResult", "connections", "wired_outputs",
-           "Connection", "Source", "RealBlock", "Recorder", "do_step", "checked", "SimulationError",
-           "parse_value"]
+__all__ = ["FmuInstance", "open_fmu", "CoSimulation", "CoSimResult", "connections",
+           "wired_outputs", "Connection", "Source", "RealBlock", "Recorder", "do_step",
+           "checked", "SimulationError", "parse_value"]
 
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 
 
+def open_fmu(path: str, instance_name: str, log: List[str]):
+    """The instance of the FMU at ``path`` for its edition (FMI 2.0 or 3.0)."""
+    if read_model_description(path).fmiVersion.startswith("3"):
+        from .fmi3 import FmuInstance3
+        return FmuInstance3(path, instance_name, log)
+    return FmuInstance(path, instance_name, log)
+
+
 class FmuInstance:
     """One instantiated FMU: its FMU2Slave, value references and captured log."""
+
+    edition = 2
 
     def __init__(self, path: str, instance_name: str, log: List[str]):
         from fmpy import calloc, free
@@ -101,6 +114,31 @@ class FmuInstance:
             out[name] = getter([v.valueReference])[0]
         return out
 
+    def real_io(self, names: Sequence[str]):
+        """(get, put): fmi2GetReal / fmi2SetReal of ``names`` from / into the doubles at
+        an address (a ctypes.c_void_p), straight into the binary without argument
+        conversion (:func:`_unconverted`); each returns the status."""
+        args = (ctypes.c_void_p(self.slave.component), _vr_array([self.vr[x] for x in names]),
+                ctypes.c_size_t(len(names)))         # made once; the calls keep them alive
+        dll = self.slave.dll
+        return (partial(_unconverted(dll, "fmi2GetReal"), *args),
+                partial(_unconverted(dll, "fmi2SetReal"), *args))
+
+    def step_function(self):
+        """doStep(t, h, noSetFMUStatePriorToCurrentPoint) -> status, straight into the
+        binary: t and h as ctypes.c_double, the flag an int."""
+        return partial(_unconverted(self.slave.dll, "fmi2DoStep"),
+                       ctypes.c_void_p(self.slave.component))
+
+    def initialize(self, start: float = 0.0) -> None:
+        """setupExperiment, enter and exit Initialization Mode."""
+        self.slave.setupExperiment(None, start)
+        self.slave.enterInitializationMode()
+        self.slave.exitInitializationMode()
+
+    def reset(self) -> None:
+        self.slave.reset()
+
     def free(self) -> None:
         """Terminate (where the FMU's state allows it) and free the instance."""
         if self.alive:
@@ -127,40 +165,35 @@ def _unconverted(dll, name: str):
 
 class RealBlock:
     """Real variables ``names`` of one instance read or written in one FMI call from or
-    into memory at a given address: ``get(p)`` (fmi2GetReal) and ``put(p)``
-    (fmi2SetReal) take ``p``, a ctypes.c_void_p to len(names) doubles (e.g. a row of
-    the record, :meth:`Recorder.row`), and return the binary's status (the loop checks
-    them: C functions, no Python layer per call); ``read`` and ``write`` do the same and
-    raise FMICallException above fmi2Warning, as fmpy's wrappers do."""
+    into memory at a given address: ``get(p)`` (fmi2GetReal, fmi3GetFloat64) and
+    ``put(p)`` (fmi2SetReal, fmi3SetFloat64) take ``p``, a ctypes.c_void_p to len(names)
+    doubles (e.g. a row of the record, :meth:`Recorder.row`), and return the binary's
+    status (the loop checks them; the instance's ``real_io`` makes them); ``read`` and
+    ``write`` do the same and raise FMICallException above Warning, as fmpy's wrappers
+    do."""
 
     def __init__(self, fmu: FmuInstance, names: Sequence[str]):
         self.fmu, self.names = fmu, list(names)
-        # the instance, value references and their number as ctypes objects, made once
-        # (the calls keep them alive)
-        dll, args = fmu.slave.dll, (ctypes.c_void_p(fmu.slave.component),
-                                    _vr_array([fmu.vr[x] for x in self.names]),
-                                    ctypes.c_size_t(len(self.names)))
-        self.get = partial(_unconverted(dll, "fmi2GetReal"), *args)
-        self.put = partial(_unconverted(dll, "fmi2SetReal"), *args)
+        self.get, self.put = fmu.real_io(self.names)
 
     def read(self, p: ctypes.c_void_p) -> None:
-        checked("fmi2GetReal", self.get(p))
+        checked("GetReal", self.get(p))
 
     def write(self, p: ctypes.c_void_p) -> None:
-        checked("fmi2SetReal", self.put(p))
+        checked("SetReal", self.put(p))
 
 
 def checked(function: str, status: int) -> None:
-    """Raise FMICallException (fmpy's) for a status above fmi2Warning."""
+    """Raise FMICallException (fmpy's) for a status above Warning."""
     if status > 1:
         raise FMICallException(function=function, status=status)
 
 
-def do_step(fmu: FmuInstance):
-    """``step(t, h, noSetFMUStatePriorToCurrentPoint)``: fmi2DoStep of ``fmu`` straight
-    into its binary, t and h as ctypes.c_double, the flag an int; returns the status."""
-    return partial(_unconverted(fmu.slave.dll, "fmi2DoStep"),
-                   ctypes.c_void_p(fmu.slave.component))
+def do_step(fmu):
+    """``step(t, h, noSetFMUStatePriorToCurrentPoint)`` of ``fmu`` (either edition)
+    straight into its binary, t and h as ctypes.c_double, the flag an int; returns the
+    status."""
+    return fmu.step_function()
 
 
 def connections(source: FmuInstance, target: FmuInstance) -> List[Tuple[str, str]]:
@@ -298,8 +331,8 @@ class CoSimulation:
         self.h_plant = float(h_plant)
         self.plant = self.controller = None
         try:
-            self.plant = FmuInstance(plant_fmu, "plant", self.log)
-            self.controller = FmuInstance(controller_fmu, "controller", self.log)
+            self.plant = open_fmu(plant_fmu, "plant", self.log)
+            self.controller = open_fmu(controller_fmu, "controller", self.log)
             self._initialize(plant_params, controller_params)
         except BaseException:
             self.free()
@@ -317,9 +350,7 @@ class CoSimulation:
                 raise SimulationError(f"h_plant = {self.h_plant} s must divide the "
                                       f"controller's T_s = {T_s} s")
             for fmu in (self.plant, self.controller):
-                fmu.slave.setupExperiment(None, 0.0)
-                fmu.slave.enterInitializationMode()
-                fmu.slave.exitInitializationMode()
+                fmu.initialize(0.0)
         except FMICallException as exc:
             raise SimulationError(self._message(exc)) from None
 
@@ -329,7 +360,7 @@ class CoSimulation:
         of instances serves many runs, e.g. in a sweep)."""
         self.log.clear()
         for fmu in (self.plant, self.controller):
-            fmu.slave.reset()
+            fmu.reset()
         self._initialize(plant_params, controller_params)
 
     def _message(self, exc: Exception, who: Optional[str] = None) -> str:
@@ -388,17 +419,17 @@ class CoSimulation:
         wall = time.perf_counter()
         try:                                          # (s := call()) > 1: it failed
             y_p = row(0)                              # where the plant at t_k is read
-            if (s := get_p(y_p)) > 1: checked("fmi2GetReal", s)     # the plant at t_0
+            if (s := get_p(y_p)) > 1: checked("GetReal", s)     # the plant at t_0
             for k in range(n_samples):
                 i0 = k * n_sub                        # t_k = i0 h (integer counting)
                 failing, t = "controller", i0 * h
-                if (s := put_c(y_p)) > 1: checked("fmi2SetReal", s)  # 1. plant at t_k
+                if (s := put_c(y_p)) > 1: checked("SetReal", s)  # 1. plant at t_k
                 t_c.value = t
-                if (s := c_step(t_c, T_s, 1)) > 1: checked("fmi2DoStep", s)  # 2. sample
+                if (s := c_step(t_c, T_s, 1)) > 1: checked("DoStep", s)  # 2. sample
                 y_c = row(i0, True)
-                if (s := get_c(y_c)) > 1: checked("fmi2GetReal", s)
+                if (s := get_c(y_c)) > 1: checked("GetReal", s)
                 i_c, failing = i0, "plant"
-                if (s := put_p(y_c)) > 1: checked("fmi2SetReal", s)  # 3. tau, held
+                if (s := put_p(y_c)) > 1: checked("SetReal", s)  # 3. tau, held
                 for i in range(i0, i0 + n_sub):       # 4. the plant in steps of h
                     if f_ext is not None:
                         t = i * h
@@ -406,12 +437,12 @@ class CoSimulation:
                     t_p.value = i * h
                     if (s := p_step(t_p, h_p, 1)) > 1:
                         t = i * h
-                        checked("fmi2DoStep", s)
+                        checked("DoStep", s)
                     if within and (i + 1) % every == 0 and i + 1 < i0 + n_sub:
-                        if (s := get_p(row(i + 1))) > 1: checked("fmi2GetReal", s)
+                        if (s := get_p(row(i + 1))) > 1: checked("GetReal", s)
                         rec.hold((i + 1) // every, rec.index(i0))  # 5. record, tau held
                 y_p = row(i0 + n_sub)
-                if (s := get_p(y_p)) > 1: checked("fmi2GetReal", s)  # t_k+1 (and 5.)
+                if (s := get_p(y_p)) > 1: checked("GetReal", s)  # t_k+1 (and 5.)
                 last = i0 + n_sub
                 if progress is not None and progress((k + 1) / n_samples):
                     t = last * h                      # asked to stop (e.g. Ctrl-C)
