@@ -1,6 +1,6 @@
 """How far the co-simulation loop is from its floor: case 1 and case 2, measured in one run.
 
-    python benchmarks/loop_speed.py [--repeat N] [--t-end T]
+    python benchmarks/loop_speed.py [--repeat N] [--t-end T] [--fmi 2|3]
 
 For each case, interleaved, best of N (timing noise only ever adds time):
 
@@ -70,11 +70,12 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--t-end", type=float, default=10.0)
+    ap.add_argument("--fmi", choices=("2", "3"), default="2", help="the FMUs' edition")
     args = ap.parse_args(argv)
-    plant_fmu, ctrl_fmu = ensure_fmus(default_fmu_dir(), quiet=True)
+    plant_fmu, ctrl_fmu = ensure_fmus(default_fmu_dir(), quiet=True, fmi=args.fmi)
     T = args.t_end
-    print(f"{T:g} s simulated, controller 5 ms, plant 1 ms; best of {args.repeat}, "
-          "interleaved")
+    print(f"FMI {args.fmi}.0, {T:g} s simulated, controller 5 ms, plant 1 ms; best of "
+          f"{args.repeat}, interleaved")
     print(f"{'':8s}{'kernel alone':>14s}{'co-simulation':>15s}{'lean master':>13s}"
           f"{'in-process':>12s}   co-sim/kernel  lean/kernel  co-sim/in-process")
     for case in ("case1", "case2"):
