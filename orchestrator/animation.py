@@ -24,7 +24,7 @@ def animate_arm(result, plant_vals: Dict, path: Path, title: str = "", fps: int 
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.animation import FuncAnimation, PillowWriter
+    from PIL import Image
 
     from flexarm import FlexibleArm
     from flexarm_fmi.convert import arm_params, contact_params, recorded_configuration
@@ -74,15 +74,24 @@ def animate_arm(result, plant_vals: Dict, path: Path, title: str = "", fps: int 
         label.set_text(f"t = {t[k]:.2f} s   |f| = {np.linalg.norm(f[k]):.2f} N")
         return (*links, joints, trace, arrow, label)
 
-    class Writer(PillowWriter):
-        def finish(self):                      # PillowWriter's, with the comment
-            self._frames[0].save(self.outfile, save_all=True,
-                                 append_images=self._frames[1:],
-                                 duration=int(1000 / self.fps), loop=0,
-                                 comment=comment.encode())
-
-    anim = FuncAnimation(fig, draw, frames=frames, blit=False)
-    anim.save(str(path), writer=Writer(fps=fps), dpi=80,
-              progress_callback=progress)
+    # the axes, grid, plane and legend drawn once; each frame restores them and draws
+    # only what moves (blitting on the Agg canvas): one draw of a few artists a frame
+    moving = (*links, joints, trace, arrow, label)
+    for a in moving:
+        a.set_animated(True)
+    fig.set_dpi(80)
+    canvas = fig.canvas
+    canvas.draw()
+    background = canvas.copy_from_bbox(fig.bbox)
+    images = []
+    for i, k in enumerate(frames):
+        canvas.restore_region(background)
+        for a in draw(k):
+            ax.draw_artist(a)
+        images.append(Image.fromarray(np.asarray(canvas.buffer_rgba())[..., :3].copy()))
+        if progress is not None:
+            progress(i, len(frames))
     plt.close(fig)
+    images[0].save(str(path), format="GIF", save_all=True, append_images=images[1:],
+                   duration=int(1000 / fps), loop=0, comment=comment.encode())
     return Path(path)
