@@ -126,7 +126,7 @@ class FmuInstance3:
 
     def set(self, values: Dict[str, object]) -> None:
         """Set parameters by scalar name, each array whole with the setter of its type."""
-        touched: Dict[int, str] = {}
+        touched: Dict[int, tuple] = {}        # vr -> (type, the new values)
         for name, value in values.items():
             v = self.vars.get(name)
             if v is None or v.causality not in ("parameter", "input"):
@@ -137,13 +137,15 @@ class FmuInstance3:
                 x = parse_value(v.type, name, value)
             except ValueError as exc:
                 raise SimulationError(f"{self.name}.{exc}") from None
-            self._array[v.valueReference][v.index] = x
-            touched[v.valueReference] = v.type
-        for vr, typ in touched.items():
-            vals = self._array[vr]
+            # staged on a copy: the array's values change only once the FMU has them
+            if v.valueReference not in touched:
+                touched[v.valueReference] = (v.type, list(self._array[v.valueReference]))
+            touched[v.valueReference][1][v.index] = x
+        for vr, (typ, vals) in touched.items():
             setter = {"Real": self.slave.setFloat64, "Integer": self.slave.setInt32,
                       "Boolean": self.slave.setBoolean}[typ]
-            setter([vr], list(vals))
+            setter([vr], vals)
+            self._array[vr] = vals
 
     def get(self, names: Sequence[str]) -> Dict[str, object]:
         """Values by scalar name (each array read whole)."""

@@ -172,14 +172,19 @@ def test_quick_design_falls_back_to_zero_gains(monkeypatch):
     from flexarm.cases import case_params
     from flexarm.design import QUICK_ZERO_FALLBACK, goal_spectral_radius, quick_design
 
+    import re
+
     arm = FlexibleArm(ArmParams())
     prm = case_params(1)
     K0 = tuple(20.0 * np.array(K) for K in DESIGNED_GAINS[1])
-    monkeypatch.setitem(QUICK_ZERO_FALLBACK, 1, False)
-    assert quick_design(arm, prm, K0=K0)[2].max() > 1.0                 # 5.87
     monkeypatch.setitem(QUICK_ZERO_FALLBACK, 1, True)
-    K1, K2, rho = quick_design(arm, prm, K0=K0)
+    log = []
+    K1, K2, rho = quick_design(arm, prm, K0=K0, progress=log.append)
     print(f"quick design from 20 x the presets, with the fallback: {rho.max():.5f}")
+    radius = lambda label: [float(m.group(1)) for line in log if f"({label})" in line
+                            for m in [re.search(r"radius ([0-9.]+)", line)]]
+    # the warm start's continuation ends unstable (5.87), so it runs from zero gains
+    assert radius("warm start")[-1] > 1.0 and radius("from zero gains")
     assert rho.max() < 0.999
     ctrl = CompositeController(arm, _replace(prm, K1=tuple(map(tuple, K1)),
                                              K2=tuple(map(tuple, K2))))

@@ -194,6 +194,31 @@ def test_the_clock_in_event_mode_equals_internal_sampling(fmu3_dir):
     assert np.ptp(em[:, 2]) > 0 and np.all(np.abs(em[:, :2]) < 20)   # the law works
 
 
+@pytest.mark.integration
+def test_event_mode_without_the_compiled_law_is_refused(fmu3_dir):
+    """With the kernel off (FLEXARM_KERNEL=python) the controller has no native sampler
+    for the clock's ticks: eventModeUsed = true is refused at fmi3ExitInitializationMode
+    with fmi3Error and a message (it returned OK and took no sample at the ticks, found by
+    review); eventModeUsed = false still samples inside fmi3DoStep."""
+    code = (
+        "import sys\n"
+        "sys.path.insert(0, sys.argv[2])\n"
+        "from test_fmi3 import _controller_run\n"
+        "from fmpy.fmi1 import FMICallException\n"
+        "out, _ = _controller_run(sys.argv[1], False, n=3)\n"
+        "assert abs(out[-1][0]) > 0, out\n"
+        "try:\n"
+        "    _controller_run(sys.argv[1], True, n=3)\n"
+        "except FMICallException as exc:\n"
+        "    print('refused', exc.status)\n")
+    env = dict(os.environ, FLEXARM_KERNEL="python")
+    res = subprocess.run([sys.executable, "-c", code, str(fmu3_dir / "CompositeController.fmu"),
+                          str(Path(__file__).parent)], capture_output=True, text=True,
+                         timeout=300, env=env)
+    assert res.returncode == 0, res.stderr
+    assert "refused 3" in res.stdout, res.stdout + res.stderr
+
+
 def _fmusim():
     for cand in (os.environ.get("FLEXARM_FMUSIM"), shutil.which("fmusim"),
                  "/work/tools/fmusim/fmusim"):

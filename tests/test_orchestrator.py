@@ -79,6 +79,23 @@ def test_the_record_on_any_output_interval(plant_fmu, controller_fmu):
             np.testing.assert_array_equal(res[k], fine[k][::every], err_msg=f"{k}, {oi}")
 
 
+def test_a_long_run_samples_as_the_in_process_loop(plant_fmu, controller_fmu):
+    """70 s with p_d still moving at the end (t_move = 80 s): the co-simulation equals the
+    in-process loop to the last bit to the end.  The FMU summed its steps' h into its
+    time, which drifted past the sample tolerance at 45.85 s of 5-ms steps: from there
+    the controller sampled one sample ahead (found by review)."""
+    p, c = scenario("case1")
+    c = dict(c, t_move=80.0)
+    with CoSimulation(plant_fmu, controller_fmu, p, c) as sim:
+        co = sim.run(70.0, output_interval=5e-3)
+    plant, ctrl, x0, pv, _ = build_inprocess(p, c)
+    ref = run_inprocess(plant, ctrl, x0, 70.0, pv["h_int"])
+    assert co.error is None and ref.error is None and len(co.time) == 14001
+    np.testing.assert_array_equal(co.vector("controller.p_d", 2), ref.p_d)
+    np.testing.assert_array_equal(co.vector("controller.tau", 2), ref.tau)
+    np.testing.assert_array_equal(co.vector("plant.p", 2), ref.p)
+
+
 def test_default_integrator_against_high_accuracy_reference(case1_runs):
     _, ref, (plant, ctrl, x0) = case1_runs
     acc = run_high_accuracy(plant, ctrl, x0, 10.0)

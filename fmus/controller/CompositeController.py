@@ -182,7 +182,7 @@ class CompositeController(Slave):
         """Sample at every t_k = k T_s in [t, t + h); hold the last sample's outputs (the
         Python path of doStep: the native sampler does the same without Python)."""
         T_s = self.law.params.T_s
-        tol = 1e-9 * T_s
+        tol = min(1e-9 * max(T_s, abs(t)), 1e-3 * T_s)   # as core_sample_tol (C)
         k = max(self.state.k, int(math.ceil((t - tol) / T_s)))
         k_end = int(math.ceil((t + h - tol) / T_s))
         if k_end - k > MAX_SAMPLES:

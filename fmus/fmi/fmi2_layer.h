@@ -228,6 +228,7 @@ fmi2Status core_set(Instance *I, const char *call, const fmi2ValueReference vr[]
                     const void *value, int t);
 fmi2Status core_do_step(Instance *I, const char *call, double t, double h);
 fmi2Status core_sample_at(Instance *I, const char *call);
+double core_sample_tol(double T_s, double t);
 int core_sample_due(Instance *I, double t);
 fmi2Status core_get_state(Instance *I, const char *call, void **state);
 fmi2Status core_set_state(Instance *I, const char *call, void *state);

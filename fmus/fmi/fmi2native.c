@@ -574,6 +574,13 @@ static double substeps(double h, double h_int) {
     return n < 1.0 ? 1.0 : n;
 }
 
+/* How far t [s] may be from k T_s and count as the sample k: round-off in t, the host's
+ * point (relative to t as well, for hosts that sum their steps; at most 1e-3 T_s).
+ * CompositeController.step uses the same. */
+double core_sample_tol(double T_s, double t) {
+    return fmin(1e-9 * fmax(T_s, fabs(t)), 1e-3 * T_s);
+}
+
 /* The sampled law's native path (NativeSampler) at every t_k = k T_s in [t, t + h) not
  * yet taken: 1 when it took them all (committed), 0 when the Python step must repeat
  * and report them (nothing changed). */
@@ -584,7 +591,7 @@ static int native_samples(Instance *I, double t, double h) {
     int (*sample)(const void *, double *, const double *, double *) =
         (int (*)(const void *, double *, const double *, double *))(uintptr_t)S->sample;
     double *state = (double *)(uintptr_t)S->state, copy[64], T_s = S->T_s;
-    double tol = 1e-9 * T_s, k = ceil((t - tol) / T_s);
+    double tol = core_sample_tol(T_s, t), k = ceil((t - tol) / T_s);
     double k_end = ceil((t + h - tol) / T_s);
     int ok = 1;
     memcpy(copy, state, sizeof(double) * (size_t)S->n_state);
@@ -631,17 +638,20 @@ fmi2Status core_do_step(Instance *I, const char *call, double t, double h) {
                        u, h / n, (int)n) == 0) {
             if (N->observe) I->flags[1] = 1;      /* computed natively on the next read */
             else I->flags[0] = 1;                 /* by the slave on the next read */
-            I->time = I->time + h;
+            I->time = t + h;
             return fmi2OK;
         }
     }
-    if (native_samples(I, I->time, h)) {
-        I->time = I->time + h;
+    /* the host's point t (within tol of the FMU's time) is the step's start and t + h
+     * its end: summing the steps' h instead drifted past the sample tolerance (46 s of
+     * 5-ms steps) */
+    if (native_samples(I, t, h)) {
+        I->time = t + h;
         return fmi2OK;
     }
-    fmi2Status s = call_slave(I, "fmi_do_step", "dd", I->time, h);
+    fmi2Status s = call_slave(I, "fmi_do_step", "dd", t, h);
     if (s == fmi2OK || s == fmi2Warning) {
-        I->time = I->time + h;
+        I->time = t + h;
         return s;
     }
     if (s == fmi2Discard) { I->state = StepFailed; return s; }
@@ -654,18 +664,18 @@ int core_sample_due(Instance *I, double t) {
     const NativeSampler *S = I->sampler;
     if (!(S && S->sample && S->n_state >= 1)) return 0;
     double T_s = S->T_s, k = floor(t / T_s + 0.5);
-    if (fabs(t - k * T_s) > 1e-9 * T_s) return 0;
+    if (fabs(t - k * T_s) > core_sample_tol(T_s, t)) return 0;
     return k >= ((const double *)(uintptr_t)S->state)[0];
 }
 
 /* FMI 3.0's Event Mode at the FMU's time t: the sample at t (the clock's tick) if it is
- * due, natively or by the Python step over [t, t + 2e-9 T_s), which takes the same
- * samples; the time does not move.  fmi2OK also when no sample is due. */
+ * due, natively or by the Python step over [t, t + 2 tol) (core_sample_tol), which
+ * takes the same samples; the time does not move.  fmi2OK also when no sample is due. */
 fmi2Status core_sample_at(Instance *I, const char *call) {
     const NativeSampler *S = I->sampler;
     (void)call;
     if (!core_sample_due(I, I->time)) return fmi2OK;
-    double h = 2e-9 * S->T_s;
+    double h = 2.0 * core_sample_tol(S->T_s, I->time);   /* just past the tick */
     if (native_samples(I, I->time, h)) return fmi2OK;
     fmi2Status s = call_slave(I, "fmi_do_step", "dd", I->time, h);
     if (s == fmi2OK || s == fmi2Warning) return s;

@@ -134,7 +134,16 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean toleranceDefi
 fmi3Status fmi3ExitInitializationMode(fmi3Instance c) {
     Instance *I = (Instance *)c;
     ALLOWED(fmi3ExitInitializationMode);
-    return ST(core_exit_initialization(I, I->event_mode_used ? EventMode : StepComplete));
+    fmi2Status s = core_exit_initialization(I, I->event_mode_used ? EventMode : StepComplete);
+    /* the clock's ticks are the native sampler's: without it (the compiled kernel off)
+     * Event Mode could not take the samples it promises; said, not done silently */
+    if (s <= fmi2Warning && I->event_mode_used && !(I->sampler && I->sampler->sample))
+        return ST(fail(I, "fmi3ExitInitializationMode: eventModeUsed = true needs the "
+                       "compiled control law for the clock's ticks, and this instance runs "
+                       "without it (FLEXARM_KERNEL=python, or no kernel for this "
+                       "platform): instantiate with eventModeUsed = false (the samples are "
+                       "then taken inside fmi3DoStep)"));
+    return ST(s);
 }
 
 fmi3Status fmi3EnterEventMode(fmi3Instance c) {
@@ -476,7 +485,7 @@ fmi3Status fmi3SetClock(fmi3Instance c, const fmi3ValueReference vr[], size_t nv
         const NativeSampler *S = I->sampler;
         double T_s = S && S->sample ? S->T_s : 0.0, k = T_s > 0 ? floor(I->time / T_s + 0.5)
                                                                : 0.0;
-        if (!(T_s > 0) || fabs(I->time - k * T_s) > 1e-9 * T_s)
+        if (!(T_s > 0) || fabs(I->time - k * T_s) > core_sample_tol(T_s, I->time))
             return ST(fail(I, "fmi3SetClock: " CLOCK_NAME " ticks at t_k = k T_s only; the "
                            "FMU's time %s is not one", repr(I->time, b1, sizeof b1)));
         I->clock_active = 1;

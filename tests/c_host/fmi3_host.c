@@ -93,7 +93,7 @@ int main(int argc, char **argv) {
         if (n == 0) continue;
         const char *cmd = argv2[0];
         int s = -1;
-        char values[4096] = "";
+        char values[8192] = "";                 /* 256 values of " %.17g" fit */
         if (!strcmp(cmd, "inst") || !strcmp(cmd, "inst_guid") || !strcmp(cmd, "inst_uri")
             || !strcmp(cmd, "inst_em")) {
             c = fmi3InstantiateCoSimulation("c_host", !strcmp(cmd, "inst_guid") && n > 1
@@ -146,10 +146,11 @@ int main(int argc, char **argv) {
         } else if (!strcmp(cmd, "setr") || !strcmp(cmd, "seti") || !strcmp(cmd, "setb")) {
             size_t m;
             fmi3ValueReference vr = vr_of(argv2[1], &m);
-            double r[64];
-            fmi3Int32 iv[64];
-            fmi3Boolean bv[64];
-            for (size_t k = 0; k < m && k < 64; k++) {
+            double r[256];
+            fmi3Int32 iv[256];
+            fmi3Boolean bv[256];
+            if (m > 256) { fprintf(stderr, "fmi3_host: %s: at most 256 values\n", cmd); return 2; }
+            for (size_t k = 0; k < m; k++) {
                 r[k] = num(argv2[2]);
                 iv[k] = atoi(argv2[2]);
                 bv[k] = atoi(argv2[2]) != 0;
@@ -167,15 +168,17 @@ int main(int argc, char **argv) {
                 vr[m++] = vr_of(argv2[k], &e);
                 total += e;
             }
-            if (total > 256) total = 256;
+            if (total > 256) { fprintf(stderr, "fmi3_host: %s: at most 256 values\n", cmd); return 2; }
             s = cmd[3] == 'r' ? fmi3GetFloat64(c, vr, m, r, total)
               : cmd[3] == 'i' ? fmi3GetInt32(c, vr, m, iv, total)
               : fmi3GetBoolean(c, vr, m, bv, total);
             if (s <= fmi3Warning) {
-                char *q = values;
-                for (size_t k = 0; k < total; k++)
-                    q += cmd[3] == 'r' ? sprintf(q, " %.17g", r[k])
-                       : sprintf(q, " %d", cmd[3] == 'i' ? iv[k] : (int)bv[k]);
+                size_t at = 0;
+                for (size_t k = 0; k < total && at < sizeof values; k++)
+                    at += (size_t)(cmd[3] == 'r'
+                        ? snprintf(values + at, sizeof values - at, " %.17g", r[k])
+                        : snprintf(values + at, sizeof values - at, " %d",
+                                   cmd[3] == 'i' ? iv[k] : (int)bv[k]));
             }
         } else if (!strcmp(cmd, "getf32")) {
             size_t m;
