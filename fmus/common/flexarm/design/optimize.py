@@ -184,11 +184,14 @@ def nominal_lead(prm: ControllerParams, tags, lead: float) -> np.ndarray:
 @one_blas_thread
 def design_for(prm: ControllerParams, arm=None, k_e_set=K_E_SET, gains=None,
                n_starts: int = 8, seed: int = 0, mu: float = 1e-5, K0=None, progress=None,
-               unmodelled=(), lead: float = 0.0):
+               unmodelled=(), lead: float = 0.0, extra=(), extra_tags=None):
     """Design structured fast gains for slow gains ``prm`` over :func:`robust_matrices`
     (the task's path in every environment of ``k_e_set``, with the gain margin
-    ``gains``), and over :func:`unmodelled_matrices` on the planes ``unmodelled``
-    (k_e [N/m]; default none).  Returns (K1, K2, rho per
+    ``gains``), over :func:`unmodelled_matrices` on the planes ``unmodelled``
+    (k_e [N/m]; default none), and over the loop matrices ``extra`` (any
+    :class:`LoopMatrices` of the same controller, e.g. on plants other than its model,
+    benchmarks/robust_presets_design.py; their tags ``extra_tags``, default
+    ("extra", index)).  Returns (K1, K2, rho per
     design point, [(k_e, design point)]).  ``progress(message)`` receives one line per
     stage (linearization, each start)."""
     arm = FlexibleArm(ArmParams()) if arm is None else arm
@@ -199,6 +202,10 @@ def design_for(prm: ControllerParams, arm=None, k_e_set=K_E_SET, gains=None,
         if progress is not None:
             progress(f"linearized the sampled loop at {len(more)} design points with one "
                      "undamped mode more per link in the plant")
+    if len(extra):
+        mats = mats + list(extra)
+        tags = tags + (list(extra_tags) if extra_tags is not None
+                       else [("extra", j) for j in range(len(extra))])
     report = None if progress is None else (
         lambda i, n, r: progress(f"start {i}/{n}: best worst-case spectral radius {r:.5f}"
                                  + (f" (with the nominal lead {lead:g})" if lead else "")))
