@@ -106,3 +106,51 @@ def test_the_loop_keeps_every_component_of_the_plane_integral_it_integrates():
     assert eta[0] in keep and eta[1] in keep
     _, keep = SampledLoop(plant, CompositeController(arm, replace(base, k_It=0.0))).reduction()
     assert not set(eta) & set(keep)
+
+
+@pytest.mark.parametrize("case", [1, 2])
+def test_bumpless_takes_only_a_consistent_first_sample(case):
+    """bumpless starts the washouts at the first sample's z_f, dz_f/dt_f only when its
+    tip lies within BUMPLESS_TIP_TOLERANCE of the path's start: from a wrong plant's
+    static equilibrium at the start (everything 10 % light, its tip 16 mm off as the
+    controller sees it) u_f starts at 0; from a master's zero first sample (case 1:
+    theta = 0, the tip 0.71 m away) the sample is the one without bumpless.  The
+    compiled law and the reference agree."""
+    from dataclasses import replace
+
+    from flexarm.closedloop import initial_plant_state
+    from flexarm.control import BUMPLESS_TIP_TOLERANCE
+
+    arm = FlexibleArm(ArmParams())
+    plant = Plant(FlexibleArm(perturbed_arm(ArmParams(), CORNERS["everything -10 %"])),
+                  ContactParams(k_e=50.0))
+    x = initial_plant_state(plant)
+    n = plant.arm.n_q
+    start = (x[:2], x[n:n + 2], x[2:n], x[n + 2:], np.zeros(2))
+    on, off = (CompositeController(arm, case_params(case, bumpless=b)) for b in (True, False))
+    assert on.backend == "c"
+    p_hat = arm.terms(x[:n], np.zeros(n)).p
+    assert 5e-3 < np.linalg.norm(p_hat - (0.55, -0.55)) < BUMPLESS_TIP_TOLERANCE
+    for step in ("step", "step_reference"):
+        out, nxt = getattr(on, step)(on.initial_state(), *start)
+        out0, _ = getattr(off, step)(off.initial_state(), *start)
+        np.testing.assert_array_equal(out.u_f, 0.0)
+        assert np.abs(out0.u_f).max() > 0.1                 # the kick it removes
+        assert not nxt.first
+    if case == 1:
+        zero = (np.zeros(2), np.zeros(2), np.zeros(4), np.zeros(4), np.zeros(2))
+        for step in ("step", "step_reference"):
+            (a, sa), (b, sb) = (getattr(c, step)(c.initial_state(), *zero) for c in (on, off))
+            for u, v in zip(a + sa[1:7], b + sb[1:7]):
+                np.testing.assert_array_equal(u, v)
+    # just inside and just outside the tolerance along x, the same in both laws
+    th = np.array([-1.4, 1.45])
+    for d in (0.99, 1.01):
+        p = arm.terms(np.concatenate([th, np.zeros(4)]), np.zeros(6)).p
+        prm = case_params(case, bumpless=True)
+        tr = replace(prm.trajectory, p_start=tuple(p + (d * BUMPLESS_TIP_TOLERANCE, 0.0)))
+        c = CompositeController(arm, replace(prm, trajectory=tr))
+        meas = (th, np.zeros(2), np.zeros(4), np.zeros(4), np.zeros(2))
+        (a, _), (b, _) = c.step(c.initial_state(), *meas), c.step_reference(c.initial_state(), *meas)
+        np.testing.assert_allclose(a.u_f, b.u_f, rtol=1e-12, atol=1e-12)
+        assert (np.abs(a.u_f).max() == 0.0) == (d < 1.0)

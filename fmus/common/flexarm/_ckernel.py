@@ -73,17 +73,21 @@ class LawStruct(ctypes.Structure):
         ("t_move", ctypes.c_double), ("f_goal", ctypes.c_double * 2),
         ("t_force", ctypes.c_double), ("k_It", ctypes.c_double),
         ("P_t", ctypes.c_double * 4), ("bumpless", ctypes.c_int),
+        ("bumpless_tol", ctypes.c_double),
     ]
 
 
 _SLOW_KINEMATICS = {"exact": 0, "rigid": 1, "first_order": 2}
 
 
-def pack_law(arm, prm, K1, K2, pc_map, a_w: float, a_v: float, P_t) -> LawStruct:
+def pack_law(arm, prm, K1, K2, pc_map, a_w: float, a_v: float, P_t,
+             bumpless_tol: float) -> LawStruct:
     """Fill a :class:`LawStruct` for the controller on ``arm`` (FlexibleArm) with
     ControllerParams ``prm``, fast gains K1, K2 (2, m), eqn 31's discretization
-    ``pc_map`` ((a11, a12, b1), (0, a22, b2)), the washouts' low-pass gains and the
-    projector P_t (2, 2) onto the plane of the integral along it (``prm.k_It``)."""
+    ``pc_map`` ((a11, a12, b1), (0, a22, b2)), the washouts' low-pass gains, the
+    projector P_t (2, 2) onto the plane of the integral along it (``prm.k_It``) and the
+    distance [m] from p_start within which ``bumpless`` takes the first sample
+    (control.BUMPLESS_TIP_TOLERANCE)."""
     L = LawStruct()
     L.arm = pack_model(arm)
     L.scheme, L.fast_control = int(prm.scheme), int(bool(prm.fast_control))
@@ -105,6 +109,7 @@ def pack_law(arm, prm, K1, K2, pc_map, a_w: float, a_v: float, P_t) -> LawStruct
     L.f_goal[:] = list(tr.f_goal)
     L.t_move, L.t_force = float(tr.t_move), float(tr.t_force)
     L.k_It, L.bumpless = float(prm.k_It), int(bool(prm.bumpless))
+    L.bumpless_tol = float(bumpless_tol)
     L.P_t[:] = [float(v) for v in np.asarray(P_t, dtype=float).ravel()]
     return L
 

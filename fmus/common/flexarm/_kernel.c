@@ -271,6 +271,7 @@ typedef struct {
     double p_start[2], p_goal[2], t_move, f_goal[2], t_force;
     double k_It, P_t[4];          /* integral along the plane: gain, projector (row major) */
     int bumpless;                 /* the washouts start at the first sample's z_f, dz_f */
+    double bumpless_tol;          /* ... when its tip is this near p_start [m] */
 } law_t;
 
 /* trajectory.quintic: value, first and second derivative of start -> goal in T */
@@ -384,7 +385,9 @@ static int control_sample(const law_t *L, double *state, const double *meas, dou
             zf[i] = M->K[i] * delta[i] - z_s;
             dz[i] = L->epsilon * M->K[i] * ddelta[i];
         }
-        if (L->bumpless && state[9 + 2 * m] != 0.0) {    /* the run's first sample */
+        const double d0 = p[0] - L->p_start[0], d1 = p[1] - L->p_start[1];
+        if (L->bumpless && state[9 + 2 * m] != 0.0       /* the run's first sample, */
+            && sqrt(d0 * d0 + d1 * d1) <= L->bumpless_tol) {   /* consistent */
             memcpy(hw, zf, sizeof(double) * m);
             memcpy(hv, dz, sizeof(double) * m);
         }

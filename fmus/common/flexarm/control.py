@@ -74,7 +74,16 @@ from .trajectory import Trajectory
 
 __all__ = ["ControllerParams", "ControllerState", "ControlOutput", "FastDesign",
            "CompositeController", "design_fast_gains", "fast_system", "law_gains",
-           "PAPER_K1", "PAPER_K2"]
+           "PAPER_K1", "PAPER_K2", "BUMPLESS_TIP_TOLERANCE"]
+
+#: ``bumpless`` starts the washouts at the first sample's z_f, dz_f/dt_f only when that
+#: sample is consistent with a start at the task's beginning: the tip it measures (the
+#: model's k(theta, delta)) within this distance [m] of the path's start p_start.  A
+#: wrong model of +-10 % (lengths 2 %) puts it up to 16 mm off
+#: (benchmarks/robust_model.py's plants); a master that starts every connector at 0
+#: gives theta = 0, the tip at (L1 + L2, 0), 0.71 m from the cases' start, and that
+#: sample's nonsense is not latched into the washouts (docs/robustness.md).
+BUMPLESS_TIP_TOLERANCE = 0.05
 
 
 @dataclass(frozen=True)
@@ -356,7 +365,8 @@ class CompositeController:
         # the compiled law (flexarm_control_step) where the arm's kernel is there
         lib = _ckernel.load_kernel() if self.arm._kernel is not None else None
         law = _ckernel.pack_law(self.arm, prm, K1, K2, self._pc_map, self._a_w,
-                                self._a_v, P_t) if lib is not None else None
+                                self._a_v, P_t, BUMPLESS_TIP_TOLERANCE) \
+            if lib is not None else None
         object.__setattr__(self, "_lib", lib)
         object.__setattr__(self, "_law", law)
         object.__setattr__(self, "_law_ref", ctypes.byref(law) if law is not None else None)
@@ -397,11 +407,15 @@ class CompositeController:
         return ControllerState(0, z, z.copy(), z.copy(), np.zeros(m), np.zeros(m), z.copy(),
                                True)
 
-    def _washouts(self, state: ControllerState, z_f, dz_f):
+    def _washouts(self, state: ControllerState, z_f, dz_f, p):
         """(w, v) the sample uses: the state's, or with ``bumpless`` at the run's first
-        sample z_f and dz_f/dt_f themselves (u_f starts at 0)."""
+        sample z_f and dz_f/dt_f themselves (u_f starts at 0) when the measured tip p
+        (2,) [m] is within :data:`BUMPLESS_TIP_TOLERANCE` of the path's start."""
         if self.params.bumpless and state.first:
-            return np.array(z_f, dtype=float), np.array(dz_f, dtype=float)
+            d = np.asarray(p, dtype=float) - np.asarray(self.params.trajectory.p_start,
+                                                         dtype=float)
+            if math.sqrt(d[0] * d[0] + d[1] * d[1]) <= BUMPLESS_TIP_TOLERANCE:
+                return np.array(z_f, dtype=float), np.array(dz_f, dtype=float)
         return state.w, state.v
 
     def _fast_variables(self, full, rig, u_s, delta, ddelta, f):
@@ -453,7 +467,7 @@ class CompositeController:
         """:meth:`fast_variables` in numpy (the reference)."""
         full, rig, f, slow = self._evaluate(state, theta, dtheta, delta, ddelta, f)
         dz_f, z_f = self._fast_variables(full, rig, slow[0], delta, ddelta, f)
-        w, v = self._washouts(state, z_f, dz_f)
+        w, v = self._washouts(state, z_f, dz_f, full.p)
         return dz_f - v, z_f - w
 
     def _slow_tip(self, full, rig, delta, dq):
@@ -528,7 +542,7 @@ class CompositeController:
         w0, v0 = w, v = state.w, state.v         # the washouts at this sample
         if prm.fast_control:
             dz_f, z_f = self._fast_variables(full, rig, u_s, delta, ddelta, f)
-            w0, v0 = self._washouts(state, z_f, dz_f)
+            w0, v0 = self._washouts(state, z_f, dz_f, full.p)
             u_f = self.K1 @ (dz_f - v0) + self.K2 @ (z_f - w0)
             w = w0 + self._a_w * (z_f - w0)
             v = v0 + self._a_v * (dz_f - v0)
