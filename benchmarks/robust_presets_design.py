@@ -1,29 +1,36 @@
 """Preset fast gains designed over every set they must hold (issue 21, item 1): the
 presets' own design points, the model error and the undamped third modes at once.
 
-    OPENBLAS_NUM_THREADS=1 nice python benchmarks/robust_presets_design.py --scheme N \\
-        --out FILE [--start FILE] [--starts 0]
+    OPENBLAS_NUM_THREADS=1 nice python benchmarks/robust_presets_design.py --scheme N \
+        --out FILE [--start FILE] [--starts 0] [--rounds 1 --scan 400 --scan-above 0.998]
+        [--set k_D=8]
     python benchmarks/robust_presets_design.py --scheme N --check FILE [--check FILE2]
 
-The sets (each the torque at once, 1 ms and one 5 ms sample late where it says so):
+The sets:
 
 - ``presets``: the presets' own design points, flexarm.design.robust_matrices (the
-  task's path on every k_e of K_E_SET, at once / 1 ms / 5 ms late; scheme 2 also with
-  u_f scaled by 0.7 and 1.4): 135 (scheme 1) or 405 (scheme 2) points;
-- ``model error``: the path's start, middle, goal and a free-space point near the start
-  (torque at once) on the nominal plane with each plant of
+  task's path on every k_e of K_E_SET, the torque at once / 1 ms / 5 ms late; scheme 2
+  also with u_f scaled by 0.7 and 1.4): 135 (scheme 1) or 405 (scheme 2) points;
+- ``model error``: the path's start, middle, goal and the free-space point 5 cm off the
+  start (torque at once) on the nominal plane with each plant of
   flexarm.design.checks.UNCERTAINTY_SET and on 24 plants drawn with seed 1000 (not the
   robustness benchmark's 21), the controller on its nominal arm: 104 points, as
   ``benchmarks/robust_model.py --design`` takes them;
 - ``undamped third modes``: flexarm.design.unmodelled_matrices on k_e = 20, 50, 500 N/m
   (the plant with one undamped mode more per link; at once and 1 ms late), as
-  ``python -m flexarm.design --unmodelled 20,50,500``: 54 points.
+  ``python -m flexarm.design --unmodelled 20,50,500``: 54 points;
+- ``draws added``: with ``--scan N``, before each round the draws 25 .. 24 + N of seed
+  1000 whose radius at the path's start or goal (torque at once) with the gains so far
+  is above ``--scan-above`` join the model-error points (4 each); a ``--start`` file's
+  ``draws_added`` are kept.
 
 The design is flexarm.design.design_for over the first and third (``unmodelled``) with
-the second as its ``extra`` loop matrices, started from zero gains and from the presets
-(or ``--start``), BLAS on one thread.  Writes a gains file (python -m orchestrator run
---gains FILE) with the worst radius per set; ``--check`` prints the table of the worst
-radius per set for the presets and each file instead.
+the model-error points as its ``extra`` loop matrices, started from zero gains and from
+the presets (or ``--start``), BLAS on one thread (design_for's).  ``--set NAME=VALUE``
+changes a slow gain of the case.  Writes a gains file (python -m orchestrator run
+--gains FILE) with the worst radius per set, the draws added and the command;
+``--check`` prints instead the worst radius per set for the presets and each file, and
+over 100 draws held out of every design (seed 7) at the path's start and goal.
 """
 from __future__ import annotations
 
@@ -74,22 +81,29 @@ def model_error_matrices(arm, prm, n_draws: int = DRAWS, seed: int = DRAW_SEED,
     return mats, tags
 
 
-def scan(case: int, K, first: int, n: int, seed: int = DRAW_SEED):
+def scan(case: int, K, first: int, n: int, seed: int = DRAW_SEED, over=None):
     """{draw number: worst radius at the path's start and goal} (model_error_radius,
     torque at once) with gains K of draws ``first`` .. ``first + n - 1`` (1-based) of
     draw_model_errors(first + n - 1, seed)."""
     from flexarm.control import CompositeController
     from flexarm.design.checks import model_error_radius
-    ctrl = CompositeController(FlexibleArm(ArmParams()), case_params(case), *K)
+    ctrl = CompositeController(FlexibleArm(ArmParams()), case_params(case, **(over or {})), *K)
     draws = draw_model_errors(first + n - 1, seed)
-    return {i: float(model_error_radius(ctrl, perturbed_arm(ArmParams(), draws[i - 1])).max())
-            for i in range(first, first + n)}
+    out = {}
+    for i in range(first, first + n):
+        try:
+            out[i] = float(model_error_radius(ctrl, perturbed_arm(ArmParams(),
+                                                                  draws[i - 1])).max())
+        except (RuntimeError, np.linalg.LinAlgError):
+            out[i] = float("nan")         # the loop's fixed point not found: left out
+    return out
 
 
-def all_sets(case: int, more=(), progress=None):
+def all_sets(case: int, more=(), progress=None, over=None):
     """{set name: loop matrices} for the case's controller on the default arm; with
-    ``more`` (draw numbers) also the model-error points of those draws."""
-    arm, prm = FlexibleArm(ArmParams()), case_params(case)
+    ``more`` (draw numbers) also the model-error points of those draws; ``over``:
+    controller parameters other than the case's (e.g. {"k_D": 8.0})."""
+    arm, prm = FlexibleArm(ArmParams()), case_params(case, **(over or {}))
     own, _ = robust_matrices(arm, prm, progress=progress)
     err, _ = model_error_matrices(arm, prm)
     um, _ = unmodelled_matrices(arm, prm, UNMODELLED_K_E, progress=progress)
@@ -117,15 +131,22 @@ def main(argv=None) -> int:
     ap.add_argument("--start", help="gains file to start from (default the presets)")
     ap.add_argument("--starts", type=int, default=0, help="random starts besides zero "
                     "gains and the start (design_for's n_starts)")
-    ap.add_argument("--rounds", type=int, default=1, help="design rounds: after each "
-                    "but the last, the draws of --scan whose radius is above --scan-above "
-                    "join the model-error points, and the next round starts from its gains")
+    ap.add_argument("--rounds", type=int, default=1, help="design rounds: before each, "
+                    "the draws of --scan whose radius with the gains so far is above "
+                    "--scan-above join the model-error points (those of --start's file "
+                    "too); each round starts from the previous one's gains")
     ap.add_argument("--scan", type=int, default=0, metavar="N",
-                    help="draws 25 .. 24 + N of seed 1000 checked after each round")
+                    help="draws 25 .. 24 + N of seed 1000 checked before each round")
     ap.add_argument("--scan-above", type=float, default=0.998)
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                    help="a slow gain other than the case's (e.g. k_D=8), float")
     ap.add_argument("--check", action="append", default=[],
                     help="print the worst radius per set for the presets and this file")
     a = ap.parse_args(argv)
+    over = {}
+    for item in a.set:
+        name, _, value = item.partition("=")
+        over[name] = float(value)
     t0 = time.perf_counter()
 
     def progress(msg):
@@ -135,7 +156,7 @@ def main(argv=None) -> int:
     if a.check:
         added = sorted({i for p in a.check for i in json.loads(Path(p).read_text()).get(
             "draws_added", [])})
-        sets = all_sets(case, added)
+        sets = all_sets(case, added, over=over)
         names = list(sets)
         print("| scheme | gains | " + " | ".join(f"{n} ({len(sets[n])})" for n in names)
               + f" | {HELD_OUT} held-out draws (seed {HELD_OUT_SEED}), start and goal |\n"
@@ -143,18 +164,30 @@ def main(argv=None) -> int:
         for label, K in [("presets", DESIGNED_GAINS[case])] + [(p, read_gains(p))
                                                                for p in a.check]:
             w = worst(sets, K)
-            r = scan(case, K, 1, HELD_OUT, HELD_OUT_SEED)
-            bad = sum(v >= 1.0 for v in r.values())
+            r = np.array(list(scan(case, K, 1, HELD_OUT, HELD_OUT_SEED, over).values()))
+            ok = r[np.isfinite(r)]
             print(f"| {case} | {label} | " + " | ".join(f"{w[n]:.5f}" for n in names)
-                  + f" | {max(r.values()):.5f} ({bad} of {HELD_OUT} at or above 1) |",
-                  flush=True)
+                  + f" | {ok.max():.5f} ({(ok >= 1.0).sum()} of {ok.size} at or above 1"
+                  + (f"; {r.size - ok.size} without a fixed point" if ok.size < r.size
+                     else "") + ") |", flush=True)
         return 0
     if not a.out:
         ap.error("--out FILE (or --check FILE)")
-    arm, prm = FlexibleArm(ArmParams()), case_params(case)
+    arm, prm = FlexibleArm(ArmParams()), case_params(case, **over)
     K0 = read_gains(a.start) if a.start else DESIGNED_GAINS[case]
-    more = []
+    more = list(json.loads(Path(a.start).read_text()).get("draws_added", [])) \
+        if a.start else []
     for rnd in range(1, a.rounds + 1):
+        if a.scan:               # the draws the gains so far do not hold join the set
+            r = scan(case, K0, DRAWS + 1, a.scan, over=over)
+            new = [i for i, v in r.items() if v > a.scan_above and i not in more]
+            lost = [i for i, v in r.items() if not np.isfinite(v)]
+            progress(f"round {rnd}: worst radius {np.nanmax(list(r.values())):.5f} over "
+                     f"draws {DRAWS + 1}-{DRAWS + a.scan}; above {a.scan_above:g}: {new}"
+                     + (f"; no fixed point (left out): {lost}" if lost else ""))
+            if not new and rnd > 1:
+                break
+            more += new
         err, err_tags = model_error_matrices(arm, prm, more=more)
         progress(f"round {rnd}: linearized the sampled loop at {len(err)} model-error "
                  f"points (draws added: {more})")
@@ -162,19 +195,11 @@ def main(argv=None) -> int:
                                        progress=progress, unmodelled=UNMODELLED_K_E,
                                        extra=err, extra_tags=err_tags)
         K0 = (K1, K2)
-        if rnd == a.rounds or not a.scan:
-            break
-        r = scan(case, K0, DRAWS + 1, a.scan)
-        new = [i for i, v in r.items() if v > a.scan_above and i not in more]
-        progress(f"round {rnd}: worst {max(r.values()):.5f} over draws {DRAWS + 1}-"
-                 f"{DRAWS + a.scan}; above {a.scan_above:g}: {new}")
-        if not new:
-            break
-        more += new
     kind = np.array([("model error" if len(t) > 2 and str(t[2]).startswith("model")
                       else "undamped third modes" if len(t) > 2 else "presets")
                      for t in tags])
     rec = gains_record(arm.params, prm, K1, K2, rho.max())
+    rec["slow_gains_changed"] = over
     rec["worst_per_set"] = {n: float(rho[kind == n].max()) for n in
                             ("presets", "model error", "undamped third modes")}
     rec["draws_added"] = more
