@@ -166,8 +166,9 @@ class ControllerParams:
     #: eta the integral of P_t (p_d - p) (eqns 20, 27 extended; docs/robustness.md)
     k_It: float = bounded(0.0, 0.0, unit="1/s")
     #: the washouts start at the first sample's z_f and dz_f/dt_f (w, v), so u_f starts
-    #: at 0 (an extension; False: they start at 0, and a model error's static z_f at the
-    #: start kicks u_f, docs/robustness.md)
+    #: at 0, when that sample's tip is within BUMPLESS_TIP_TOLERANCE of p_start (an
+    #: extension; False: they start at 0, and a model error's static z_f at the start
+    #: kicks u_f, docs/robustness.md)
     bumpless: bool = False
 
     def __post_init__(self) -> None:
