@@ -218,13 +218,15 @@ def plants(draws: int, seed: int):
 
 
 def run_inprocess(case: int, factors, t_end: float, k_e: float = 50.0, k_It: float = 0.0,
-                  gains=None, bumpless: bool = False):
+                  gains=None, bumpless: bool = False, slow=None):
     """(ClosedLoopResult, plant, controller) of one case on the perturbed plant, the
     controller with the integral gain along the plane ``k_It`` [1/s] and the fast gains
-    ``gains`` = (K1, K2) (default the presets), the washouts ``bumpless``."""
+    ``gains`` = (K1, K2) (default the presets), the washouts ``bumpless``, and the
+    slow gains ``slow`` ({name: value}) instead of the case's."""
     ctrl_arm = FlexibleArm(ArmParams())
     plant = Plant(FlexibleArm(perturbed_arm(ArmParams(), factors)), ContactParams(k_e=k_e))
-    ctrl = CompositeController(ctrl_arm, case_params(case, k_It=k_It, bumpless=bumpless),
+    ctrl = CompositeController(ctrl_arm, case_params(case, k_It=k_It, bumpless=bumpless,
+                                                     **(slow or {})),
                                *(gains if gains is not None else ()))
     return simulate_closed_loop(plant, ctrl, t_end), plant, ctrl
 
@@ -238,10 +240,10 @@ def growth(t, u_f, t_end: float) -> float:
 
 
 def evaluate(case: int, label: str, factors, t_end: float, k_It: float = 0.0, gains=None,
-             bumpless: bool = False):
+             bumpless: bool = False, slow=None):
     """One row: the run and its errors, the kinematic split, the growth, the radii."""
     r, plant, ctrl = run_inprocess(case, factors, t_end, k_It=k_It, gains=gains,
-                                   bumpless=bumpless)
+                                   bumpless=bumpless, slow=slow)
     row = Row(case=case, label=label)
     row["diverged"] = r.error
     goal = GOAL
@@ -288,6 +290,8 @@ def main(argv=None) -> int:
     ap.add_argument("--bumpless", action="store_true",
                     help="the washouts start at the first sample's z_f, dz_f/dt_f")
     ap.add_argument("--plot", default=None, help="PNG: tip and force error per draw")
+    ap.add_argument("--slow", action="append", default=[], metavar="NAME=VALUE",
+                    help="a slow gain other than the case's (e.g. k_D=8), float; may repeat")
     ap.add_argument("--gains", action="append", default=[],
                     help="gains file (K1, K2, scheme) for its scheme; may repeat")
     ap.add_argument("--design", default=None, metavar="FILE",
@@ -329,6 +333,7 @@ def main(argv=None) -> int:
     for path in a.gains:
         g = json.loads(Path(path).read_text())
         files[int(g.get("scheme", schemes[0]))] = (np.array(g["K1"]), np.array(g["K2"]))
+    slow = {k: float(v) for k, _, v in (item.partition("=") for item in a.slow)}
     k_It = [float(v) for v in a.k_It.split(",")]
     k_It = dict(zip(schemes, k_It if len(k_It) == len(schemes) else k_It * len(schemes)))
     gains = files.get(schemes[0])
@@ -346,7 +351,7 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         for label, factors in plants(a.draws, a.seed):
             row = evaluate(case, label, factors, a.t_end, k_It[case], files.get(case),
-                           a.bumpless)
+                           a.bumpless, slow)
             rows.append(row)
             print(fmt(row), flush=True)
         ok = [r for r in rows if r["case"] == case and not r["diverged"]]
