@@ -3,6 +3,7 @@ differs from the controller's model, the controller on its nominal arm.
 
     python benchmarks/robust_model.py [--draws 30] [--seed 21] [--t-end 10] [--k-It K]
                                       [--plot docs/robust_model.png] [--scheme 1,2]
+                                      [--gains FILE] [--bumpless] [--slow k_D=8]
 
 Per scheme, ``--draws`` plants drawn with a fixed seed: every parameter of
 :data:`flexarm.design.MODEL_ERROR` scaled by an independent factor, uniform in
