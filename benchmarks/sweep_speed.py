@@ -11,7 +11,9 @@ parallel: the start (the cluster, and the first load of each worker's FMU pair),
 runs' wall time, and per run the median of (run's wall time - its co-simulation loop),
 the overhead of reset, re-initialization, validation and summary, as a fraction of the
 loop; then the ratio parallel / serial of the runs' wall time, without and with the
-start.  Not a test: times depend on the machine.
+start; and the machine's own ceiling for it: two plain processes, each running half the
+grid serially at the same time as the other (no dask), their runs' wall time (the
+slower) over the serial runs'.  Not a test: times depend on the machine.
 """
 from __future__ import annotations
 
@@ -67,7 +69,24 @@ def _measure(args, plant: str, ctrl: str, base: str) -> int:
     s, p = result["serial"], result["parallel"]
     print(f"{args.workers} workers / serial: runs {p['runs'] / s['runs']:.2f}, with the "
           f"start {(p['runs'] + p['startup']) / (s['runs'] + s['startup']):.2f}")
+    halves = [{"plant.k_e": GRID["plant.k_e"][i::2], "controller.k_P": GRID["controller.k_P"]}
+              for i in (0, 1)]
+    import concurrent.futures
+    import multiprocessing
+    with concurrent.futures.ProcessPoolExecutor(
+            2, mp_context=multiprocessing.get_context("spawn")) as ex:
+        both = list(ex.map(_serial_runs, halves, [plant] * 2, [ctrl] * 2,
+                           [args.t_end] * 2))
+    print(f"ceiling, two processes with 8 runs each at once / serial: runs "
+          f"{max(both) / s['runs']:.2f} ({both[0]:.2f} s, {both[1]:.2f} s)")
     return 0
+
+
+def _serial_runs(grid, plant: str, ctrl: str, t_end: float) -> float:
+    """The runs' wall time [s] of a serial sweep over ``grid`` in this process."""
+    timing: dict = {}
+    run_sweep("case2", grid, plant, ctrl, t_end, serial=True, timing=timing)
+    return timing["runs"]
 
 
 if __name__ == "__main__":
