@@ -23,7 +23,7 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Slave, fmi3Boolean, fmi3Float64, fmi3ValueReference
 
-from .values import SimulationError, parse_value
+from .values import SimulationError, settable_value
 
 __all__ = ["FmuInstance3", "ScalarView"]
 
@@ -128,15 +128,7 @@ class FmuInstance3:
         """Set parameters by scalar name, each array whole with the setter of its type."""
         touched: Dict[int, tuple] = {}        # vr -> (type, the new values)
         for name, value in values.items():
-            v = self.vars.get(name)
-            if v is None or v.causality not in ("parameter", "input"):
-                valid = ", ".join(self.names("parameter"))
-                raise SimulationError(f"{self.name} has no parameter '{name}' "
-                                      f"(parameters: {valid})")
-            try:
-                x = parse_value(v.type, name, value)
-            except ValueError as exc:
-                raise SimulationError(f"{self.name}.{exc}") from None
+            v, x = settable_value(self, name, value)
             # staged on a copy: the array's values change only once the FMU has them
             if v.valueReference not in touched:
                 touched[v.valueReference] = (v.type, list(self._array[v.valueReference]))

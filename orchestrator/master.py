@@ -37,7 +37,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
 from flexarm.closedloop import TipForce, tip_force_schedule
 from flexarm.plant import substeps
 
-from .values import SimulationError, parse_value
+from .values import SimulationError, parse_value, settable_value
 
 __all__ = ["FmuInstance", "open_fmu", "CoSimulation", "CoSimResult", "connections",
            "wired_outputs", "Connection", "Source", "RealBlock", "Recorder", "do_step",
@@ -90,15 +90,7 @@ class FmuInstance:
     def set(self, values: Dict[str, object]) -> None:
         """Set parameters by name, each with the setter of its type."""
         for name, value in values.items():
-            v = self.vars.get(name)
-            if v is None or v.causality not in ("parameter", "input"):
-                valid = ", ".join(self.names("parameter"))
-                raise SimulationError(f"{self.name} has no parameter '{name}' "
-                                      f"(parameters: {valid})")
-            try:
-                x = parse_value(v.type, name, value)
-            except ValueError as exc:
-                raise SimulationError(f"{self.name}.{exc}") from None
+            v, x = settable_value(self, name, value)
             setter = {"Real": self.slave.setReal, "Integer": self.slave.setInteger,
                       "Boolean": self.slave.setBoolean}[v.type]
             setter([v.valueReference], [x])

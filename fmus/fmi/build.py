@@ -405,6 +405,28 @@ def declared_min(v):
     return math.nextafter(float(v.min), math.inf) if v.lo_open else float(v.min)
 
 
+def _units_logs_experiment(root, table, cls, edition: str) -> None:
+    """The UnitDefinitions, LogCategories and DefaultExperiment of a model description
+    (the same in both editions but for the statuses' names, ``edition`` "fmi2" or
+    "fmi3")."""
+    units = sorted({v.unit or "1" for v in table if v.type == "Real"})
+    defs = ET.SubElement(root, "UnitDefinitions")
+    for u in units:
+        el = ET.SubElement(defs, "Unit", name=u)
+        if UNITS[u]:
+            ET.SubElement(el, "BaseUnit", {k: str(e) for k, e in UNITS[u].items()})
+    cats = ET.SubElement(root, "LogCategories")
+    for name, text in (("logStatusWarning", f"messages with {edition}Warning"),
+                       ("logStatusDiscard", f"messages with {edition}Discard"),
+                       ("logStatusError", f"messages with {edition}Error (always reported)"),
+                       ("logStatusFatal", f"messages with {edition}Fatal (always reported)"),
+                       ("logAll", "all messages")):
+        ET.SubElement(cats, "Category", name=name, description=text)
+    t0, t1, dt = cls.DEFAULT_EXPERIMENT
+    ET.SubElement(root, "DefaultExperiment", startTime=_fmt(t0), stopTime=_fmt(t1),
+                  stepSize=_fmt(dt))
+
+
 def model_description(model: str, cls, table, guid: str) -> bytes:
     """modelDescription.xml for the slave class ``cls`` and its variable ``table``."""
     root = ET.Element("fmiModelDescription", {
@@ -421,22 +443,7 @@ def model_description(model: str, cls, table, guid: str) -> bytes:
         "canBeInstantiatedOnlyOncePerProcess": "false",
         "canNotUseMemoryManagementFunctions": "true", "canGetAndSetFMUstate": "true",
         "canSerializeFMUstate": "true", "providesDirectionalDerivative": "false"})
-    units = sorted({v.unit or "1" for v in table if v.type == "Real"})
-    defs = ET.SubElement(root, "UnitDefinitions")
-    for u in units:
-        el = ET.SubElement(defs, "Unit", name=u)
-        if UNITS[u]:
-            ET.SubElement(el, "BaseUnit", {k: str(e) for k, e in UNITS[u].items()})
-    cats = ET.SubElement(root, "LogCategories")
-    for name, text in (("logStatusWarning", "messages with fmi2Warning"),
-                       ("logStatusDiscard", "messages with fmi2Discard"),
-                       ("logStatusError", "messages with fmi2Error (always reported)"),
-                       ("logStatusFatal", "messages with fmi2Fatal (always reported)"),
-                       ("logAll", "all messages")):
-        ET.SubElement(cats, "Category", name=name, description=text)
-    t0, t1, dt = cls.DEFAULT_EXPERIMENT
-    ET.SubElement(root, "DefaultExperiment", startTime=_fmt(t0), stopTime=_fmt(t1),
-                  stepSize=_fmt(dt))
+    _units_logs_experiment(root, table, cls, "fmi2")
     mv = ET.SubElement(root, "ModelVariables")
     outputs, unknowns = [], []
     for i, v in enumerate(table):
@@ -506,22 +513,7 @@ def model_description3(model: str, cls, table, token: str) -> bytes:
         "canReturnEarlyAfterIntermediateUpdate": "false",
         "hasEventMode": "true" if clock else "false",
         "providesEvaluateDiscreteStates": "false"})
-    units = sorted({v.unit or "1" for v in table if v.type == "Real"})
-    defs = ET.SubElement(root, "UnitDefinitions")
-    for u in units:
-        el = ET.SubElement(defs, "Unit", name=u)
-        if UNITS[u]:
-            ET.SubElement(el, "BaseUnit", {k: str(e) for k, e in UNITS[u].items()})
-    cats = ET.SubElement(root, "LogCategories")
-    for name, text in (("logStatusWarning", "messages with fmi3Warning"),
-                       ("logStatusDiscard", "messages with fmi3Discard"),
-                       ("logStatusError", "messages with fmi3Error (always reported)"),
-                       ("logStatusFatal", "messages with fmi3Fatal (always reported)"),
-                       ("logAll", "all messages")):
-        ET.SubElement(cats, "Category", name=name, description=text)
-    t0, t1, dt = cls.DEFAULT_EXPERIMENT
-    ET.SubElement(root, "DefaultExperiment", startTime=_fmt(t0), stopTime=_fmt(t1),
-                  stepSize=_fmt(dt))
+    _units_logs_experiment(root, table, cls, "fmi3")
     mv = ET.SubElement(root, "ModelVariables")
     outputs, unknowns = [], []
     clock_vr = len(table) + 1
