@@ -266,7 +266,7 @@ def test_sampled_loop_map_and_jacobian_are_the_reference(label, prm):
             x[:2], x[n:n + 2] = X0[:2], X0[6:8]              # the rigid part of the fixed point
             X = np.concatenate([x, X0[12:], [0.3, -0.2] if delay else []])
             X = X + 1e-3 * rng.normal(size=X.size) * np.maximum(1.0, np.abs(X))
-            assert loop._native(X) is not None
+            assert loop._kernel(X) is not None and loop._kernel(X, np.ones(X.size)) is not None
             np.testing.assert_array_equal(loop(X), loop.call_reference(X))
             np.testing.assert_array_equal(loop.jacobian(X), loop.jacobian_reference(X))
 

@@ -483,7 +483,21 @@ int flexarm_rigid_step(const void *model, double *y, const double *tau, double h
 }
 
 /* ------------------------------------------------------------------ the sampled loop
- * Phi over one sample (closedloop.SampledLoop.__call__ and jacobian, the reference: the
+ * What a controller with m modes reads from plant state x (closedloop._measure and the
+ * contact force): meas = [theta, dtheta, delta[modes], ddelta[modes], f], the force
+ * from obs (flexarm_observe of x). */
+static void measure(const model_t *P, int m, const int32_t *modes, const double *x,
+                    const double *obs, double *meas) {
+    const int np_ = P->n;
+    meas[0] = x[0]; meas[1] = x[1]; meas[2] = x[np_]; meas[3] = x[np_ + 1];
+    for (int i = 0; i < m; i++) {
+        meas[4 + i] = x[2 + modes[i]];
+        meas[4 + m + i] = x[np_ + 2 + modes[i]];
+    }
+    meas[4 + 2 * m] = obs[4]; meas[5 + 2 * m] = obs[5];
+}
+
+/* Phi over one sample (closedloop.SampledLoop.__call__ and jacobian, the reference: the
  * same kernel calls in the same order, so the same bits).  X = [x (2 n_p), xi (2), p_c
  * (2), dp_c (2), w (m), v (m), eta (2), and with delay > 0 tau_prev (2)]; the controller
  * (L, m modes) reads theta, dtheta, the plant modes modes[0..m-1] of delta, ddelta, and
@@ -493,13 +507,8 @@ static int loop_map(const model_t *P, const law_t *L, const int32_t *modes, int 
                     int nsub, double h, double k_hold, const double *X, double *Y) {
     const int np_ = P->n, m = L->arm.n - 2, nx = 2 * np_;
     double meas[6 + 2 * MAXM], obs[7], S[10 + 2 * MAXM], out[12], u[4] = {0.0, 0.0, 0.0, 0.0};
-    meas[0] = X[0]; meas[1] = X[1]; meas[2] = X[np_]; meas[3] = X[np_ + 1];
-    for (int i = 0; i < m; i++) {
-        meas[4 + i] = X[2 + modes[i]];
-        meas[4 + m + i] = X[np_ + 2 + modes[i]];
-    }
     flexarm_observe(P, X, obs);
-    meas[4 + 2 * m] = obs[4]; meas[5 + 2 * m] = obs[5];
+    measure(P, m, modes, X, obs, meas);
     S[0] = k_hold;
     memcpy(S + 1, X + nx, sizeof(double) * (8 + 2 * m));
     S[9 + 2 * m] = 0.0;                                   /* not the run's first sample */
@@ -571,12 +580,7 @@ int flexarm_closed_loop(const void *plant, const void *law, const int32_t *modes
         flexarm_observe(P, x, obs);
         memcpy(S1, S, sizeof(double) * ns);
         if (k < N || N == 0) {
-            meas[0] = x[0]; meas[1] = x[1]; meas[2] = x[np_]; meas[3] = x[np_ + 1];
-            for (int i = 0; i < m; i++) {
-                meas[4 + i] = x[2 + modes[i]];
-                meas[4 + m + i] = x[np_ + 2 + modes[i]];
-            }
-            meas[4 + 2 * m] = obs[4]; meas[5 + 2 * m] = obs[5];
+            measure(P, m, modes, x, obs, meas);
             if (control_sample(L, S1, meas, out, NULL)) return k;
         } else {
             memcpy(out, last, sizeof out);

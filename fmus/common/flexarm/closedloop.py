@@ -516,6 +516,7 @@ class SampledLoop:
                  t_hold: float | None = None, delay: int = 0):
         self.plant, self.ctrl = plant, ctrl
         self._modes = measured_modes(plant.arm, ctrl.arm)
+        self._modes32 = self._modes.astype(np.int32)     # for the kernel
         self.nsub, h = sample_steps(ctrl.params.T_s, h_int)
         self.h_int, self.h = h_int, h
         self.delay = int(delay)
@@ -556,8 +557,8 @@ class SampledLoop:
         controller have it (the same kernel calls, so the same bits:
         tests/test_kernel.py)."""
         X = np.asarray(X, dtype=float)
-        native = self._native(X)
-        return native(X) if native is not None else self.call_reference(X)
+        Y = self._kernel(X)
+        return Y if Y is not None else self.call_reference(X)
 
     def call_reference(self, X) -> np.ndarray:
         """Phi(X) (N,) through the plant's and the controller's Python methods."""
@@ -578,42 +579,36 @@ class SampledLoop:
         (``flexarm_loop_jacobian``, the same bits)."""
         X = np.asarray(X, dtype=float)
         steps = eps * np.maximum(1.0, np.abs(X))
-        native = self._native(X)
-        return native(X, steps) if native is not None else central_jacobian(
-            self.call_reference, X, steps)
+        J = self._kernel(X, steps)
+        return J if J is not None else central_jacobian(self.call_reference, X, steps)
 
     def jacobian_reference(self, X, eps: float = 1e-7) -> np.ndarray:
         """:meth:`jacobian` by :func:`central_jacobian` over :meth:`call_reference`."""
         X = np.asarray(X, dtype=float)
         return central_jacobian(self.call_reference, X, eps * np.maximum(1.0, np.abs(X)))
 
-    def _native(self, X):
-        """``f(X[, steps])``: Phi(X) or its Jacobian in the compiled kernel, falling back
-        to the reference where the kernel declines (a singular system, a non-finite
-        state: the reference then says why); None without the kernel in both models or
-        for X of another size."""
+    def _kernel(self, X, steps=None):
+        """Phi(X) (N,), or with ``steps`` its Jacobian (N, N), in the compiled kernel
+        (``flexarm_loop_jacobian``); None without the kernel in both models, for X of
+        another size, or where the kernel declines (a singular system, a non-finite
+        state: the reference then takes it and says why)."""
         lib, law = self.plant._lib, getattr(self.ctrl, "_law", None)
+        N = X.size
         if lib is None or law is None or X.shape != (self.plant.n_x + self.n_ctrl
                                                      + (2 if self.delay else 0),):
             return None
-        N = X.size
-        modes = np.ascontiguousarray(self._modes, dtype=np.int32)
-
-        def native(X, steps=None):
-            X = np.ascontiguousarray(X, dtype=float)
-            Y = np.empty(N)
-            jac = None if steps is None else np.empty((N, N))
-            st = None if steps is None else np.ascontiguousarray(steps, dtype=float)
-            err = lib.flexarm_loop_jacobian(
-                self.plant._struct_ref, self.ctrl._law_ref, modes.ctypes.data, self.delay,
-                self.nsub, self.h, float(self.k_hold), N, X.ctypes.data,
-                None if st is None else st.ctypes.data, Y.ctypes.data,
-                None if jac is None else jac.ctypes.data)
-            if err:
-                return self.call_reference(X) if steps is None else central_jacobian(
-                    self.call_reference, X, steps)
-            return Y if steps is None else jac
-        return native
+        X = np.ascontiguousarray(X, dtype=float)
+        Y = np.empty(N)
+        jac = None if steps is None else np.empty((N, N))
+        st = None if steps is None else np.ascontiguousarray(steps, dtype=float)
+        err = lib.flexarm_loop_jacobian(
+            self.plant._struct_ref, self.ctrl._law_ref, self._modes32.ctypes.data,
+            self.delay, self.nsub, self.h, float(self.k_hold), N, X.ctypes.data,
+            None if st is None else st.ctypes.data, Y.ctypes.data,
+            None if jac is None else jac.ctypes.data)
+        if err:
+            return None
+        return Y if steps is None else jac
 
     def case_fixed_point(self, p_eq, f_eq) -> np.ndarray:
         """Fixed point near the static contact equilibrium (p_eq, f_eq), with the
