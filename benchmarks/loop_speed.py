@@ -32,7 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from orchestrator.cli import default_fmu_dir, ensure_fmus  # noqa: E402
-from orchestrator.master import (Connection, CoSimulation, RealBlock, do_step,  # noqa: E402
+from orchestrator.master import (Connection, CoSimulation, RealBlock,  # noqa: E402
                                  wired_outputs)
 from orchestrator.reference import inprocess_models, run_inprocess  # noqa: E402
 from orchestrator.scenarios import checked_values, scenario  # noqa: E402
@@ -40,9 +40,10 @@ from orchestrator.scenarios import checked_values, scenario  # noqa: E402
 
 def lean_run(sim: CoSimulation, t_end: float) -> np.ndarray:
     """The co-simulation's loop on the binaries' functions, as the master calls them
-    (orchestrator.master's RealBlock and do_step: the C functions called without
-    argument conversion), without recording or the master's bookkeeping; returns the
-    plant outputs at t_end (in the order of the plant's output names)."""
+    (orchestrator.master's RealBlock and the instances' step_function: the C functions
+    called without argument conversion), without recording or the master's
+    bookkeeping; returns the plant outputs at t_end (in the order of the plant's output
+    names)."""
     h, n_sub = sim.h_plant, sim.n_sub
     p_out = RealBlock(sim.plant, wired_outputs(sim.plant, sim.controller))
     c_out = RealBlock(sim.controller, wired_outputs(sim.controller, sim.plant))
@@ -51,7 +52,7 @@ def lean_run(sim: CoSimulation, t_end: float) -> np.ndarray:
     a_p, a_c = ctypes.c_void_p(y_p.ctypes.data), ctypes.c_void_p(y_c.ctypes.data)
     t, T_s, h_p = ctypes.c_double(), ctypes.c_double(n_sub * h), ctypes.c_double(h)
     get_p, get_c = p_out.get, c_out.get
-    step_p, step_c = do_step(sim.plant), do_step(sim.controller)
+    step_p, step_c = sim.plant.step_function(), sim.controller.step_function()
     n_samples = int(round(t_end / (n_sub * h)))
     for k in range(n_samples):
         i0 = k * n_sub

@@ -15,14 +15,13 @@ eventModeUsed = false: the controller samples inside fmi3DoStep, as in FMI 2.0.
 from __future__ import annotations
 
 import ctypes
-import shutil
 from dataclasses import dataclass
 from typing import Callable, Dict, List, Sequence, Tuple
 
 from fmpy import extract, read_model_description
-from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Slave, fmi3Boolean, fmi3Float64, fmi3ValueReference
 
+from .master import FmuInstance
 from .values import SimulationError, settable_value
 
 __all__ = ["FmuInstance3", "ScalarView"]
@@ -71,14 +70,15 @@ def _starts(v, n: int) -> list:
     return vals if len(vals) == n else vals * n
 
 
-class FmuInstance3:
-    """One instantiated FMI 3.0 FMU: its FMU3Slave, scalar views and captured log."""
+class FmuInstance3(FmuInstance):
+    """One instantiated FMI 3.0 FMU: its FMU3Slave, scalar views and captured log
+    (:class:`~orchestrator.master.FmuInstance`'s interface; ``free`` is its)."""
 
     edition = 3
 
-    def __init__(self, path: str, instance_name: str, log: List[str]):
+    def __init__(self, path: str, instance_name: str, log: List[str], md=None):
         self.name = instance_name
-        self.md = read_model_description(path)
+        self.md = read_model_description(path) if md is None else md
         self.unzip_dir = extract(path)
         self.vars: Dict[str, ScalarView] = {}
         self._array: Dict[int, list] = {}         # value reference -> the values set
@@ -191,13 +191,3 @@ class FmuInstance3:
             if v.valueReference in self._array:
                 self._array[v.valueReference] = _starts(v, len(self._array[v.valueReference]))
 
-    def free(self) -> None:
-        """Terminate (where the FMU's state allows it) and free the instance."""
-        if self.alive:
-            try:
-                self.slave.terminate()
-            except FMICallException:
-                pass                     # e.g. after fmi3Error: freeing still works
-            self.slave.freeInstance()
-        self.alive = False
-        shutil.rmtree(self.unzip_dir, ignore_errors=True)

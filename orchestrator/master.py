@@ -40,7 +40,7 @@ from flexarm.plant import substeps
 from .values import SimulationError, parse_value, settable_value
 
 __all__ = ["FmuInstance", "open_fmu", "CoSimulation", "CoSimResult", "connections",
-           "wired_outputs", "Connection", "Source", "RealBlock", "Recorder", "do_step",
+           "wired_outputs", "Connection", "Source", "RealBlock", "Recorder",
            "checked", "SimulationError", "parse_value"]
 
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
@@ -48,10 +48,11 @@ _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 
 def open_fmu(path: str, instance_name: str, log: List[str]):
     """The instance of the FMU at ``path`` for its edition (FMI 2.0 or 3.0)."""
-    if read_model_description(path).fmiVersion.startswith("3"):
+    md = read_model_description(path)            # read once, kept by the instance
+    if md.fmiVersion.startswith("3"):
         from .fmi3 import FmuInstance3
-        return FmuInstance3(path, instance_name, log)
-    return FmuInstance(path, instance_name, log)
+        return FmuInstance3(path, instance_name, log, md)
+    return FmuInstance(path, instance_name, log, md)
 
 
 class FmuInstance:
@@ -59,12 +60,12 @@ class FmuInstance:
 
     edition = 2
 
-    def __init__(self, path: str, instance_name: str, log: List[str]):
+    def __init__(self, path: str, instance_name: str, log: List[str], md=None):
         from fmpy import calloc, free
         from fmpy.logging import addLoggerProxy
 
         self.name = instance_name
-        self.md = read_model_description(path)
+        self.md = read_model_description(path) if md is None else md
         self.unzip_dir = extract(path)
         self.vars = {v.name: v for v in self.md.modelVariables}
         self.vr = {n: v.valueReference for n, v in self.vars.items()}
@@ -137,7 +138,7 @@ class FmuInstance:
             try:
                 self.slave.terminate()
             except FMICallException:
-                pass                     # e.g. after fmi2Error: freeing still works
+                pass                     # e.g. after an Error status: freeing still works
             self.slave.freeInstance()
         self.alive = False
         shutil.rmtree(self.unzip_dir, ignore_errors=True)
@@ -179,13 +180,6 @@ def checked(function: str, status: int) -> None:
     """Raise FMICallException (fmpy's) for a status above Warning."""
     if status > 1:
         raise FMICallException(function=function, status=status)
-
-
-def do_step(fmu):
-    """``step(t, h, noSetFMUStatePriorToCurrentPoint)`` of ``fmu`` (either edition)
-    straight into its binary, t and h as ctypes.c_double, the flag an int; returns the
-    status."""
-    return fmu.step_function()
 
 
 def connections(source: FmuInstance, target: FmuInstance) -> List[Tuple[str, str]]:
@@ -399,7 +393,7 @@ class CoSimulation:
         rec = Recorder(p_out, c_out, n_samples * n_sub, every, h)
         row = rec.row
         f_ext = None if F is None else Source(F, self.plant, ["f_ext[1]", "f_ext[2]"])
-        p_step, c_step = do_step(self.plant), do_step(self.controller)
+        p_step, c_step = self.plant.step_function(), self.controller.step_function()
         get_p, get_c, put_c, put_p = p_out.get, c_out.get, to_controller.put, to_plant.put
 
         error, diverged, last, failing, t = None, False, 0, "plant", 0.0
