@@ -405,6 +405,19 @@ def declared_min(v):
     return math.nextafter(float(v.min), math.inf) if v.lo_open else float(v.min)
 
 
+def _unit_and_range(v) -> dict:
+    """A variable's unit (Real) and declared min / max (not Boolean) as model-description
+    attributes, the same in both editions."""
+    attrs = {}
+    if v.type == "Real":
+        attrs["unit"] = v.unit or "1"
+    if v.min is not None and v.type != "Boolean":
+        attrs["min"] = _fmt(declared_min(v))
+    if v.max is not None and v.type != "Boolean":
+        attrs["max"] = _fmt(v.max if v.type == "Real" else int(v.max))
+    return attrs
+
+
 def _units_logs_experiment(root, table, cls, edition: str) -> None:
     """The UnitDefinitions, LogCategories and DefaultExperiment of a model description
     (the same in both editions but for the statuses' names, ``edition`` "fmi2" or
@@ -456,13 +469,7 @@ def model_description(model: str, cls, table, guid: str) -> bytes:
             if v.causality == "output":
                 outputs.append(i + 1)
         sv = ET.SubElement(mv, "ScalarVariable", attrs)
-        ta = {}
-        if v.type == "Real":
-            ta["unit"] = v.unit or "1"
-        if v.min is not None and v.type != "Boolean":
-            ta["min"] = _fmt(declared_min(v))
-        if v.max is not None and v.type != "Boolean":
-            ta["max"] = _fmt(v.max if v.type == "Real" else int(v.max))
+        ta = _unit_and_range(v)
         if not computed:
             ta["start"] = _fmt(bool(v.start) if v.type == "Boolean" else
                                int(v.start) if v.type == "Integer" else float(v.start))
@@ -535,12 +542,7 @@ def model_description3(model: str, cls, table, token: str) -> bytes:
                     attrs["clocks"] = str(clock_vr)
             if "clocks" not in attrs:   # clocked variables are no initial unknowns
                 unknowns.append(v3.first)
-        if v.type == "Real":
-            attrs["unit"] = v.unit or "1"
-        if v.min is not None and v.type != "Boolean":
-            attrs["min"] = _fmt(declared_min(v))
-        if v.max is not None and v.type != "Boolean":
-            attrs["max"] = _fmt(v.max if v.type == "Real" else int(v.max))
+        attrs.update(_unit_and_range(v))
         if not computed:
             attrs["start"] = _start3(v3)
         el = ET.SubElement(mv, FMI3_TYPES[v.type], attrs)
