@@ -21,7 +21,7 @@ from typing import Callable, Dict, List, Sequence, Tuple
 from fmpy import extract, read_model_description
 from fmpy.fmi3 import FMU3Slave, fmi3Boolean, fmi3Float64, fmi3ValueReference
 
-from .master import FmuInstance
+from .instance import Instance
 from .values import SimulationError, settable_value
 
 __all__ = ["FmuInstance3", "ScalarView"]
@@ -70,9 +70,10 @@ def _starts(v, n: int) -> list:
     return vals if len(vals) == n else vals * n
 
 
-class FmuInstance3(FmuInstance):
+class FmuInstance3(Instance):
     """One instantiated FMI 3.0 FMU: its FMU3Slave, scalar views and captured log
-    (:class:`~orchestrator.master.FmuInstance`'s interface; ``free`` is its)."""
+    (:class:`~orchestrator.master.FmuInstance`'s interface; ``free`` is
+    :class:`~orchestrator.instance.Instance`'s)."""
 
     edition = 3
 

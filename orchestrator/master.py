@@ -21,7 +21,6 @@ failing FMU call ends the run with one readable message; what was recorded stays
 from __future__ import annotations
 
 import ctypes
-import shutil
 import time
 from ctypes import byref
 from dataclasses import dataclass, field
@@ -37,6 +36,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
 from flexarm.closedloop import TipForce, tip_force_schedule
 from flexarm.plant import substeps
 
+from .instance import Instance
 from .values import SimulationError, parse_value, settable_value
 
 __all__ = ["FmuInstance", "open_fmu", "CoSimulation", "CoSimResult", "connections",
@@ -55,7 +55,7 @@ def open_fmu(path: str, instance_name: str, log: List[str]):
     return FmuInstance(path, instance_name, log, md)
 
 
-class FmuInstance:
+class FmuInstance(Instance):
     """One instantiated FMU: its FMU2Slave, value references and captured log."""
 
     edition = 2
@@ -131,17 +131,6 @@ class FmuInstance:
 
     def reset(self) -> None:
         self.slave.reset()
-
-    def free(self) -> None:
-        """Terminate (where the FMU's state allows it) and free the instance."""
-        if self.alive:
-            try:
-                self.slave.terminate()
-            except FMICallException:
-                pass                     # e.g. after an Error status: freeing still works
-            self.slave.freeInstance()
-        self.alive = False
-        shutil.rmtree(self.unzip_dir, ignore_errors=True)
 
 
 def _vr_array(vrs):
