@@ -352,14 +352,17 @@ def test_unreachable_scheduler_is_one_line_after_the_connect_timeout(tmp_path, f
 def test_ctrl_c_during_a_sweep_keeps_the_finished_runs(tmp_path, fmu_dir):
     """A serial sweep interrupted after its first progress line: one error line, exit
     status 130, the finished runs in sweep.csv and summary.json saying how many of how
-    many, completed false."""
-    p = _cli(["sweep", "case2", "--serial", "--grid",
-              "plant.k_e=40,45,50,55,60,65,70,75", "--t-end", "40", "--out", "sw"],
-             tmp_path, fmu_dir)
+    many, completed false.  60 runs: long enough (about 20 s uninterrupted) that the
+    first progress line, after 2 s, comes well before the end (8 runs ended before the
+    second line once a run took 0.3 s)."""
+    n = 60
+    k_e = ",".join(str(40 + i) for i in range(n))
+    p = _cli(["sweep", "case2", "--serial", "--grid", f"plant.k_e={k_e}", "--t-end", "40",
+              "--out", "sw"], tmp_path, fmu_dir)
     code, err = _interrupt_when(p, "runs done")
     assert code == 130, err
     assert "interrupted (Ctrl-C) after" in err and "Traceback" not in err, err
     s = json.loads((tmp_path / "sw" / "summary.json").read_text())
-    assert s["completed"] is False and s["interrupted"] is True and s["runs_total"] == 8
+    assert s["completed"] is False and s["interrupted"] is True and s["runs_total"] == n
     rows = list(csv.DictReader(io.StringIO((tmp_path / "sw" / "sweep.csv").read_text())))
-    assert 1 <= len(rows) == s["runs"] < 8
+    assert 1 <= len(rows) == s["runs"] < n
