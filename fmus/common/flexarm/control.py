@@ -92,9 +92,10 @@ class ControllerParams:
 
     Slow gains of the paper (section 6): scheme 1 k_P = 100, k_D = 4, k_F = 100,
     k_I = 500; scheme 2 k_P = 100, k_D = 22, k_A = 0.7813, k_V = 13.75.  The defaults
-    are the presets of :data:`flexarm.presets.SLOW` (scheme 1 k_P = 300, k_D = 6,
-    k_F = 1, k_I = 15, tau_v = 0.1 s; scheme 2 k_A = 0.7, k_V = 5), retuned to hold for
-    k_e from 20 to 500 N/m without being told k_e (docs/controller.md).  Scheme 2's
+    are the presets of :data:`flexarm.presets.SLOW` (scheme 1 k_P = 300, k_D = 8,
+    k_F = 1, k_I = 15, tau_v = 0.1 s; scheme 2 k_A = 0.7, k_V = 7), retuned to hold for
+    k_e from 20 to 500 N/m without being told k_e (docs/controller.md) and a 10 % error
+    in every arm parameter (docs/robustness.md), with ``bumpless`` washouts.  Scheme 2's
     preset also has k_P = 200 and k_D = 22, where the defaults here are scheme 1's: use
     :func:`flexarm.cases.case_params` (or ``scheme_defaults``) for either case.
     Units: k_P [N/m] (scheme
@@ -121,11 +122,11 @@ class ControllerParams:
     scheme: int = bounded(1, 1, 2)
     fast_control: bool = True
     k_P: float = bounded(300.0, 0.0, lo_open=True)
-    k_D: float = bounded(6.0, 0.0)
+    k_D: float = bounded(8.0, 0.0)
     k_F: float = bounded(1.0, 0.0)
     k_I: float = bounded(15.0, 0.0, unit="1/s")
     k_A: float = bounded(0.7, 0.0, lo_open=True, unit="N.s2/m")
-    k_V: float = bounded(5.0, 0.0, lo_open=True, unit="N.s/m")
+    k_V: float = bounded(7.0, 0.0, lo_open=True, unit="N.s/m")
     #: the lower bound keeps a doStep's work bounded (at most MAX_SAMPLES samples)
     T_s: float = bounded(0.005, 1e-4, 0.1, unit="s")
     trajectory: Trajectory = field(default_factory=Trajectory)
@@ -167,9 +168,11 @@ class ControllerParams:
     k_It: float = bounded(0.0, 0.0, unit="1/s")
     #: the washouts start at the first sample's z_f and dz_f/dt_f (w, v), so u_f starts
     #: at 0, when that sample's tip is within BUMPLESS_TIP_TOLERANCE of p_start (an
-    #: extension; False: they start at 0, and a model error's static z_f at the start
-    #: kicks u_f, docs/robustness.md)
-    bumpless: bool = False
+    #: extension, on in both presets; False: they start at 0, and a model error's static
+    #: z_f at the start kicks u_f: scheme 2 lost 2 of 33 wrong plants that way,
+    #: docs/robustness.md).  On the nominal plant started at rest z_f = 0 there, so it
+    #: changes nothing
+    bumpless: bool = True
 
     def __post_init__(self) -> None:
         if self.scheme not in (1, 2):

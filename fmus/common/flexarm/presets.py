@@ -26,20 +26,24 @@ PAPER_SLOW = {
 
 #: Slow gains (and the washout of dz_f, tau_v) used by default, retuned for
 #: environments the controller is not told about (k_e from 20 to 500 N/m, see
-#: docs/controller.md).  Scheme 1: chosen so that the slow system alone (eqn 13 with
-#: eqns 20-21 on the equivalent rigid arm, flexarm.design.slow_system_eigenvalues) is
-#: stable on every plane, as Tikhonov's theorem asks (the previous preset k_P = 150,
-#: k_D = 4, k_F = 0, k_I = 15 was not beyond k_e = 150 N/m: 1.015 at 500, and u_f had
-#: to stabilize it): k_P = 300 N/m, k_D = 6, k_F = 1, k_I = 15, worst 0.9933 over
-#: k_e = 20-500.  With a stable slow loop the washout of dz_f (tau_v) works in scheme 1
-#: too (with the old slow gains its designs reached only 1.0033).  Scheme 2: a
-#: light compliance (k_A ddp_c + k_V dp_c = f_d - f: decay rate k_V / (2 k_A) = 3.6 1/s
-#: for k_e >= 9 N/m, where the paper's and the previous presets' slowest pole on soft
-#: planes was about k_e / k_V), the washout of dz_f, and k_P = 200 1/s^2 (with 100 a 10 % payload mismatch left the tip 1.4 mm off: the
-#: missed weight acts along the vertical plane, where there is no integral action).
+#: docs/controller.md) and for a plant whose arm parameters differ from the model by up
+#: to 10 % (docs/robustness.md, "A wrong model").  Scheme 1: chosen so that the slow
+#: system alone (eqn 13 with eqns 20-21 on the equivalent rigid arm,
+#: flexarm.design.slow_system_eigenvalues) is stable on every plane, as Tikhonov's
+#: theorem asks (an earlier preset k_P = 150, k_D = 4, k_F = 0, k_I = 15 was not beyond
+#: k_e = 150 N/m: 1.015 at 500, and u_f had to stabilize it): k_P = 300 N/m, k_F = 1,
+#: k_I = 15, and k_D = 8 (with the previous 6 the slow pair on k_e = 500 at the path's
+#: start decayed at only 0.85 1/s, and no fast design held both that plane and the
+#: wrong plants: 1.00041; with 8 it decays at 2.00 1/s).  With a stable slow loop the
+#: washout of dz_f (tau_v) works in scheme 1 too.  Scheme 2: a light compliance
+#: (k_A ddp_c + k_V dp_c = f_d - f) with k_V = 7 (its pair on k_e = 500 decays at 4.63
+#: 1/s, with the previous 5 at 3.09, and again only the faster one lets a design hold
+#: the wrong plants: 1.00082 with 5), the washout of dz_f, and k_P = 200 1/s^2 (with
+#: 100 a 10 % payload mismatch left the tip 1.4 mm off: the missed weight acts along the
+#: vertical plane, where there is no integral action).
 SLOW = {
-    1: dict(k_P=300.0, k_D=6.0, k_F=1.0, k_I=15.0, tau_v=0.1),
-    2: dict(k_P=200.0, k_D=22.0, k_A=0.7, k_V=5.0, tau_v=0.1),
+    1: dict(k_P=300.0, k_D=8.0, k_F=1.0, k_I=15.0, tau_v=0.1),
+    2: dict(k_P=200.0, k_D=22.0, k_A=0.7, k_V=7.0, tau_v=0.1),
 }
 
 #: ControllerParams.u_f_share per scheme: while a joint saturates, u_f is bounded by
@@ -53,18 +57,30 @@ U_F_SHARE = {1: 1.0, 2: 1.0}
 #: Washout time constant of z_f [s] the designed gains are made for (ControllerParams.tau_w).
 TAU_W = 0.1
 
-#: Designed fast gains (K1, K2) for the SLOW gains of each scheme and TAU_W, over the
-#: task's path (27 design points) in every environment of flexarm.design.K_E_SET, and
-#: for scheme 2 also with u_f scaled by 0.7 and 1.4 (flexarm.design.GAIN_MARGIN); worst
-#: spectral radius in brackets.  Each design started from the previous one.
+#: Designed fast gains (K1, K2) for the SLOW gains of each scheme and TAU_W, by one
+#: minimax over every set at once (flexarm.design.design_for): the task's path (27
+#: design points: nine equilibria, the torque at once, 1 ms and 5 ms late) in every
+#: environment of flexarm.design.K_E_SET, for scheme 2 also with u_f scaled by 0.7 and
+#: 1.4 (flexarm.design.GAIN_MARGIN); the undamped third modes (54 points); and the
+#: model error, 10 % in every arm parameter (the start, middle, goal and a free-space
+#: point on flexarm.design.checks.UNCERTAINTY_SET's plants and on drawn ones).  Worst
+#: spectral radius per set in brackets (presets' points / model error / undamped third
+#: modes); the files beside the commands keep the draws and the command.
 DESIGNED_GAINS = {
-    # python -m flexarm.design --scheme 1  (0.99667, 135 points; best from zero gains)
-    1: (((-1.57725, 0.047354, -0.0695957, 0.0609565), (-0.881472, 0.108804, -0.104157, 0.0188621)),
-        ((0.581521, -0.0585406, 0.106106, -0.7662), (0.338164, 0.156751, 0.0665574, -0.518468))),
-    # python -m flexarm.design --scheme 2 --starts 0 --start FILE  (0.99564, 405 points;
-    # started from the quick design for these slow gains)
-    2: (((0.562011, 0.168674, 0.525943, -0.026798), (0.149996, -0.00920184, 0.147245, -0.00326796)),
-        ((3.88365, 0.956875, 2.43674, 0.0483487), (-0.0257673, -0.0855866, 1.14839, -0.0444166))),
+    # OPENBLAS_NUM_THREADS=1 python benchmarks/robust_presets_design.py --scheme 1
+    #   --set k_D=8 --start benchmarks/robust_presets_scheme1_round2.json
+    #   (benchmarks/robust_presets_scheme1_kD8.json; 0.99888 / 0.99861 / 0.99918)
+    1: (((-2.311381943945566, 0.29953242344211284, -0.20359096383178527, 0.047599900213560496),
+         (-1.6395753354888902, 0.3287704588958712, -0.3092395997985003, 0.02730626241367986)),
+        ((0.1822970180033587, -0.8462688217453281, 0.019523588635531094, -0.6221858613725962),
+         (0.03348339958098317, -1.1303768618182655, -0.6296387325672139, -0.7391963481101994))),
+    # OPENBLAS_NUM_THREADS=1 python benchmarks/robust_presets_design.py --scheme 2
+    #   --set k_V=7 --start benchmarks/robust_presets_scheme2_round2.json
+    #   (benchmarks/robust_presets_scheme2_kV7.json; 0.99948 / 0.99912 / 0.99981)
+    2: (((1.248939822299463, 0.09744417301541491, 0.5532280578346247, -0.029664994763694066),
+         (0.16786748114474515, -0.025503964976295087, 0.13665098692770014, -0.0031844132529373435)),
+        ((3.718024444946732, -0.3324482808991291, 4.540966986741199, 0.1467798100796169),
+         (0.11218451298969315, -0.22461107591162122, 0.9866051875213793, -0.02582336742699839))),
 }
 
 
@@ -75,10 +91,10 @@ DESIGNED_GAINS = {
 #: plane (flexarm.design.task_validity: None).  flexarm.design.self_checks returns these
 #: instead of computing them (about 60 ms) at that point; tests/test_design.py recomputes them.
 PRESET_CHECKS = {
-    1: dict(rho_goal=(0.9925946005231006, 0.992109723926357, 0.989943547601773),
-            rho_slow=(0.9854944768160888, 0.9933427625945871, 0.9928746891431487),
+    1: dict(rho_goal=(0.99122360289333, 0.9915083538346182, 0.992418439167093),
+            rho_slow=(0.9896180448814127, 0.9950546811407248, 0.9852874127365334),
             k_e=(50.0, 20.0, 500.0), validity=None),
-    2: dict(rho_goal=(0.9872660645027045, 0.9872647204308773, 0.987258892807758),
-            rho_slow=(0.9828224844275588, 0.9825560649932445, 0.9843387500203872),
+    2: dict(rho_goal=(0.9848295135143958, 0.9848252331369948, 0.9848061739311007),
+            rho_slow=(0.9760618526086849, 0.9756966328244498, 0.9767276774472184),
             k_e=(50.0, 20.0, 500.0), validity=None),
 }

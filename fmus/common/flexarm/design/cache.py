@@ -36,8 +36,9 @@ __all__ = ["DESIGN_VERSION", "CHECKS_VERSION", "design_key", "checks_key", "load
            "load_checks", "store_checks"]
 
 #: version of the quick design's method, part of every key: raise it when the design
-#: (points, linearization, optimizer) changes its results, so old entries are not used
-DESIGN_VERSION = 2
+#: (points, linearization, optimizer, warm start) changes its results, so old entries
+#: are not used (3: the presets designed over the model error, issue 21, warm-start it)
+DESIGN_VERSION = 3
 
 #: version of the self-checks' method (flexarm.design.checks), part of every checks key:
 #: raise it when a check (its points, linearization, uncertainty set) changes its results

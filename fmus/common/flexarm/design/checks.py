@@ -50,9 +50,9 @@ UNCERTAINTY_SET: Dict[str, Dict[str, float]] = {
 
 
 #: rho_robust (:func:`robust_radius`) at each scheme's preset point with the presets'
-#: gains (DESIGNED_GAINS), stored as PRESET_CHECKS stores the other checks (about 1.2 s
+#: gains (DESIGNED_GAINS), stored as PRESET_CHECKS stores the other checks (about 0.15 s
 #: saved at every default initialization); tests/test_robust.py recomputes them.
-ROBUST_AT_PRESETS = {1: 1.0165471977651357, 2: 1.013147345421553}
+ROBUST_AT_PRESETS = {1: 0.9967575213455099, 2: 0.9906702205056378}
 
 
 def perturbed_arm(params: ArmParams, factors: Dict[str, float]) -> ArmParams:
