@@ -33,9 +33,11 @@ GAINS = (
     ("scheme 1, paper (k_P 100, k_D 4, k_F 100, k_I 500)", 1, PAPER_SLOW[1]),
     ("scheme 1, previous preset (k_P 150, k_D 4, k_F 0, k_I 15)", 1,
      dict(k_P=150.0, k_D=4.0, k_F=0.0, k_I=15.0)),
-    ("scheme 1, preset (k_P 300, k_D 6, k_F 1, k_I 15)", 1, {}),
+    ("scheme 1, previous preset (k_P 300, k_D 6, k_F 1, k_I 15)", 1, dict(k_D=6.0)),
+    ("scheme 1, preset (k_P 300, k_D 8, k_F 1, k_I 15)", 1, {}),
     ("scheme 2, paper (k_P 100, k_D 22, k_A 0.7813, k_V 13.75)", 2, PAPER_SLOW[2]),
-    ("scheme 2, preset (k_P 200, k_D 22, k_A 0.7, k_V 5)", 2, {}),
+    ("scheme 2, previous preset (k_P 200, k_D 22, k_A 0.7, k_V 5)", 2, dict(k_V=5.0)),
+    ("scheme 2, preset (k_P 200, k_D 22, k_A 0.7, k_V 7)", 2, {}),
 )
 
 

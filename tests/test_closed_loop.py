@@ -39,21 +39,25 @@ def test_case1_regulation(runs):
     uf6 = ufn[_at(r, 6.0):].max() / ufn.max()
     print(f"case 1 from 7 s: force error {f_err:.2e} (relative), tip error {p_err:.2e} m; "
           f"max |u_f| after 6 s = {uf6:.2e} of its peak {ufn.max():.3f} N m")
-    assert f_err < 1e-4                                   # measured 1.8e-5
-    assert p_err < 1e-5                                   # 1.8e-6 m
-    assert uf6 < 0.02                                     # 0.64 % (from rest, no transient)
-    # deflections settle: rates die out, deflections reach their static values
+    # measured with the presets designed over the model error (k_D = 8); the previous
+    # ones (k_D = 6) settled faster on the nominal plant: 1.8e-5, 1.8e-6 m, 0.64 %
+    assert f_err < 2e-4                                   # measured 6.9e-5
+    assert p_err < 2e-5                                   # 6.9e-6 m
+    assert uf6 < 0.03                                     # 1.27 % (from rest, no transient)
+    # deflections settle: rates die out (by about 8 times a second from 8 s on),
+    # deflections reach their static values
     n = 6
-    assert np.abs(r.x[-1, n + 2:]).max() < 5e-8                  # 8.0e-9
-    assert np.abs(r.x[-1, 2:n] - r.x[-41, 2:n]).max() < 2e-9     # 2.2e-10 m over 0.2 s
+    assert np.abs(r.x[-1, n + 2:]).max() < 1e-6                  # 2.4e-7 (k_D = 6: 8.0e-9)
+    assert np.abs(r.x[-1, 2:n] - r.x[-41, 2:n]).max() < 2e-7     # 4.3e-8 m over 0.2 s
 
 
 @pytest.mark.parametrize("case", [1, 2])
 def test_force_along_a_tilted_planes_normal(plant, case):
     """A plane tilted by 0.15 rad (n = (cos, sin), through (0.55, -0.45)) and f_goal =
     5 N along n: from 7 s the force is f_d (both components, f_2 = 0.75 N), and the tip
-    rests at eqn 25's equilibrium of that plane (measured 4.5e-5 N and 9.2e-7 m in case
-    1, 3.2e-6 N and 7.5e-8 m in case 2).  The parallel law needs no knowledge of the
+    rests at eqn 25's equilibrium of that plane (measured 4.0e-4 N and 8.2e-6 m in case
+    1, 5.8e-6 N and 1.3e-7 m in case 2; the previous presets, k_D = 6 and k_V = 5,
+    4.5e-5 N and 9.2e-7 m, 3.2e-6 N and 7.5e-8 m).  The parallel law needs no knowledge of the
     plane: a controller that regulated only f[1], or the tip along x, would miss."""
     from flexarm import ContactParams, Plant
     from flexarm.closedloop import equilibrium_eqn25
@@ -71,8 +75,8 @@ def test_force_along_a_tilted_planes_normal(plant, case):
     f_err, p_err = np.abs(r.f[k7:] - f_inf).max(), np.abs(r.p[k7:] - p_inf).max()
     print(f"case {case} on the tilted plane from 7 s: force error {f_err:.2e} N, "
           f"tip error {p_err:.2e} m")
-    assert f_err < (3e-4 if case == 1 else 3e-5)
-    assert p_err < (5e-6 if case == 1 else 5e-7)
+    assert f_err < (1e-3 if case == 1 else 3e-5)
+    assert p_err < (2e-5 if case == 1 else 5e-7)
 
 
 def test_case2_tracking_reaches_force_sooner_and_tracks_better(runs):
@@ -137,7 +141,7 @@ def test_from_papers_printed_state(paper_state_runs, case):
     uf1 = ufn[_at(r, 1.0):].max() / ufn.max()
     print(f"case {case} from the paper's state: |u_f| peak {ufn.max():.3f} N m at "
           f"t = {r.t[ufn.argmax()]:.3f} s; after 1 s at most {uf1:.1%} of it")
-    # measured 8.9e-5 N, 1.8e-6 m (case 1); 1.8e-6 N, 8.7e-8 m (case 2)
+    # measured 3.4e-4 N, 6.8e-6 m (case 1); 4.0e-6 N, 1.2e-7 m (case 2)
     assert np.abs(r.f[_at(r, 7.0):, 0] - 5.0).max() < (5e-4 if case == 1 else 1e-5)
     assert np.abs(r.p[_at(r, 7.0):] - P_EQ).max() < (1e-5 if case == 1 else 5e-7)
 
@@ -146,27 +150,29 @@ def test_from_papers_printed_state(paper_state_runs, case):
 def test_fast_torque_dies_out_from_papers_state(paper_state_runs, case):
     """Paper, Figs 10 and 18: u_f dies out much faster than u.  From the paper's printed
     state (an initial transient, as in the paper) |u_f| stays below 1 % of its peak
-    from 6 s on in both cases (measured 0.06 % and 0.04 %), and below 10 % from 1 s on
-    in case 2 (5.6 %, with the washout of dz_f, tau_v).  Case 1 does not reach the 1-s
-    mark (24.6 %; 26.6 % with the k_P = 150 presets): after 1 s its u_f is mostly the
-    mirror image of the slow law's reaction to the links' vibration (next test), which
-    u_f must cancel and can drop only as fast as the vibration decays; designs that
-    damp it faster on the nominal plane reach 10.4 % at the cost of robustness
-    (benchmarks/u_f_content.py, docs/controller.md)."""
+    from 6 s on in both cases (measured 0.09 % and 0.07 %).  The 1-s mark, 10 %, neither
+    case reaches with the presets designed over the model error: case 2 16.6 % (the
+    previous presets, k_V = 5 with gains designed for the nominal arm only, 5.6 %; its
+    gains now carry more of the links' vibration, next test), case 1 26.6 % (previous
+    24.6 %): after 1 s its u_f is mostly the mirror image of the slow law's reaction to
+    the links' vibration (next test), which u_f must cancel and can drop only as fast
+    as the vibration decays; designs that damp it faster on the nominal plane reach
+    10.4 % at the cost of robustness (benchmarks/u_f_content.py, docs/controller.md)."""
     r = paper_state_runs[case]
     ufn = np.linalg.norm(r.u_f, axis=1)
     uf1, uf6 = (ufn[_at(r, t):].max() / ufn.max() for t in (1.0, 6.0))
     print(f"case {case}: after 1 s |u_f| <= {uf1:.1%} of its peak, after 6 s {uf6:.2%}")
     assert uf6 < 0.01
-    assert uf1 < (0.35 if case == 1 else 0.10)
+    assert uf1 < (0.35 if case == 1 else 0.25)
 
 
 def test_scheme1_fast_torque_mirrors_the_slow_laws_vibration(paper_state_runs):
     """Why case 1 misses the 1-s mark (docs/controller.md, benchmarks/u_f_content.py).
     From 1 s on, above 1 Hz: in case 1 eqn 20 reacts to the links' vibration (it
     measures the vibrating tip and hub rates) and u_f cancels that reaction, so u_s and
-    u_f each carry it and their sum is several times smaller (measured 0.614, 0.502,
-    0.124 N m); in case 2 u_f carries little of it (0.325, 0.034, 0.298)."""
+    u_f each carry it and their sum is several times smaller (measured 0.942, 0.883,
+    0.217 N m); in case 2 u_f carries a fifth of it (0.234, 0.051, 0.252; the previous
+    presets a tenth, 0.325, 0.034, 0.298)."""
     peaks = {}
     for case, r in paper_state_runs.items():
         k1 = _at(r, 1.0)
@@ -177,7 +183,7 @@ def test_scheme1_fast_torque_mirrors_the_slow_laws_vibration(paper_state_runs):
     us, uf, both = peaks[1]
     assert uf > 0.5 * us and both < 0.3 * min(us, uf)
     us, uf, both = peaks[2]
-    assert uf < 0.2 * us and both > 0.7 * us
+    assert uf < 0.25 * us and both > 0.7 * us
 
 
 @pytest.mark.parametrize("case", [1, 2])

@@ -234,8 +234,8 @@ def test_fast_action_yields_first_under_saturation(arm, plant):
     x[plant.arm.n_q + 1] = -8.0              # joint 2 kicked: a large u_f is asked
     f = np.zeros(2)
 
-    def first(**kw):
-        c = CompositeController(arm, ControllerParams(**kw))
+    def first(**kw):                         # bumpless off: the first sample's u_f asked
+        c = CompositeController(arm, ControllerParams(bumpless=False, **kw))
         return c.step_state(c.initial_state(), x, f)[0]
 
     free = first(tau_max=(1e9, 1e9))

@@ -261,21 +261,30 @@ def test_slow_system_closed_forms():
     slow_system_eigenvalues) against its closed forms.  Scheme 2's inverse dynamics
     make the tip obey s^2 + k_D s + k_P whatever the force, so along the plane normal
     the slow loop factors as (s^2 + k_D s + k_P)(k_A s^2 + k_V s + k_e): both pairs,
-    sampled as exp(s T_s), are among its eigenvalues (to the hold's error, growing with
-    the frequency: 3e-4 for the compliance at k_e = 20, 2e-3 for the position pair).
-    Scheme 1's force integral, slow beside the position loop for a small k_I, is the
-    real pole s = -k_I k_e / (k_P + k_F k_e)."""
+    sampled as exp(s T_s), are among its eigenvalues to the hold's error, O(T_s^2):
+    with k_V = 7 7.3e-4 for the compliance at k_e = 20, 8.9e-4 at 100, 1.9e-3 for the
+    position pair, each about a quarter of it at half T_s.  Scheme 1's force integral,
+    slow beside the position loop for a small k_I, is the real pole
+    s = -k_I k_e / (k_P + k_F k_e)."""
+    from dataclasses import replace as _replace
+
     from flexarm import ArmParams, FlexibleArm
     from flexarm.design import DesignPoint, slow_system_eigenvalues
 
     arm = FlexibleArm(ArmParams())
-    prm = case_params(2)
-    for k_e, tol in ((20.0, 5e-4), (100.0, 1e-3)):
+
+    def misses(prm, k_e):
         lam = slow_system_eigenvalues(arm, prm, DesignPoint((0.55 + 5.0 / k_e, -0.35),
                                                             (5.0, 0.0)), k_e)
-        for poly, tol_i in (([prm.k_A, prm.k_V, k_e], tol), ([1.0, prm.k_D, prm.k_P], 3e-3)):
-            for s in np.roots(poly):
-                assert np.abs(lam - np.exp(s * prm.T_s)).min() < tol_i
+        return [max(np.abs(lam - np.exp(s * prm.T_s)).min() for s in np.roots(poly))
+                for poly in ([prm.k_A, prm.k_V, k_e], [1.0, prm.k_D, prm.k_P])]
+
+    prm = case_params(2)
+    for k_e in (20.0, 100.0):
+        full, half = misses(prm, k_e), misses(_replace(prm, T_s=prm.T_s / 2), k_e)
+        assert full[0] < 1.5e-3 and full[1] < 3e-3
+        for a, b in zip(full, half):
+            assert 3.5 < a / b < 4.5                        # the hold's error, O(T_s^2)
     for k_I, k_F, k_e in ((0.1, 0.0, 20.0), (0.1, 1.0, 100.0)):
         prm = case_params(1, k_P=150.0, k_D=4.0, k_I=k_I, k_F=k_F)
         lam = slow_system_eigenvalues(arm, prm, DesignPoint((0.55 + 5.0 / k_e, -0.35),

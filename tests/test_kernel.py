@@ -283,7 +283,9 @@ def test_the_compiled_closed_loop_is_the_python_loop():
     arm = FlexibleArm(ArmParams())
     three = FlexibleArm(ArmParams(link1=LinkParams(n_modes=3, damping=(0.0,) * 3),
                                   link2=LinkParams(n_modes=3, damping=(0.0,) * 3)))
-    wrong = FlexibleArm(ArmParams(link1=LinkParams(rho=0.9), link2=LinkParams(rho=1.1)))
+    # link densities 30 % apart: beyond the model error the presets hold (10 %), stopped
+    # by the validity guard at 0.37 s (10 % apart they settle since the presets of issue 21)
+    wrong = FlexibleArm(ArmParams(link1=LinkParams(rho=0.7), link2=LinkParams(rho=1.3)))
     zero = (np.zeros(2), np.zeros(2), np.zeros(4), np.zeros(4), np.zeros(2))
     runs = [(1, arm, 2.0, {}), (2, arm, 2.0, {}), (1, arm, 1.0, {"delay": 1}),
             (2, arm, 1.0, {"delay": 5}), (1, arm, 0.0, {}),

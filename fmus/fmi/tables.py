@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Dict, List, Tuple
 
-from flexarm.control import ControllerParams
+from flexarm.control import BUMPLESS_TIP_TOLERANCE, ControllerParams
 from flexarm.params import ArmParams, ContactParams, LinkParams, field_range
 from flexarm.presets import DESIGNED_GAINS, SLOW
 from flexarm.trajectory import Trajectory
@@ -230,7 +230,9 @@ CONTROLLER_TABLE: Tuple[Var, ...] = (
         **_rng(ControllerParams, "k_It")),
     Var("bumpless", "parameter", _CP.bumpless, "the washouts start at the first sample's "
         "z_f and dz_f/dt_f, so u_f starts at 0 (a wrong model's static z_f at the start "
-        "does not kick u_f); false: they start at 0", type="Boolean"),
+        f"does not kick u_f), when that sample's tip is within "
+        f"{100 * BUMPLESS_TIP_TOLERANCE:g} cm of p_start; otherwise, "
+        "and with false, they start at 0 (preset: true)", type="Boolean"),
     Var("rho_robust", "calculatedParameter", 0.0, "robustness margin: worst spectral "
         "radius of the sampled loop (the torque at once, at the path's start and the goal) "
         "over a fixed set of plants whose arm parameters differ from the controller's by "
