@@ -356,21 +356,21 @@ def test_controller_checks_the_slow_system_alone(controller_fmu):
     """rho_slow: the slow law alone on the equivalent rigid arm (eqn 13) at the goal,
     worst over k_e_nominal, 20 and 500 N/m (a plane where the goal lies beyond
     reach left out).  The presets keep it stable (scheme 1
-    0.9933, scheme 2 0.9843); scheme 1 with k_I = 30 (designed for, so that the loop
+    0.9951, scheme 2 0.9767); scheme 1 with k_I = 30 (designed for, so that the loop
     itself holds at the goal on the nominal plane) fails on the stiffest plane
-    (1.0057 at k_e = 500), and one warning says so."""
+    (1.0003 at k_e = 500; with the previous k_D = 6, 1.0057), and one warning says so."""
     def run(params):
         fmu, log = _open(controller_fmu, "c", params)
         rho_s, rho = fmu.slave.getReal([fmu.vr["rho_slow"], fmu.vr["rho_goal"]])
         fmu.free()
         return rho_s, rho, [m for m in log if "[WARNING]" in m and "slow law alone" in m]
 
-    for params, expected in (({}, 0.9933), ({"scheme": 2}, 0.9843)):
+    for params, expected in (({}, 0.9951), ({"scheme": 2}, 0.9767)):
         rho_s, _, warn = run(params)
         assert rho_s == pytest.approx(expected, abs=1e-4) and not warn
     rho_s, rho, warn = run({"k_I": 30.0, "fast_gains": 4})
-    assert rho_s == pytest.approx(1.0057, abs=1e-4) and rho < 1.0
-    assert len(warn) == 1 and "k_e = 500 N/m (1.0057)" in warn[0]
+    assert rho_s == pytest.approx(1.0003, abs=1e-4) and rho < 1.0
+    assert len(warn) == 1 and "k_e = 500 N/m (1.0003)" in warn[0]
     # f_goal = 10 N: on k_e = 20 the goal would lie beyond the arm's reach (tip at x =
     # 1.05 m); that plane is left out, not an error (the envelope's f_goal row)
     rho_s, rho, warn = run({"f_goal[1]": 10.0, "fast_gains": 4})

@@ -111,9 +111,11 @@ def test_cli_case1_outputs_and_physics(tmp_path, fmu_dir):
     s = json.loads((out / "summary.json").read_text())
     np.testing.assert_allclose(s["equilibrium_eqn25"]["p_inf"], [0.65, -0.35], atol=1e-12)
     np.testing.assert_allclose(s["equilibrium_eqn25"]["f_inf"], [5.0, 0.0], atol=1e-12)
-    # measured: 8.6e-8 N and 1.7e-9 m over the last second
+    # measured: 7.2e-6 N and 1.4e-7 m over the last second (the presets before issue 21's
+    # model error, k_D = 6: 8.6e-8 N and 1.7e-9 m; link 1's first mode in contact, 2.4 Hz
+    # decaying at 1.8 1/s, is left more excited by the motion)
     ss = s["steady_state_last_1s"]
-    assert ss["settled"] and ss["max_force_error"] < 1e-6 and ss["max_position_error"] < 2e-8
+    assert ss["settled"] and ss["max_force_error"] < 3e-5 and ss["max_position_error"] < 6e-7
     assert s["completed"] and s["real_time_factor"] > 1
     header = (out / "results.csv").read_text().splitlines()[0]
     assert header.startswith('"time","plant.theta[1]"') and '"controller.tau[1]"' in header
