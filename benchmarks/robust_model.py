@@ -3,7 +3,7 @@ differs from the controller's model, the controller on its nominal arm.
 
     python benchmarks/robust_model.py [--draws 30] [--seed 21] [--t-end 10] [--k-It K]
                                       [--plot docs/robust_model.png] [--scheme 1,2]
-                                      [--gains FILE] [--bumpless] [--slow k_D=8]
+                                      [--gains FILE] [--[no-]bumpless] [--slow k_D=8]
 
 Per scheme, ``--draws`` plants drawn with a fixed seed: every parameter of
 :data:`flexarm.design.MODEL_ERROR` scaled by an independent factor, uniform in
@@ -185,11 +185,12 @@ def modes() -> None:
 
 
 def defaults_scan() -> None:
-    """Why k_It and bumpless are off by default, on the nominal arm: the radius at the
-    goal (worst of the three delays, flexarm.design.goal_spectral_radius) and at the
-    path's start (model_error_radius on the nominal arm) for the presets with k_It; and
-    case 1 from a master's zero first sample (simulate_ssp's, tests/test_closed_loop.py)
-    with and without bumpless: the washouts then start at that sample's nonsense."""
+    """Why k_It is off by default, and what bumpless (on by default) does, on the
+    nominal arm: the radius at the goal (worst of the three delays,
+    flexarm.design.goal_spectral_radius) and at the path's start (model_error_radius on
+    the nominal arm) for the presets with k_It; and case 1 from a master's zero first
+    sample (simulate_ssp's, tests/test_closed_loop.py) with and without bumpless: it takes
+    that sample only when its tip is near p_start (BUMPLESS_TIP_TOLERANCE)."""
     from flexarm.design import goal_spectral_radius
     print("| scheme | k_It [1/s] | radius at the goal | at the path's start |\n|---|---|---|---|")
     arm = FlexibleArm(ArmParams())
@@ -219,15 +220,16 @@ def plants(draws: int, seed: int):
 
 
 def run_inprocess(case: int, factors, t_end: float, k_e: float = 50.0, k_It: float = 0.0,
-                  gains=None, bumpless: bool = False, slow=None):
+                  gains=None, bumpless=None, slow=None):
     """(ClosedLoopResult, plant, controller) of one case on the perturbed plant, the
     controller with the integral gain along the plane ``k_It`` [1/s] and the fast gains
-    ``gains`` = (K1, K2) (default the presets), the washouts ``bumpless``, and the
-    slow gains ``slow`` ({name: value}) instead of the case's."""
+    ``gains`` = (K1, K2) (default the presets), the washouts ``bumpless`` (None: the
+    case's default, on), and the slow gains ``slow`` ({name: value}) instead of the
+    case's."""
     ctrl_arm = FlexibleArm(ArmParams())
     plant = Plant(FlexibleArm(perturbed_arm(ArmParams(), factors)), ContactParams(k_e=k_e))
-    ctrl = CompositeController(ctrl_arm, case_params(case, k_It=k_It, bumpless=bumpless,
-                                                     **(slow or {})),
+    extra = dict(slow or {}, **({} if bumpless is None else {"bumpless": bumpless}))
+    ctrl = CompositeController(ctrl_arm, case_params(case, k_It=k_It, **extra),
                                *(gains if gains is not None else ()))
     return simulate_closed_loop(plant, ctrl, t_end), plant, ctrl
 
@@ -241,7 +243,7 @@ def growth(t, u_f, t_end: float) -> float:
 
 
 def evaluate(case: int, label: str, factors, t_end: float, k_It: float = 0.0, gains=None,
-             bumpless: bool = False, slow=None):
+             bumpless=None, slow=None):
     """One row: the run and its errors, the kinematic split, the growth, the radii."""
     r, plant, ctrl = run_inprocess(case, factors, t_end, k_It=k_It, gains=gains,
                                    bumpless=bumpless, slow=slow)
@@ -288,8 +290,9 @@ def main(argv=None) -> int:
     ap.add_argument("--k-It", default="0",
                     help="the controller's integral gain along the plane [1/s], one value "
                          "or one per --scheme (comma-separated)")
-    ap.add_argument("--bumpless", action="store_true",
-                    help="the washouts start at the first sample's z_f, dz_f/dt_f")
+    ap.add_argument("--bumpless", action=argparse.BooleanOptionalAction, default=None,
+                    help="the washouts start at the first sample's z_f, dz_f/dt_f (default: "
+                         "the case's, on; --no-bumpless: they start at 0)")
     ap.add_argument("--plot", default=None, help="PNG: tip and force error per draw")
     ap.add_argument("--slow", action="append", default=[], metavar="NAME=VALUE",
                     help="a slow gain other than the case's (e.g. k_D=8), float; may repeat")
@@ -308,7 +311,7 @@ def main(argv=None) -> int:
     ap.add_argument("--modes", action="store_true",
                     help="the unstable mode on the corner plant, instead")
     ap.add_argument("--defaults", action="store_true",
-                    help="why k_It and bumpless are off by default, instead")
+                    help="why k_It is off by default, and what bumpless does, instead")
     ap.add_argument("--margin-cost", action="store_true",
                     help="time rho_robust against the other self-checks instead")
     a = ap.parse_args(argv)
@@ -367,7 +370,9 @@ def main(argv=None) -> int:
     if a.plot:
         plot(rows, a.plot, ", ".join(f"scheme {c}: k_It = {k_It[c]:g} 1/s, "
                                      f"{'gains files' if c in files else 'presets'}"
-                                     for c in schemes) + (", bumpless" if a.bumpless else ""))
+                                     for c in schemes)
+             + {None: ", bumpless (default)", True: ", bumpless",
+                False: ", no bumpless"}[a.bumpless])
     return 0
 
 
