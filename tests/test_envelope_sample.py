@@ -61,17 +61,18 @@ def test_the_washout_removes_the_mismatch_bias(arm):
 
 @pytest.mark.integration
 def test_the_loop_stops_where_the_plant_fmu_stops(arm):
-    """Case 1 after both torques held at +tau_max for 20 ms (one of the large
-    disturbances of benchmarks/kick_recovery.py, the torque one plant step late): link
-    1 passes 0.3 of its length at 0.37 s, and the in-process loop stops there, with the
-    plant FMU's guard (Plant.invalid_state).  Without the guard it runs on, on a model
-    outside its validity (0.163 m)."""
+    """Case 1 with tau_max = (20, 10) N m after both torques held at +tau_max for 20 ms
+    (one of the large disturbances of benchmarks/kick_recovery.py, the torque one plant
+    step late): link 1 passes 0.3 of its length at 0.31 s, and the in-process loop stops
+    there, with the plant FMU's guard (Plant.invalid_state).  Without the guard it runs
+    on, on a model outside its validity (0.55 m).  (With the presets before k_D = 8 the
+    same pulse at (20, 20) N m was lost too; now it is recovered.)"""
     plant = Plant(arm, ContactParams(k_e=50.0))
-    prm = case_params(1)
+    prm = case_params(1, tau_max=(20.0, 10.0))
     kick = dict(delay=1, tau_pulse=(np.multiply((1, 1), prm.tau_max), 4))
     r = simulate_closed_loop(plant, CompositeController(arm, prm), 10.0, **kick)
     assert r.error is not None and "link 1 is deflected" in r.error
-    assert 0.3 < r.t[-1] < 0.45
+    assert 0.25 < r.t[-1] < 0.4
     assert np.abs([plant.tip_deflections(x) for x in r.x]).max() <= 0.15   # up to the stop
     r = simulate_closed_loop(plant, CompositeController(arm, prm), 2.0, guard=False, **kick)
     assert r.error is None
@@ -79,17 +80,25 @@ def test_the_loop_stops_where_the_plant_fmu_stops(arm):
 
 
 @pytest.mark.integration
-def test_soft_links_on_a_stiff_plane():
-    """Case 1 with EI = 5 N m^2 (told, quick design) on k_e = 500: the force ramp's
-    transient deflects link 1 up to 0.149 m, just inside the model (0.3 L = 0.15 m),
-    and the run settles.  (With scheme 1's previous presets it passed 0.3 L at 0.815 s
-    and the run stopped there.)"""
+@pytest.mark.parametrize("case, slow, lost", [(2, {}, False), (1, {"k_D": 6.0}, False),
+                                              (1, {}, True)])
+def test_soft_links_on_a_stiff_plane(case, slow, lost):
+    """EI = 5 N m^2 (told, quick design) on k_e = 500: the force ramp's transient
+    deflects link 1 to the model's bound (0.3 L = 0.15 m).  Case 2 settles; case 1 with
+    the previous k_D = 6 peaks at 0.148 m and settles, with the preset k_D = 8 it passes
+    0.3 L at 0.785 s and the run stops there (the envelope's one case-1 row lost:
+    docs/robustness.md).  (With the slow gains before those it passed 0.3 L at 0.815 s.)"""
     soft = FlexibleArm(replace(ArmParams(), link1=LinkParams(EI=5.0), link2=LinkParams(EI=5.0)))
     plant = Plant(soft, ContactParams(k_e=500.0))
-    r = simulate_closed_loop(plant, controller_for(soft, case_params(1, fast_gains="quick")),
-                             10.0)
-    assert r.error is None and r.steady_state(plant.contact).settled
-    assert np.abs([plant.tip_deflections(x) for x in r.x]).max() > 0.12
+    r = simulate_closed_loop(plant, controller_for(soft, case_params(case, fast_gains="quick",
+                                                                     **slow)), 10.0)
+    peak = np.abs([plant.tip_deflections(x) for x in r.x]).max()
+    if lost:
+        assert r.error is not None and "link 1 is deflected" in r.error
+        assert 0.7 < r.t[-1] < 0.9 and 0.14 < peak <= 0.15
+    else:
+        assert r.error is None and r.steady_state(plant.contact).settled
+        assert peak > 0.12
 
 
 @pytest.mark.integration
@@ -98,8 +107,8 @@ def test_soft_links_on_a_stiff_plane():
 def test_unmodelled_undamped_third_modes(arm, case, k_e):
     """Spillover: the plant with 3 undamped modes per link, the controller designed on
     2 (it measures the first two of each link; the tip and the force come from all
-    three).  With the torque at once both cases settle (the linearization at the goal:
-    0.9992 and 0.9996 on k_e = 50, tests/test_design.py)."""
+    three).  With the torque at once both cases settle (the linearization at the goal
+    on k_e = 50: 0.9984 and 0.9996, docs/envelope/envelope.md)."""
     arm3 = FlexibleArm(replace(ArmParams(), link1=LinkParams(n_modes=3),
                                link2=LinkParams(n_modes=3)))
     assert settles(arm3, arm, case, k_e)
