@@ -45,7 +45,7 @@ def test_ten_percent_stiffer_links_than_the_controller_knows(arm, case):
 def test_the_washout_removes_the_mismatch_bias(arm):
     """The same mismatch (scheme 2) with tau_w = 0, eqn 19 as printed and the same
     gains: the standing u_f moves the tip along the plane, where the slow law has no
-    integral action (measured 2.4 mm; with the washout 9e-11 m)."""
+    integral action (measured 1.0 mm; with the washout 4.5e-11 m)."""
     stiff = FlexibleArm(replace(ArmParams(), link1=LinkParams(EI=11.0),
                                 link2=LinkParams(EI=11.0)))
     plant = Plant(stiff, ContactParams(k_e=50.0))
