@@ -39,15 +39,21 @@ def test_integral_along_the_plane_removes_the_static_error(case):
     assert np.abs(r1.f[last, 0] - 5.0).max() < 0.01 * 5.0
 
 
-def test_the_margin_says_the_presets_do_not_hold_the_declared_model_error():
-    """rho_robust of scheme 1's presets is above 1 (their first flexible mode in
-    contact goes unstable at the path's start with link 1 10 % lighter and link 2 10 %
-    heavier), and that plant does diverge: the margin does not say stable where a run
-    inside the set diverges."""
-    ctrl = CompositeController(FlexibleArm(ArmParams()), case_params(1))
-    assert robust_radius(ctrl) > 1.01
-    r, _ = _run(1, CORNERS["rho_1 -10 %, rho_2 +10 %"])
-    assert r.error is not None
+@pytest.mark.parametrize("case", [1, 2])
+def test_the_margin_says_the_presets_hold_the_declared_model_error(case):
+    """rho_robust of the presets, computed, is below 1 (0.99676 / 0.99067: their fast
+    gains are designed over the model error), and the corner that moves link 1's first
+    mode the most (link 1 10 % lighter, link 2 10 % heavier), inside the declared set,
+    settles with the default controller: force within 1 % and the tip at rest (moving
+    less than 0.01 mm) over the last second.  The presets before k_D = 8 / k_V = 7 fail
+    both: rho_robust 1.0165 / 1.0131, and scheme 1 diverged on that plant at 1.105 s."""
+    ctrl = CompositeController(FlexibleArm(ArmParams()), case_params(case))
+    assert robust_radius(ctrl, stored=False) < 1.0
+    r, _ = _run(case, CORNERS["rho_1 -10 %, rho_2 +10 %"])
+    assert r.error is None
+    last = r.t >= 9.0
+    assert np.abs(r.f[last, 0] - 5.0).max() < 0.01 * 5.0
+    assert np.ptp(r.p[last], axis=0).max() < 1e-5
 
 
 @pytest.mark.parametrize("case", [1, 2])
@@ -57,33 +63,28 @@ def test_stored_margin_at_the_presets_is_the_computed_one(case):
     assert robust_radius(ctrl) == pytest.approx(robust_radius(ctrl, stored=False), rel=1e-9)
 
 
-def _gains(case):
-    import json
-    from pathlib import Path
-    g = json.loads((Path(__file__).resolve().parents[1] / "benchmarks"
-                    / f"robust_gains_scheme{case}.json").read_text())
-    return np.array(g["K1"]), np.array(g["K2"])
-
-
 @pytest.mark.integration
-@pytest.mark.parametrize("case, k_It", [(1, 1.0), (2, 2.0)])
+@pytest.mark.parametrize("case, k_It", [(1, 0.0), (2, 0.0), (1, 1.0), (2, 2.0)])
 def test_robust_sample_settles(case, k_It):
     """A short sample of benchmarks/robust_model.py (the three corners and the first
-    three seeded draws) with the gains designed over the model error, the integral
-    along the plane and the bumpless washouts: no run diverges, the force is within 1 %
-    over the last second, and the tip error along the plane is its kinematic model's
-    (the rest below 0.1 mm)."""
+    three seeded draws) with the default controller (the presets, bumpless; k_It = 0 by
+    default): no run diverges, the force is within 1 % over the last second, and the
+    margin agrees with the outcome (the radius at the path's start and goal below 1 on
+    every plant).  With the integral along the plane (k_It = 1 / 2 1/s) the tip error
+    along the plane is its kinematic model's alone (the rest below 0.1 mm; without it
+    up to 2.5 / 4.7 mm on "everything -10 %").  With the previous presets (k_D = 6 /
+    k_V = 5, no bumpless) the first corner diverges (at 1.105 s / 0.46 s)."""
     import sys
     from pathlib import Path
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
     import robust_model
     for label, factors in robust_model.plants(3, 21):
-        row = robust_model.evaluate(case, label, factors, 10.0, k_It, _gains(case),
-                                    bumpless=True)
+        row = robust_model.evaluate(case, label, factors, 10.0, k_It)
         assert row["diverged"] is None, label
         assert row["force_error"] < 0.01, label
-        assert abs(row["tip_rest"]) < 1e-4, label
         assert max(row["rho"]) < 1.0, label        # the margin agrees with the outcome
+        if k_It:
+            assert abs(row["tip_rest"]) < 1e-4, label
 
 
 def test_the_loop_keeps_every_component_of_the_plane_integral_it_integrates():
