@@ -147,9 +147,9 @@ def test_recovery_window():
 
 
 # (case, pulse): the brief's pulse in scheme 1; scheme 2 loses the arm (link 1 beyond 0.3
-# of its length) after tangential pulses of 2 N and more over 50 ms (benchmarks/
-# disturbance.py), so it is held to a 1 N one
-PULSES = [(1, TipForce(6.0, (0.0, -5.0), 0.05)), (2, TipForce(6.0, (0.0, -1.0), 0.05))]
+# of its length) after tangential pulses of 5 N over 50 ms (benchmarks/disturbance.py;
+# with the presets before k_V = 7 already after 2 N along +y), so it is held to a 2 N one
+PULSES = [(1, TipForce(6.0, (0.0, -5.0), 0.05)), (2, TipForce(6.0, (0.0, -2.0), 0.05))]
 
 
 @pytest.mark.parametrize("case, pulse", PULSES)
@@ -168,7 +168,7 @@ def test_settled_arm_recovers_from_a_pulse(case, pulse):
     print(f"case {case}, {pulse.spec()}: peak deviation {rec.peak_force:.3f} N, "
           f"{rec.peak_position * 1e3:.2f} mm; settled again {rec.time:.3f} s after it")
     assert rec.peak_position > 3e-3                     # the pulse does knock it off
-    assert rec.time is not None and rec.time < 2.5      # measured 2.09 s / 0.48 s
+    assert rec.time is not None and rec.time < 2.5      # measured 1.60 s / 0.61 s
     assert r.steady_state(plant.contact).settled
     assert np.array_equal(r.f_ext[(r.t >= 6.0) & (r.t < 6.05)],
                           np.tile(pulse.f, (10, 1)))
