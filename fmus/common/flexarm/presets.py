@@ -47,10 +47,11 @@ SLOW = {
 }
 
 #: ControllerParams.u_f_share per scheme: while a joint saturates, u_f is bounded by
-#: this share of tau_max.  Measured with benchmarks/kick_recovery.py (docs/controller.md):
-#: case 1 (present presets) recovers from 20 of 25 large disturbances with 1, 19 with
-#: 0.5 and 14 with 0.25 (the previous slow gains: 10 with 1 and 19 with 0.25); case 2
-#: (k_P = 100) from 7 of 20 with 0.25 and 11 with 1 (k_P = 200: 6 and 7).
+#: this share of tau_max.  Measured with benchmarks/kick_recovery.py (docs/robustness.md,
+#: "Large disturbances"): case 1 (present presets) recovers from 14 of 25 large
+#: disturbances with 1, 15 with 0.5, 0.25 and 0.15, 13 with 0.35: no share clearly
+#: better (with k_D = 6 and its fast gains: 20 with 1, 19 with 0.5, 14 with 0.25);
+#: case 2 from 12 of 20 with 1 and 5-8 with the smaller shares (k_V = 5: 7 with 1).
 U_F_SHARE = {1: 1.0, 2: 1.0}
 
 
