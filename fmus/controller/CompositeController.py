@@ -114,8 +114,9 @@ class CompositeController(Slave):
                      f"design's premise fails there, and u_f has to stabilize the slow loop "
                      f"(it will not die out); the presets' slow gains hold k_e = 20-500 "
                      f"(docs/controller.md, \"The slow system alone\")", WARNING)
-        self["rho_robust"] = rho_r        # published, not warned about: the presets are
-                                          # above 1 (docs/robustness.md, "A wrong model")
+        self["rho_robust"] = rho_r        # published, not warned about: a margin against
+                                          # plants other than the model, not a fault of the
+                                          # loop it runs (docs/robustness.md, "A wrong model")
         self["rho_goal"] = float(rho.max())
         if rho.max() > 1.0:
             self.log(f"the sampled closed loop is unstable at the goal equilibrium: spectral "
