@@ -248,7 +248,7 @@ def _cosim(args, fast_control=True, published=None, interrupt=None, prepared=Non
         got = sim.controller.get(_PUBLISHED)
         if published is not None:
             published.update(got, ctrl_set=ctrl_set)
-        cv = dict(cv, **sim.controller.get(("rho_robust",)))     # calculated at init
+        cv = dict(cv, **sim.controller.get(("rho_robust", "robust_task")))  # at init
         used = dict(cv, **{k: got[k] for k in _GAINS}, fast_gains=0)
         # bench and compare time the bare loop: no callback there
         bar = _Progress(args.t_end, interrupt) if interrupt is not None else None

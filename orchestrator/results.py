@@ -60,7 +60,7 @@ SUMMARY_UNITS = {
     "force_within_0.1pct_from": "s", "position_within_2mm_from": "s",
     "peak_abs_u_f": "N.m", "t_peak_u_f": "s", "u_f_below_1pct_of_peak_from": "s",
     "wall_time_s": "s", "real_time_factor": "1", "rho_goal": "1", "rho_slow": "1",
-    "rho_robust": "1",
+    "rho_robust": "1", "robust_task": "1",
     "gains.K1": "1", "gains.K2": "1", "gains.slow.k_P": "N/m (scheme 1), 1/s2 (scheme 2)",
     "gains.slow.k_D": "N.m.s/rad (scheme 1), 1/s (scheme 2)", "gains.slow.k_F": "1",
     "gains.slow.k_I": "1/s", "gains.slow.k_A": "N.s2/m", "gains.slow.k_V": "N.s/m",
@@ -170,6 +170,8 @@ def summarize(result, plant_vals: Dict, ctrl_vals: Dict, case: str,
                                              if peak > 0 else 0.0),
         # the controller's margin against a 10 % wrong model (docs/robustness.md)
         "rho_robust": ctrl_vals.get("rho_robust"),
+        "robust_task": (None if ctrl_vals.get("robust_task") is None
+                        else bool(ctrl_vals["robust_task"])),
         "wall_time_s": wall,
         "real_time_factor": t_end / wall if wall > 0 else None,
         "disturbance": [disturbed(d) for d in getattr(result, "disturbance", ())],

@@ -516,7 +516,7 @@ def test_design_cache_designs_once_and_redoes_a_bad_entry(arm, tmp_path, monkeyp
 
 
 def test_self_checks_are_computed_once_per_content(arm, tmp_path, monkeypatch):
-    """checks_for keeps rho_goal, rho_slow and rho_robust on disk: a second controller
+    """checks_for keeps rho_goal, rho_slow, rho_robust and robust_task on disk: a second controller
     with the same content reads them (the same values, nothing computed); other gains or
     another parameter are another entry; a corrupt entry is computed again; a preset
     point uses its stored values and writes nothing."""
@@ -528,19 +528,21 @@ def test_self_checks_are_computed_once_per_content(arm, tmp_path, monkeypatch):
 
     prm = case_params(1, k_P=120.0, fast_gains="designed")
     ctrl = controller_for(arm, prm)
-    first, rho_r = checks.checks_for(ctrl, tmp_path)
-    direct = checks.self_checks(ctrl), checks.robust_radius(ctrl)
+    first, rho_r, task = checks.checks_for(ctrl, tmp_path)
+    direct = checks.self_checks(ctrl), checks.robust_radius(ctrl), checks.robust_task(ctrl)
     for a, b in zip(first, direct[0]):
         np.testing.assert_array_equal(a, b)
-    assert rho_r == direct[1] and len(list(tmp_path.glob("*.json"))) == 1
+    assert (rho_r, task) == direct[1:] and len(list(tmp_path.glob("*.json"))) == 1
 
     calls = []
-    real_self, real_robust = checks.self_checks, checks.robust_radius
+    real_self, real_robust, real_task = checks.self_checks, checks.robust_radius, \
+        checks.robust_task
     monkeypatch.setattr(checks, "self_checks", lambda *a: calls.append("s") or real_self(*a))
     monkeypatch.setattr(checks, "robust_radius",
                         lambda *a: calls.append("r") or real_robust(*a))
-    again, rho_again = checks.checks_for(controller_for(arm, prm), tmp_path)
-    assert calls == [] and rho_again == rho_r
+    monkeypatch.setattr(checks, "robust_task", lambda *a: calls.append("t") or real_task(*a))
+    again, rho_again, task_again = checks.checks_for(controller_for(arm, prm), tmp_path)
+    assert calls == [] and rho_again == rho_r and task_again == task
     for a, b in zip(again, first):
         np.testing.assert_array_equal(a, b)
     key = cache.checks_key(arm.params, ctrl.params, ctrl.K1, ctrl.K2, 1e-3)
@@ -549,7 +551,7 @@ def test_self_checks_are_computed_once_per_content(arm, tmp_path, monkeypatch):
                                    ctrl.K2, 1e-3)
     (tmp_path / f"{key}.json").write_text('{"key": "' + key + '", "rho_goal": [1, 2]}')
     checks.checks_for(controller_for(arm, prm), tmp_path)
-    assert calls == ["s", "r"] and cache.load_checks(tmp_path, key) is not None
+    assert calls == ["s", "r", "t"] and cache.load_checks(tmp_path, key) is not None
     checks.checks_for(controller_for(arm, case_params(1)), tmp_path)   # the preset point
     assert len(list(tmp_path.glob("*.json"))) == 1 and not list(tmp_path.glob(".*.tmp"))
 

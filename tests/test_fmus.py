@@ -377,6 +377,29 @@ def test_controller_checks_the_slow_system_alone(controller_fmu):
     assert 0.9 < rho_s < 1.0 and rho < 1.0 and not warn
 
 
+def test_controller_runs_the_task_on_the_model_error_plants(controller_fmu):
+    """robust_task: true with the presets; with gains that rho_robust passes (0.997) but
+    that lose the task on the plant with link 1 10 % light, link 2 10 % heavy, false,
+    and one warning names that plant and the time (the gains of
+    tests/test_robust.py::_K_IT2, given as parameters: nothing is designed)."""
+    from test_robust import _K_IT2
+
+    fmu, log = _open(controller_fmu, "c")
+    ok = fmu.slave.getBoolean([fmu.vr["robust_task"]])[0]
+    fmu.free()
+    assert ok and not [m for m in log if "is lost on one" in m]
+    gains = {f"K{n + 1}[{i + 1},{j + 1}]": _K_IT2[n][i][j]
+             for n in (0, 1) for i in (0, 1) for j in range(4)}
+    fmu, log = _open(controller_fmu, "c", {"scheme": 2, "k_It": 2.0, "fast_gains": 0,
+                                           **gains})
+    ok = fmu.slave.getBoolean([fmu.vr["robust_task"]])[0]
+    rho_r = fmu.slave.getReal([fmu.vr["rho_robust"]])[0]
+    fmu.free()
+    warned = [m for m in log if "[WARNING]" in m and "is lost on one" in m]
+    assert not ok and rho_r < 1.0
+    assert len(warned) == 1 and "rho_1 -10 %, rho_2 +10 %: t = 4.0" in warned[0], log
+
+
 def test_controller_warns_of_a_task_outside_the_model(controller_fmu):
     """EI = 5 N m^2 told to the controller: on its assumed plane the task's static
     equilibrium already deflects link 1 by 0.167 m, beyond the plant's validity bound;

@@ -117,6 +117,8 @@ def test_cli_case1_outputs_and_physics(tmp_path, fmu_dir):
     ss = s["steady_state_last_1s"]
     assert ss["settled"] and ss["max_force_error"] < 3e-5 and ss["max_position_error"] < 6e-7
     assert s["completed"] and s["real_time_factor"] > 1
+    # the controller's margins against a 10 % wrong model (docs/robustness.md)
+    assert s["rho_robust"] == pytest.approx(0.99676, abs=1e-5) and s["robust_task"] is True
     header = (out / "results.csv").read_text().splitlines()[0]
     assert header.startswith('"time","plant.theta[1]"') and '"controller.tau[1]"' in header
     data = np.loadtxt(out / "results.csv", delimiter=",", skiprows=1)

@@ -155,3 +155,36 @@ def test_bumpless_takes_only_a_consistent_first_sample(case):
         (a, _), (b, _) = c.step(c.initial_state(), *meas), c.step_reference(c.initial_state(), *meas)
         np.testing.assert_allclose(a.u_f, b.u_f, rtol=1e-12, atol=1e-12)
         assert (np.abs(a.u_f).max() == 0.0) == (d < 1.0)
+
+
+#: K1, K2 the quick design gives case 2 with k_It = 2 1/s (flexarm.gains.controller_for,
+#: fast_gains "quick"; 5 s to design, so kept here): stable at every equilibrium of the
+#: path on the model-error plants, lost during the motion on one of them
+_K_IT2 = (((1.0199227916130318, 0.08678065794906929, 0.43674870101893576,
+            -0.0450930776115254),
+           (0.1930301359797496, -0.021095851998242963, 0.12086124453573323,
+            -0.001337150368969905)),
+          ((3.162976407997863, 0.2680836716748643, 4.182447902368187, 0.44797055835590316),
+           (0.029698812818630127, -0.14546698061348334, 1.1706323701670205,
+            -0.13813473249404923)))
+
+
+def test_the_task_check_sees_what_the_margin_cannot():
+    """rho_robust linearizes at the path's start and goal: with the gains above it says
+    0.99698, stable, yet on the plant with link 1 10 % light and link 2 10 % heavy the
+    task is lost at 4.055 s, during the motion.  robust_task runs the task on each plant
+    of UNCERTAINTY_SET and names that one; the presets' stored result (every run goes
+    through) is the computed one."""
+    from flexarm.design.checks import ROBUST_TASK_AT_PRESETS, robust_task
+
+    arm = FlexibleArm(ArmParams())
+    ctrl = CompositeController(arm, case_params(2, k_It=2.0, K1=_K_IT2[0], K2=_K_IT2[1]))
+    assert robust_radius(ctrl) < 1.0
+    lost = robust_task(ctrl)
+    assert lost is not None and lost.startswith("rho_1 -10 %, rho_2 +10 %: t = 4.0"), lost
+    r, _ = _run(2, CORNERS["rho_1 -10 %, rho_2 +10 %"], k_It=2.0, K1=_K_IT2[0], K2=_K_IT2[1])
+    assert r.error is not None                      # the CLI's run on that plant: lost too
+    for case in (1, 2):
+        ctrl = CompositeController(arm, case_params(case))
+        assert robust_task(ctrl) is None
+        assert robust_task(ctrl, stored=False) == ROBUST_TASK_AT_PRESETS[case]

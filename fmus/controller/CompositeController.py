@@ -94,7 +94,7 @@ class CompositeController(Slave):
         self._made[key] = made            # the latest last; a few kept (fmi2Reset keeps
         while len(self._made) > 4:        # them: a sweep's next run with the same
             self._made.pop(next(iter(self._made)))   # controller designs nothing again)
-        self.law, why, where, (rho, rho_s, kes), rho_r, warnings = made
+        self.law, why, where, (rho, rho_s, kes), (rho_r, task), warnings = made
         prm = self.law.params
         for w in warnings:           # values that may not work (flexarm.feasibility)
             self.log(w, WARNING)
@@ -117,6 +117,13 @@ class CompositeController(Slave):
         self["rho_robust"] = rho_r        # published, not warned about: a margin against
                                           # plants other than the model, not a fault of the
                                           # loop it runs (docs/robustness.md, "A wrong model")
+        self["robust_task"] = task is None
+        if task is not None:          # a plant inside the declared model error is lost
+            self.log(f"the task, run at initialization on plants whose link densities differ "
+                     f"from this controller's model by 10 %, is lost on one: {task} "
+                     f"(rho_robust, at the path's start and goal, is {rho_r:.4f}: the motion "
+                     f"loses it); this controller does not hold the model error it declares "
+                     f"(docs/robustness.md, \"A wrong model\")", WARNING)
         self["rho_goal"] = float(rho.max())
         if rho.max() > 1.0:
             self.log(f"the sampled closed loop is unstable at the goal equilibrium: spectral "
@@ -155,8 +162,8 @@ class CompositeController(Slave):
                      f"(here {', '.join(off)} differ from it): designing K1, K2 for these "
                      "parameters")
         law = controller_for(arm, prm, cache_dir=design_cache(), progress=progress)
-        checks, rho_r = checks_for(law, cache_dir=design_cache("checks"))
-        return law, why, where, checks, rho_r, warnings
+        checks, rho_r, task = checks_for(law, cache_dir=design_cache("checks"))
+        return law, why, where, checks, (rho_r, task), warnings
 
     def _inputs(self):
         """theta, dtheta, delta, ddelta, f as copies (the host may set new inputs)."""

@@ -12,7 +12,7 @@ from typing import Dict, List, Tuple
 
 from flexarm.control import BUMPLESS_TIP_TOLERANCE, ControllerParams
 from flexarm.params import ArmParams, ContactParams, LinkParams, field_range
-from flexarm.presets import DESIGNED_GAINS, SLOW
+from flexarm.presets import DESIGNED_GAINS, ROBUST_TASK_TAIL, SLOW
 from flexarm.trajectory import Trajectory
 
 from .variables import Var, check_range, vector
@@ -237,6 +237,12 @@ CONTROLLER_TABLE: Tuple[Var, ...] = (
         "radius of the sampled loop (the torque at once, at the path's start and the goal) "
         "over a fixed set of plants whose arm parameters differ from the controller's by "
         "10 % (lengths 2 %); above 1 a plant inside that model error is unstable", unit="1"),
+    Var("robust_task", "calculatedParameter", False, "the task, run in process at "
+        "initialization on the same plants (the plane the controller assumes, from each "
+        f"plant's static start, to max(t_move, t_force) + {ROBUST_TASK_TAIL:g} s), goes "
+        "through on every one; "
+        "false: a plant inside that model error is lost during the task, which rho_robust "
+        "(equilibria) cannot see, and a warning names it", type="Boolean"),
 )
 
 

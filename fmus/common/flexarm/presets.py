@@ -12,7 +12,7 @@ these by :mod:`flexarm.cases`.
 """
 
 __all__ = ["PAPER_K1", "PAPER_K2", "PAPER_SLOW", "SLOW", "U_F_SHARE", "TAU_W",
-           "DESIGNED_GAINS", "PRESET_CHECKS"]
+           "DESIGNED_GAINS", "PRESET_CHECKS", "ROBUST_TASK_TAIL"]
 
 #: Fast gains printed in section 6 (the paper's LQ design on eqn 15, weights unknown).
 PAPER_K1 = ((-0.0372, -0.0204, -0.0375, 0.1495), (0.0573, 0.0903, 0.0080, -0.7856))
@@ -83,6 +83,12 @@ DESIGNED_GAINS = {
         ((3.718024444946732, -0.3324482808991291, 4.540966986741199, 0.1467798100796169),
          (0.11218451298969315, -0.22461107591162122, 0.9866051875213793, -0.02582336742699839))),
 }
+
+
+#: flexarm.design.checks.robust_task runs the task on the model-error plants for
+#: max(t_move, t_force) + this long [s]: the motion, the force ramp and the start of the
+#: rest, where a run the motion loses is lost
+ROBUST_TASK_TAIL = 3.0
 
 
 #: The controller's self-checks at each scheme's preset point (default arm, the case's

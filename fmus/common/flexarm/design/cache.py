@@ -13,7 +13,7 @@ short, edited, of another shape) is ignored, designed again and overwritten.  Th
 folder is an argument: this module knows nothing of where a host keeps it.
 
 The self-checks of a controller (:func:`flexarm.design.checks.checks_for`: rho_goal,
-rho_slow, rho_robust, seconds off a preset point) are kept the same way under
+rho_slow, rho_robust, robust_task, seconds off a preset point) are kept the same way under
 :func:`checks_key`, the digest of the arm model, every controller parameter, the gains
 in use and the plant step of the linearization, at :data:`CHECKS_VERSION`.
 """
@@ -42,7 +42,7 @@ DESIGN_VERSION = 3
 
 #: version of the self-checks' method (flexarm.design.checks), part of every checks key:
 #: raise it when a check (its points, linearization, uncertainty set) changes its results
-CHECKS_VERSION = 1
+CHECKS_VERSION = 2
 
 
 def design_key(arm_params: ArmParams, prm: ControllerParams, settings) -> str:
@@ -91,27 +91,33 @@ def load(directory, key: str, m: int) -> Optional[Tuple[np.ndarray, np.ndarray, 
 
 
 def load_checks(directory, key: str) -> Optional[dict]:
-    """{'rho_goal': (3,), 'rho_slow': (n,), 'k_e': (n,) [N/m], 'rho_robust': float} of
-    the checks entry ``key`` in ``directory``, or None when there is none or it cannot be
-    read as one (the checks are then computed again)."""
+    """{'rho_goal': (3,), 'rho_slow': (n,), 'k_e': (n,) [N/m], 'rho_robust': float,
+    'robust_task': str or None} of the checks entry ``key`` in ``directory``, or None
+    when there is none or it cannot be read as one (the checks are then computed
+    again)."""
     try:
         data = json.loads(_path(directory, key).read_text())
         out = {k: np.array(data[k], dtype=float) for k in ("rho_goal", "rho_slow", "k_e")}
         out["rho_robust"] = float(data["rho_robust"])
+        task = data["robust_task"]
         ok = (data["key"] == key and out["rho_goal"].shape == (3,)
               and out["rho_slow"].ndim == 1 and out["rho_slow"].shape == out["k_e"].shape
-              and all(np.all(np.isfinite(v)) for v in out.values()))
+              and all(np.all(np.isfinite(v)) for v in out.values())
+              and (task is None or isinstance(task, str)))
+        out["robust_task"] = task
     except (OSError, ValueError, KeyError, TypeError):
         return None
     return out if ok else None
 
 
-def store_checks(directory, key: str, rho_goal, rho_slow, k_e, rho_robust) -> bool:
+def store_checks(directory, key: str, rho_goal, rho_slow, k_e, rho_robust,
+                 robust_task: Optional[str] = None) -> bool:
     """Write the checks entry ``key`` into ``directory`` as :func:`store` does."""
     return _write(directory, key, {"key": key, "rho_goal": np.asarray(rho_goal, float).tolist(),
                                    "rho_slow": np.asarray(rho_slow, float).tolist(),
                                    "k_e": np.asarray(k_e, float).tolist(),
-                                   "rho_robust": float(rho_robust)})
+                                   "rho_robust": float(rho_robust),
+                                   "robust_task": robust_task})
 
 
 def store(directory, key: str, K1, K2, rho) -> bool:

@@ -1,5 +1,6 @@
 """The controller's self-checks at initialization (what the controller FMU publishes as
-rho_goal and rho_slow, and the cause it names when a check fails)."""
+rho_goal, rho_slow, rho_robust and robust_task, and the cause it names when a check
+fails)."""
 from __future__ import annotations
 
 from dataclasses import replace
@@ -11,7 +12,7 @@ from ..cases import case_params
 from ..control import CompositeController, ControllerParams
 from ..params import ArmParams
 from ..plant import substeps
-from ..presets import DESIGNED_GAINS, PRESET_CHECKS, SLOW
+from ..presets import DESIGNED_GAINS, PRESET_CHECKS, ROBUST_TASK_TAIL, SLOW
 from .linearize import loop_matrices, slow_system_eigenvalues
 from .optimize import spectral_radius
 from .points import K_E_SET, goal_point, nominal_plant, path_equilibria, task_validity
@@ -19,7 +20,8 @@ from .points import K_E_SET, goal_point, nominal_plant, path_equilibria, task_va
 __all__ = ["goal_spectral_radius", "slow_goal_radius", "instability_cause", "SelfChecks",
            "self_checks", "task_check", "at_preset_point", "MODEL_ERROR", "CORNERS",
            "UNCERTAINTY_SET", "ROBUST_AT_PRESETS", "perturbed_arm", "draw_model_errors", "model_error_radius",
-           "robust_radius", "checks_for"]
+           "robust_radius", "ROBUST_TASK_TAIL", "ROBUST_TASK_AT_PRESETS", "robust_task",
+           "checks_for"]
 
 #: The model error the controller is declared to tolerate: each arm parameter of the
 #: plant may differ from the controller's model by an independent factor in
@@ -53,6 +55,10 @@ UNCERTAINTY_SET: Dict[str, Dict[str, float]] = {
 #: gains (DESIGNED_GAINS), stored as PRESET_CHECKS stores the other checks (about 0.15 s
 #: saved at every default initialization); tests/test_robust.py recomputes them.
 ROBUST_AT_PRESETS = {1: 0.9967575213455099, 2: 0.9906702205056378}
+
+#: :func:`robust_task` at each scheme's preset point with the presets' gains: every run
+#: of the task on UNCERTAINTY_SET's plants goes through (tests/test_robust.py recomputes)
+ROBUST_TASK_AT_PRESETS: Dict[int, Optional[str]] = {1: None, 2: None}
 
 
 def perturbed_arm(params: ArmParams, factors: Dict[str, float]) -> ArmParams:
@@ -117,6 +123,37 @@ def robust_radius(ctrl: CompositeController, h_int: float = 1e-3,
     return float(max(model_error_radius(ctrl, perturbed_arm(ctrl.arm.params, f),
                                         h_int=h_int).max()
                      for f in UNCERTAINTY_SET.values()))
+
+
+def robust_task(ctrl: CompositeController, h_int: float = 1e-3,
+                 stored: bool = True) -> Optional[str]:
+    """The task run in process (:func:`flexarm.closedloop.simulate_closed_loop`) on
+    each plant of :data:`UNCERTAINTY_SET` (the controller's arm perturbed, on the plane
+    it assumes: :func:`nominal_plant`), from that plant's own static start, for
+    max(t_move, t_force) + :data:`ROBUST_TASK_TAIL` s, plant steps of ``h_int`` [s]:
+    None when every run goes through, else what stopped the first that did not
+    (``"rho_1 -10 %, rho_2 +10 %: t = 4.055 s: ..."``).  What :func:`robust_radius`
+    cannot see: a loop stable at every equilibrium of the path (linearized) can still
+    be lost during the motion.  About 0.02-0.05 s a plant with the compiled loop.  At a
+    preset point with the preset gains :data:`ROBUST_TASK_AT_PRESETS` unless ``stored``
+    is false."""
+    from ..closedloop import simulate_closed_loop
+    from ..model import FlexibleArm
+
+    scheme = at_preset_point(ctrl.arm.params, ctrl.params) \
+        if stored and h_int == 1e-3 else None
+    if scheme is not None and all(np.array_equal(a, b) for a, b in
+                                  zip((ctrl.K1, ctrl.K2), DESIGNED_GAINS[scheme])):
+        return ROBUST_TASK_AT_PRESETS[scheme]
+    tr = ctrl.params.trajectory
+    t_end = max(tr.t_move, tr.t_force) + ROBUST_TASK_TAIL
+    for name, factors in UNCERTAINTY_SET.items():
+        plant = nominal_plant(FlexibleArm(perturbed_arm(ctrl.arm.params, factors)),
+                              ctrl.params)
+        r = simulate_closed_loop(plant, ctrl, t_end, h_int=h_int)
+        if r.error is not None:
+            return f"{name}: {r.error}"
+    return None
 
 
 class SelfChecks(NamedTuple):
@@ -242,7 +279,8 @@ def instability_cause(prm: ControllerParams) -> str:
 
 
 def checks_for(ctrl: CompositeController, cache_dir=None, h_int: float = 1e-3):
-    """(:func:`self_checks`, :func:`robust_radius`) of ``ctrl``, kept in the folder
+    """(:func:`self_checks`, :func:`robust_radius`, :func:`robust_task`) of ``ctrl``,
+    kept in the folder
     ``cache_dir`` (None: no cache) by :func:`flexarm.design.cache.checks_key`: a second
     initialization with the same controller (another run, a sweep's next point on
     another worker) computes nothing.  At a preset point the stored values, as before."""
@@ -253,8 +291,10 @@ def checks_for(ctrl: CompositeController, cache_dir=None, h_int: float = 1e-3):
         ctrl.arm.params, ctrl.params, ctrl.K1, ctrl.K2, h_int)
     hit = None if key is None else cache.load_checks(cache_dir, key)
     if hit is not None:
-        return SelfChecks(hit["rho_goal"], hit["rho_slow"], hit["k_e"]), hit["rho_robust"]
+        return (SelfChecks(hit["rho_goal"], hit["rho_slow"], hit["k_e"]), hit["rho_robust"],
+                hit["robust_task"])
     checks, rho_r = self_checks(ctrl, h_int), robust_radius(ctrl, h_int)
+    task = robust_task(ctrl, h_int)
     if key is not None:
-        cache.store_checks(cache_dir, key, *checks, rho_r)
-    return checks, rho_r
+        cache.store_checks(cache_dir, key, *checks, rho_r, task)
+    return checks, rho_r, task
