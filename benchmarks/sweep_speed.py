@@ -1,6 +1,6 @@
 """How a sweep scales: 16 runs of case 2, serial and on 2 dask workers, in one run.
 
-    python benchmarks/sweep_speed.py [--workers 2] [--t-end 10] [--cold]
+    python benchmarks/sweep_speed.py [--workers 2] [--t-end 10] [--cold] [--batch N]
 
 The grid is plant.k_e = 20, 30, 50, 100 x controller.k_P = 50, 100, 150, 200 (three of
 the k_P are off the presets' point: the controller FMU designs its fast gains and checks
@@ -11,7 +11,9 @@ parallel: the start (the cluster, and the first load of each worker's FMU pair),
 runs' wall time, and per run the median of (run's wall time - its co-simulation loop),
 the overhead of reset, re-initialization, validation and summary, as a fraction of the
 loop; then the ratio parallel / serial of the runs' wall time, without and with the
-start; and the machine's own ceiling for it: two plain processes, each running half the
+start, for one run per dask task and for the sweep's batches (``--batch``, default:
+:func:`orchestrator.sweep.batch_size`, four tasks per worker); and the machine's own
+ceiling for it: two plain processes, each running half the
 grid serially at the same time as the other (no dask), their runs' wall time (the
 slower) over the serial runs'.  Not a test: times depend on the machine.
 """
@@ -39,6 +41,8 @@ def main(argv=None) -> int:
     ap.add_argument("--t-end", type=float, default=10.0)
     ap.add_argument("--cold", action="store_true",
                     help="each mode starts from an empty design cache")
+    ap.add_argument("--batch", type=int, default=None,
+                    help="runs per dask task of the batched mode (default: the sweep's)")
     args = ap.parse_args(argv)
     plant, ctrl = (str(p) for p in ensure_fmus(default_fmu_dir(), quiet=True))
     with tempfile.TemporaryDirectory(prefix="flexarm-sweep-speed-") as base:
@@ -50,25 +54,30 @@ def _measure(args, plant: str, ctrl: str, base: str) -> int:
     if not args.cold:                               # designs and checks, untimed
         run_sweep("case2", GRID, plant, ctrl, 0.1, serial=True)
     result = {}
-    for mode in ("serial", "parallel"):
+    for mode, batch in (("serial", None), ("1 a task", 1), ("batched", args.batch)):
         if args.cold:
-            os.environ["FLEXARM_CACHE"] = os.path.join(base, mode)
+            os.environ["FLEXARM_CACHE"] = os.path.join(base, mode.replace(" ", "_"))
         timing: dict = {}
         rows = run_sweep("case2", GRID, plant, ctrl, args.t_end, serial=mode == "serial",
-                         workers=args.workers, timing=timing)
+                         workers=args.workers, timing=timing, batch=batch)
         bad = [r for r in rows if r["error"]]
         if bad:
             raise SystemExit(f"{len(bad)} runs failed: {bad[0]['error']}")
         over = [(r["wall_time"] - r["loop_time"]) / r["loop_time"] for r in rows]
         loop = statistics.median(r["loop_time"] for r in rows)
-        result[mode] = timing
+        if "batch" in timing:
+            mode = f"{mode} ({timing['batch']} runs a task)"
+        result[mode.split(" (")[0]] = timing
         print(f"{mode:8s}: start {timing['startup']:6.2f} s, {len(rows)} runs "
               f"{timing['runs']:6.2f} s; per run: loop {loop * 1e3:5.0f} ms, overhead "
               f"median {statistics.median(over) * 100:4.0f} %, first {over[0] * 100:4.0f} %,"
               f" largest {max(over) * 100:4.0f} % of the loop")
-    s, p = result["serial"], result["parallel"]
-    print(f"{args.workers} workers / serial: runs {p['runs'] / s['runs']:.2f}, with the "
-          f"start {(p['runs'] + p['startup']) / (s['runs'] + s['startup']):.2f}")
+    s = result["serial"]
+    for mode in ("1 a task", "batched"):
+        p = result[mode]
+        print(f"{args.workers} workers / serial, {mode} ({p['batch']} runs a task): runs "
+              f"{p['runs'] / s['runs']:.2f}, with the start "
+              f"{(p['runs'] + p['startup']) / (s['runs'] + s['startup']):.2f}")
     halves = [{"plant.k_e": GRID["plant.k_e"][i::2], "controller.k_P": GRID["controller.k_P"]}
               for i in (0, 1)]
     import concurrent.futures

@@ -486,7 +486,7 @@ def cmd_sweep(args) -> int:
                 rows = run_sweep(args.case, grid, str(plant_fmu), str(ctrl_fmu), args.t_end,
                                  not args.no_fast_control, args.scheduler, args.workers,
                                  args.serial, timing, progress, fixed, args.connect_timeout,
-                                 stop=lambda: intr.pressed)
+                                 stop=lambda: intr.pressed, batch=args.batch)
         except SweepInterrupted as exc:
             rows, interrupted = exc.rows, True
         path = folder.path
@@ -739,6 +739,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=_positive(int), default=2,
                    help="local worker processes")
     p.add_argument("--serial", action="store_true", help="no dask: one run after another")
+    p.add_argument("--batch", type=_positive(int), default=None, metavar="N",
+                   help="runs per dask task (default: the runs spread as four tasks per "
+                   "worker; 1: one task a run, the finest progress and Ctrl-C)")
     p.add_argument("--no-fast-control", action="store_true", help="slow control only")
     p.add_argument("--out", help="output folder (default out/sweep_CASE)")
     p.set_defaults(func=cmd_sweep)

@@ -145,6 +145,25 @@ def run_one(case: str, combo: Dict[str, str], plant_fmu: str, controller_fmu: st
     return row
 
 
+def run_batch(case: str, combos: List[Dict[str, str]], plant_fmu, controller_fmu,
+              t_end: float, fast_control: bool = True,
+              fixed: Optional[Dict[str, str]] = None) -> List[Dict[str, object]]:
+    """:func:`run_one` for each of ``combos`` in order, on this worker's FMU pair: one
+    dask task for several runs, so the scheduler's cost per task is paid once for them."""
+    return [run_one(case, c, plant_fmu, controller_fmu, t_end, fast_control, fixed=fixed)
+            for c in combos]
+
+
+def batch_size(n_runs: int, n_workers: int, batch: Optional[int] = None) -> int:
+    """Runs per dask task: ``batch`` when given, else ``n_runs`` spread as four tasks
+    per worker (at least 1): few enough that dask's cost per task (a few ms to tens of
+    ms on a loaded machine, beside a case's 0.1-s loop) stays small, enough that the
+    workers end together and progress, and Ctrl-C, keep a task's granularity."""
+    if batch is not None:
+        return max(1, int(batch))
+    return max(1, -(-n_runs // (4 * max(1, n_workers))))
+
+
 def _worker_sim(plant_fmu, controller_fmu, plant_set, ctrl_set, cache=None):
     """The FMU pair for this worker (dask) or this ``cache``: created on first use,
     then reset with the new parameters."""
@@ -194,7 +213,8 @@ def run_sweep(case: str, grid: Dict[str, List[str]], plant_fmu, controller_fmu,
               progress: Optional[Callable[[int, int], None]] = None,
               fixed: Optional[Dict[str, str]] = None,
               connect_timeout: float = DEFAULT_CONNECT_TIMEOUT,
-              stop: Optional[Callable[[], bool]] = None) -> List[Dict[str, object]]:
+              stop: Optional[Callable[[], bool]] = None,
+              batch: Optional[int] = None) -> List[Dict[str, object]]:
     """Every combination of ``grid`` (over the values ``fixed``, {"FMU.NAME": value});
     rows in grid order.  The FMUs (paths or :class:`FmuBlob`) go to dask workers by
     content, once per worker.  ``timing`` (a dict) receives 'startup' (cluster start,
@@ -202,7 +222,9 @@ def run_sweep(case: str, grid: Dict[str, List[str]], plant_fmu, controller_fmu,
     themselves) [s]; ``progress(done, total)`` is called as runs finish.  An existing ``scheduler`` that does not answer within
     ``connect_timeout`` s, or a missing dask, is a ValueError with one line.  Ctrl-C
     (KeyboardInterrupt, or ``stop()`` true after a serial run: the interrupt reached an
-    FMU) raises :class:`SweepInterrupted` with the runs finished so far."""
+    FMU) raises :class:`SweepInterrupted` with the runs finished so far (on dask: those of
+    the finished tasks).  ``batch``: runs per dask task (:func:`batch_size`; None: four
+    tasks per worker)."""
     timing = {} if timing is None else timing
     keys = list(grid)
     combos = [dict(zip(keys, vals)) for vals in itertools.product(*grid.values())]
@@ -262,18 +284,23 @@ def run_sweep(case: str, grid: Dict[str, List[str]], plant_fmu, controller_fmu,
                        for w in client.scheduler_info()["workers"]])
         timing["startup"] = time.perf_counter() - t0
         t1 = time.perf_counter()
-        futures = [client.submit(run_one, case, c, *shipped, t_end, fast_control,
-                                 fixed=fixed, pure=False) for c in combos]
-        for done, _ in enumerate(as_completed(futures), 1):
+        size = batch_size(len(combos), len(client.scheduler_info()["workers"]), batch)
+        chunks = [combos[i:i + size] for i in range(0, len(combos), size)]
+        timing["batch"] = size
+        futures = [client.submit(run_batch, case, chunk, *shipped, t_end, fast_control,
+                                 fixed=fixed, pure=False) for chunk in chunks]
+        done = 0
+        for fut in as_completed(futures):
+            done += len(chunks[futures.index(fut)])
             if progress is not None:
                 progress(done, len(combos))
-        rows = client.gather(futures)
+        rows = [row for part in client.gather(futures) for row in part]
         timing["runs"] = time.perf_counter() - t1
         return rows
     except KeyboardInterrupt:
         finished = [f for f in futures if f.status == "finished"]
         client.cancel([f for f in futures if f.status != "finished"])
-        rows = client.gather(finished) if finished else []
+        rows = [row for part in client.gather(finished) for row in part] if finished else []
         timing["runs"] = time.perf_counter() - t1
         raise SweepInterrupted(rows, len(combos)) from None
     finally:

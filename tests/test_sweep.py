@@ -107,3 +107,22 @@ def test_sweep_on_a_separate_cluster_needs_no_fmu_files(tmp_path, plant_fmu, con
                 p.wait(timeout=30)
             except subprocess.TimeoutExpired:
                 p.kill()
+
+
+def test_batched_tasks_give_the_serial_rows_in_grid_order(plant_fmu, controller_fmu):
+    """Several runs per dask task (run_batch): the rows are the serial sweep's, in grid
+    order, whatever the batch (3 over 5 runs: a short last task), and progress counts
+    runs, not tasks."""
+    from orchestrator.sweep import batch_size
+
+    grid = {"plant.k_e": ["30", "50", "-1", "100", "200"]}
+    keys = ("plant.k_e", "steady_force_error", "steady_position_error", "settled", "error")
+    serial = run_sweep("case2", grid, plant_fmu, controller_fmu, t_end=2.0, serial=True)
+    seen, timing = [], {}
+    rows = run_sweep("case2", grid, plant_fmu, controller_fmu, t_end=2.0, workers=2,
+                     batch=3, timing=timing, progress=lambda d, n: seen.append((d, n)))
+    assert timing["batch"] == 3
+    assert [[r[k] for k in keys] for r in rows] == [[r[k] for k in keys] for r in serial]
+    assert sorted(seen) == [(2, 5), (5, 5)] or sorted(seen) == [(3, 5), (5, 5)]
+    assert batch_size(16, 2) == 2 and batch_size(5, 2) == 1 and batch_size(100, 3) == 9
+    assert batch_size(16, 2, 5) == 5
