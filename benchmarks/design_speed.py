@@ -67,11 +67,13 @@ def third_modes(arm_params, prm, K1, K2):
 
 
 @one_blas_thread
-def compare(name, before: bool):
+def compare(name, before: bool, iterations=()):
     ap, prm = CASES[name]
     arm = FlexibleArm(ap)
     rows = []
-    for label, st in ((("before", QUICK_BEFORE),) if before else ()) + (("after", QUICK),):
+    fewer = tuple((f"{n} iterations", QUICK._replace(iterations=n)) for n in iterations)
+    for label, st in ((("before", QUICK_BEFORE),) if before else ()) + (("after", QUICK),) \
+            + fewer:
         t0 = time.perf_counter()
         K1, K2, rho = quick_design(arm, prm, settings=st)
         dt = time.perf_counter() - t0
@@ -123,6 +125,9 @@ def main(argv=None) -> int:
     ap.add_argument("--cases", default=",".join(CASES))
     ap.add_argument("--no-before", action="store_true", help="skip QUICK_BEFORE")
     ap.add_argument("--run", action="store_true", help="the 20-s runs (s1_goal, s1_k_P=50)")
+    ap.add_argument("--iterations", default="", metavar="N,...",
+                    help="also the design with N BFGS iterations a stage (QUICK has "
+                         f"{QUICK.iterations}): what fewer cost in quality")
     args = ap.parse_args(argv)
     names = [n for n in args.cases.split(",") if n]
     for n in names:
@@ -132,7 +137,8 @@ def main(argv=None) -> int:
           "at once / 1 ms / one sample late |")
     print("|---|---|---|---|---|")
     for n in names:
-        compare(n, not args.no_before)
+        compare(n, not args.no_before,
+                tuple(int(v) for v in args.iterations.split(",") if v.strip()))
     cached(names[0])
     if args.run:
         for n in ("s1_goal", "s1_k_P=50"):
