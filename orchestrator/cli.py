@@ -457,6 +457,9 @@ def cmd_sweep(args) -> int:
     grid = parse_grid(args.grid)
     if not grid:
         raise ValueError("give at least one --grid FMU.NAME=v1,v2,...")
+    if args.serial and args.batch is not None:
+        raise ValueError("--batch sets the runs per dask task; --serial runs them one "
+                         "after another without dask: give one of the two")
     parse_overrides(args.set)                                # names and values, checked
     fixed = dict(item.split("=", 1) for item in args.set)
     if not args.serial:
@@ -510,8 +513,8 @@ def cmd_sweep(args) -> int:
     shown = [str(Path(out) / f.name) for f in files]
     if interrupted:
         print(f"error: sweep {args.case} interrupted (Ctrl-C) after {len(rows)} of {total} "
-              f"runs; they are in {out}/, summary.json says \"completed\": false",
-              file=sys.stderr)
+              f"runs{'' if args.serial else ' (of the dask tasks that had finished)'}; they "
+              f"are in {out}/, summary.json says \"completed\": false", file=sys.stderr)
         return 130
     n_ok = sum(bool(r["within_5pct_2mm"]) for r in rows)
     n_settled = sum(bool(r["settled"]) for r in rows)

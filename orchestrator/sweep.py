@@ -25,8 +25,9 @@ from typing import Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 
-__all__ = ["parse_grid", "run_sweep", "run_one", "warm_up", "write_table", "write_units", "plot_sweep",
-           "SweepInterrupted", "DEFAULT_CONNECT_TIMEOUT", "need_dask"]
+__all__ = ["parse_grid", "run_sweep", "run_one", "run_batch", "batch_size", "warm_up",
+           "write_table", "write_units", "plot_sweep", "SweepInterrupted",
+           "DEFAULT_CONNECT_TIMEOUT", "need_dask"]
 
 #: seconds to wait for an existing scheduler (--scheduler) to answer (--connect-timeout)
 DEFAULT_CONNECT_TIMEOUT = 5.0
@@ -289,9 +290,10 @@ def run_sweep(case: str, grid: Dict[str, List[str]], plant_fmu, controller_fmu,
         timing["batch"] = size
         futures = [client.submit(run_batch, case, chunk, *shipped, t_end, fast_control,
                                  fixed=fixed, pure=False) for chunk in chunks]
+        runs_in = {fut.key: len(chunk) for fut, chunk in zip(futures, chunks)}
         done = 0
         for fut in as_completed(futures):
-            done += len(chunks[futures.index(fut)])
+            done += runs_in[fut.key]
             if progress is not None:
                 progress(done, len(combos))
         rows = [row for part in client.gather(futures) for row in part]

@@ -28,6 +28,9 @@ from orchestrator import cli
     (["sweep", "case1", "--grid", "plant.nope=1"], "--grid 'plant.nope=1': the plant has no"),
     (["sweep", "case1", "--grid", "plant.k_e"], "--grid 'plant.k_e': expected FMU.NAME"),
     (["sweep", "case1"], "give at least one --grid"),
+    (["sweep", "case1", "--grid", "plant.k_e=20", "--serial", "--batch", "2"],
+     "--batch sets the runs per dask task; --serial runs them one after another"),
+    (["sweep", "case1", "--grid", "plant.k_e=20", "--batch", "0"], "'0' must be positive"),
     (["nonsense"], "invalid choice: 'nonsense'"),
 ])
 def test_cli_errors_are_one_readable_line(args, text, capsys, tmp_path, monkeypatch):

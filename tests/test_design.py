@@ -82,14 +82,14 @@ def test_goal_self_check_tells_stable_from_unstable(arm):
     from flexarm.cases import case_params
     from flexarm.design import goal_spectral_radius, instability_cause
 
-    for case, worst in ((1, 0.9930), (2, 0.9873)):     # measured 0.99297, 0.98727
+    for case, worst in ((1, 0.9925), (2, 0.9850)):     # measured 0.99242, 0.98483
         r = goal_spectral_radius(CompositeController(arm, case_params(case)))
         assert r.shape == (3,) and r.max() < worst
     paper = case_params(1, paper=True)
     assert goal_spectral_radius(CompositeController(arm, paper)).max() > 3.0
     assert "paper's printed K1, K2" in instability_cause(paper)
     off = _replace(case_params(1), fast_control=False)
-    assert goal_spectral_radius(CompositeController(arm, off)).max() > 1.005    # 1.0138
+    assert goal_spectral_radius(CompositeController(arm, off)).max() > 1.005    # 1.2676
     assert "fast control is off" in instability_cause(off)
     odd = _replace(case_params(2), k_D=4.0)
     assert goal_spectral_radius(CompositeController(arm, odd)).max() > 1.0

@@ -341,7 +341,7 @@ def test_controller_knows_when_it_is_unstable(controller_fmu):
         return early, rho, k_D, [m for m in log if "[WARNING]" in m]
 
     early, rho, k_D, warn = run({"scheme": 2})
-    assert early == rho and rho < 0.9873 and k_D == 22.0 and not warn      # 0.98727
+    assert early == rho and rho < 0.9850 and k_D == 22.0 and not warn      # 0.98483
     # set explicitly: kept; with the presets' fast gains the loop is unstable and says so
     _, rho, k_D, warn = run({"scheme": 2, "k_D": 4.0, "fast_gains": 1})
     assert k_D == 4.0 and rho > 1.0 and len(warn) == 1

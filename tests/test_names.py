@@ -243,6 +243,15 @@ def test_a_gains_file_with_only_its_scheme_is_checked_on_it(capsys, no_fmus):
     assert not errors and "does not say what its K1, K2 were designed for" in warnings[0]
     errors, warnings = gains_file_mismatch({"designed_for": {"k_It": 0.0}}, {"k_It": 4.0})
     assert not errors and "k_It" in warnings[0]
+    # a slow gain the scheme's law does not use (k_V in scheme 1, k_I in scheme 2) does
+    # not matter; one it uses does
+    made = {"designed_for": {"scheme": 1, "k_D": 8.0, "k_V": 5.0, "k_I": 15.0}}
+    assert gains_file_mismatch(made, {"scheme": 1, "k_D": 8.0, "k_V": 7.0}) == ([], [])
+    _, warnings = gains_file_mismatch(made, {"scheme": 1, "k_D": 6.0, "k_V": 7.0})
+    assert len(warnings) == 1 and "k_D" in warnings[0]
+    made["designed_for"]["scheme"] = 2
+    assert gains_file_mismatch(made, {"scheme": 2, "k_D": 8.0, "k_V": 5.0, "k_I": 1.0}) \
+        == ([], [])
 
 
 def test_bumpless_does_not_move_the_design_point():

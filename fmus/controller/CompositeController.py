@@ -14,7 +14,7 @@ from flexarm.cases import scheme_defaults
 from flexarm.control import ControllerState
 from flexarm.design import (BEYOND_REACH, at_preset_point, instability_cause,
                             nominal_plant, task_check)
-from flexarm.design.checks import checks_for
+from flexarm.design.checks import MODEL_ITSELF, UNCERTAINTY_SET, checks_for
 from flexarm.feasibility import path_demand, static_torque
 from flexarm.gains import controller_for, off_preset_point, resolved
 from flexarm_fmi import convert, tables
@@ -118,12 +118,18 @@ class CompositeController(Slave):
                                           # plants other than the model, not a fault of the
                                           # loop it runs (docs/robustness.md, "A wrong model")
         self["robust_task"] = task is None
-        if task is not None:          # a plant inside the declared model error is lost
-            self.log(f"the task, run at initialization on plants whose link densities differ "
-                     f"from this controller's model by 10 %, is lost on one: {task} "
-                     f"(rho_robust, at the path's start and goal, is {rho_r:.4f}: the motion "
-                     f"loses it); this controller does not hold the model error it declares "
-                     f"(docs/robustness.md, \"A wrong model\")", WARNING)
+        if task is not None and why is None and rho.max() <= 1.0:   # else said below/above
+            if task.startswith(MODEL_ITSELF):
+                self.log(f"the task, run at initialization on this controller's own model, "
+                         f"is lost: {task[len(MODEL_ITSELF) + 2:]} (stable at the goal, "
+                         f"rho_goal {rho.max():.4f}: the motion loses it)", WARNING)
+            else:
+                self.log(f"the task, run at initialization on the plants of rho_robust "
+                         f"({'; '.join(UNCERTAINTY_SET)} of this controller's model), is "
+                         f"lost on one: {task} (rho_robust, at the path's start and goal, "
+                         f"is {rho_r:.4f}{': the motion loses it' if rho_r < 1 else ''}); "
+                         f"this controller does not hold the model error it declares "
+                         f"(docs/robustness.md, \"A wrong model\")", WARNING)
         self["rho_goal"] = float(rho.max())
         if rho.max() > 1.0:
             self.log(f"the sampled closed loop is unstable at the goal equilibrium: spectral "

@@ -235,10 +235,12 @@ CONTROLLER_TABLE: Tuple[Var, ...] = (
         "and with false, they start at 0 (preset: true)", type="Boolean"),
     Var("rho_robust", "calculatedParameter", 0.0, "robustness margin: worst spectral "
         "radius of the sampled loop (the torque at once, at the path's start and the goal) "
-        "over a fixed set of plants whose arm parameters differ from the controller's by "
-        "10 % (lengths 2 %); above 1 a plant inside that model error is unstable", unit="1"),
+        "over two plants whose link densities differ from the controller's by 10 % both "
+        "ways (of the declared model error, 10 % in every arm parameter, the corners that "
+        "move link 1's first mode the most); above 1 such a plant is unstable", unit="1"),
     Var("robust_task", "calculatedParameter", False, "the task, run in process at "
-        "initialization on the same plants (the plane the controller assumes, from each "
+        "initialization on the controller's model and the same two plants (the plane "
+        "the controller assumes, from each "
         f"plant's static start, to max(t_move, t_force) + {ROBUST_TASK_TAIL:g} s), goes "
         "through on every one; "
         "false: a plant inside that model error is lost during the task, which rho_robust "

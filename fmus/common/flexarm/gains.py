@@ -92,6 +92,11 @@ _SHOULD_MATCH = ("k_P", "k_D", "k_F", "k_I", "k_A", "k_V", "k_It", "k_e_nominal"
                  "f_goal[2]")
 
 
+#: slow gains a scheme's law does not use (eqns 20-21: no k_A, k_V; eqns 27-31: no k_F,
+#: k_I): a gains file made with other values of them fits as well
+_NOT_IN_SCHEME = {1: ("k_A", "k_V"), 2: ("k_F", "k_I")}
+
+
 def designed_for(data: dict) -> dict:
     """name -> value of what a gains file's K1, K2 were designed for (files written
     before ``designed_for``: from their ``controller`` and ``arm`` dicts); {} if the
@@ -143,8 +148,9 @@ def gains_file_mismatch(data: dict, values) -> tuple:
         if differ(name):
             errors.append(f"designed for {name} = {made[name]!r}, this run has {name} = "
                           f"{values[name]!r}")
+    unused = _NOT_IN_SCHEME.get(int(values.get("scheme", made.get("scheme", 0)) or 0), ())
     for name in _SHOULD_MATCH:
-        if differ(name):
+        if name not in unused and differ(name):
             warnings.append(f"designed for {name} = {made[name]!r}, this run has "
                             f"{values[name]!r}")
     return errors, warnings

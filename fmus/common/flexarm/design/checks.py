@@ -20,7 +20,8 @@ from .points import K_E_SET, goal_point, nominal_plant, path_equilibria, task_va
 __all__ = ["goal_spectral_radius", "slow_goal_radius", "instability_cause", "SelfChecks",
            "self_checks", "task_check", "at_preset_point", "MODEL_ERROR", "CORNERS",
            "UNCERTAINTY_SET", "ROBUST_AT_PRESETS", "perturbed_arm", "draw_model_errors", "model_error_radius",
-           "robust_radius", "ROBUST_TASK_TAIL", "ROBUST_TASK_AT_PRESETS", "robust_task",
+           "robust_radius", "ROBUST_TASK_TAIL", "ROBUST_TASK_AT_PRESETS", "MODEL_ITSELF",
+           "robust_task",
            "checks_for"]
 
 #: The model error the controller is declared to tolerate: each arm parameter of the
@@ -59,6 +60,9 @@ ROBUST_AT_PRESETS = {1: 0.9967575213455099, 2: 0.9906702205056378}
 #: :func:`robust_task` at each scheme's preset point with the presets' gains: every run
 #: of the task on UNCERTAINTY_SET's plants goes through (tests/test_robust.py recomputes)
 ROBUST_TASK_AT_PRESETS: Dict[int, Optional[str]] = {1: None, 2: None}
+
+#: how :func:`robust_task` names the controller's own, unperturbed model
+MODEL_ITSELF = "the model itself"
 
 
 def perturbed_arm(params: ArmParams, factors: Dict[str, float]) -> ArmParams:
@@ -127,16 +131,17 @@ def robust_radius(ctrl: CompositeController, h_int: float = 1e-3,
 
 def robust_task(ctrl: CompositeController, h_int: float = 1e-3,
                  stored: bool = True) -> Optional[str]:
-    """The task run in process (:func:`flexarm.closedloop.simulate_closed_loop`) on
-    each plant of :data:`UNCERTAINTY_SET` (the controller's arm perturbed, on the plane
-    it assumes: :func:`nominal_plant`), from that plant's own static start, for
-    max(t_move, t_force) + :data:`ROBUST_TASK_TAIL` s, plant steps of ``h_int`` [s]:
-    None when every run goes through, else what stopped the first that did not
-    (``"rho_1 -10 %, rho_2 +10 %: t = 4.055 s: ..."``).  What :func:`robust_radius`
-    cannot see: a loop stable at every equilibrium of the path (linearized) can still
-    be lost during the motion.  About 0.02-0.05 s a plant with the compiled loop.  At a
-    preset point with the preset gains :data:`ROBUST_TASK_AT_PRESETS` unless ``stored``
-    is false."""
+    """The task run in process (:func:`flexarm.closedloop.simulate_closed_loop`) on the
+    controller's own model and then on each plant of :data:`UNCERTAINTY_SET` (its arm
+    perturbed), on the plane it assumes (:func:`nominal_plant`), from each plant's own
+    static start, for max(t_move, t_force) + :data:`ROBUST_TASK_TAIL` s, plant steps of
+    ``h_int`` [s]: None when every run goes through, else what stopped the first that
+    did not, named by its plant (``"the model itself: ..."`` or ``"rho_1 -10 %, rho_2
+    +10 %: t = 4.055 s: ..."``); a run that cannot start (no static equilibrium, a
+    singular step) is one that did not.  What :func:`robust_radius` cannot see: a loop
+    stable at every equilibrium of the path (linearized) can still be lost during the
+    motion.  About 0.02-0.05 s a plant with the compiled loop.  At a preset point with
+    the preset gains :data:`ROBUST_TASK_AT_PRESETS` unless ``stored`` is false."""
     from ..closedloop import simulate_closed_loop
     from ..model import FlexibleArm
 
@@ -147,12 +152,15 @@ def robust_task(ctrl: CompositeController, h_int: float = 1e-3,
         return ROBUST_TASK_AT_PRESETS[scheme]
     tr = ctrl.params.trajectory
     t_end = max(tr.t_move, tr.t_force) + ROBUST_TASK_TAIL
-    for name, factors in UNCERTAINTY_SET.items():
-        plant = nominal_plant(FlexibleArm(perturbed_arm(ctrl.arm.params, factors)),
-                              ctrl.params)
-        r = simulate_closed_loop(plant, ctrl, t_end, h_int=h_int)
-        if r.error is not None:
-            return f"{name}: {r.error}"
+    for name, factors in {MODEL_ITSELF: {}, **UNCERTAINTY_SET}.items():
+        try:
+            plant = nominal_plant(FlexibleArm(perturbed_arm(ctrl.arm.params, factors)),
+                                  ctrl.params)
+            error = simulate_closed_loop(plant, ctrl, t_end, h_int=h_int).error
+        except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            error = f"the run could not start: {exc}"
+        if error is not None:
+            return f"{name}: {error}"
     return None
 
 
