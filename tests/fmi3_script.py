@@ -12,11 +12,12 @@ from __future__ import annotations
 import ctypes
 import os
 import sys
-from pathlib import Path
 
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import (FMU3Slave, fmi3Float64, fmi3FMUState, fmi3IntermediateUpdateCallback,
                        fmi3LogMessageCallback, fmi3ValueReference)
+
+from fmi_states import COMMANDS, WITHOUT_INSTANCE, FmuStates, end_instance
 
 
 def _log(env, status, category, message):
@@ -39,9 +40,8 @@ def main(argv) -> int:
 
     slave, loaded, live = load(), True, False
     cb = fmi3LogMessageCallback(_log)
-    state = stale = None
-    buf, start, last = b"", 0.0, 0.0
-    bogus = fmi3FMUState(ctypes.addressof(ctypes.c_int(0)))
+    states = FmuStates(3, fmi3FMUState)
+    start, last = 0.0, 0.0
     res = os.path.join(dir_, "resources") + os.sep
     for line in sys.stdin:
         tok = line.split()
@@ -69,15 +69,15 @@ def main(argv) -> int:
                 s = 0 if comp else 3
             elif cmd == "case":
                 if live:
-                    _end(slave)
+                    end_instance(slave)
                 elif loaded:
                     slave.freeLibrary()
                 slave, loaded, live = load(), True, False
-                state = stale = None
-                buf, start = b"", 0.0
+                states.reset()
+                start = 0.0
                 values = f" {args[0]}" if args else ""
                 print(f"--- case{values}", file=sys.stderr, flush=True)
-            elif not live and cmd not in ("mangle", "load"):
+            elif not live and cmd not in WITHOUT_INSTANCE:
                 s = -1
             elif cmd == "setup":
                 start = float(args[0])
@@ -111,33 +111,8 @@ def main(argv) -> int:
             elif cmd == "getf32":
                 vr, n = _vr(args[0])
                 slave.getFloat32([vr], nValues=n)
-            elif cmd == "gets":
-                if state is None:
-                    state = slave.getFMUState()
-                else:
-                    slave.fmi3GetFMUState(slave.component, ctypes.byref(state))
-            elif cmd == "sets":
-                slave.setFMUState(state if state is not None else fmi3FMUState())
-            elif cmd == "frees":
-                stale = fmi3FMUState(state.value if state is not None else None)
-                slave.freeFMUState(state if state is not None else fmi3FMUState())
-                state = None
-            elif cmd == "frees_stale":
-                slave.freeFMUState(fmi3FMUState(stale.value if stale is not None else None))
-            elif cmd == "sets_bogus":
-                slave.setFMUState(bogus)
-            elif cmd == "frees_bogus":
-                slave.freeFMUState(fmi3FMUState(bogus.value))
-            elif cmd == "ser":
-                buf = slave.serializeFMUState(state if state is not None else fmi3FMUState())
-            elif cmd == "deser":
-                state = slave.deserializeFMUState(buf, state)
-            elif cmd == "mangle":
-                buf = _mangle(buf, args)
-            elif cmd == "save":
-                Path(args[0]).write_bytes(buf)
-            elif cmd == "load":
-                buf = Path(args[0]).read_bytes()
+            elif cmd in COMMANDS:
+                states.run(slave, cmd, args)
             elif cmd == "rstatus":
                 values = f" {last!r}"
             elif cmd == "event":
@@ -166,46 +141,8 @@ def main(argv) -> int:
             s = int(exc.status)
         print(f"{cmd} {s}{values}", flush=True)
     if live:
-        _end(slave)
+        end_instance(slave)
     return 0
-
-
-def _mangle(buf: bytes, args) -> bytes:
-    """The buffer damaged as fmi3_host.c's mangle does."""
-    how = args[0]
-    if how == "flip" and buf:
-        b = bytearray(buf)
-        b[len(b) // 2] ^= 1
-        return bytes(b)
-    if how == "truncate":
-        return buf[:len(buf) // 2]
-    if how == "empty":
-        return b""
-    if how == "grow":
-        return buf + bytes(8)
-    if how == "garbage":
-        return bytes(((k * 2654435761) >> 13) & 0xFF for k in range(4096))
-    if how in ("forge_f64", "forge_i32"):
-        import struct
-        b = bytearray(buf)
-        off, fmt = int(args[1]), "<d" if how == "forge_f64" else "<i"
-        b[off:off + struct.calcsize(fmt)] = struct.pack(
-            fmt, float(args[2]) if how == "forge_f64" else int(args[2]))
-        h = 0xcbf29ce484222325
-        for x in b[:-8]:
-            h = ((h ^ x) * 0x100000001b3) & 0xFFFFFFFFFFFFFFFF
-        b[-8:] = struct.pack("<Q", h)
-        return bytes(b)
-    return buf
-
-
-def _end(slave):
-    """fmi3Terminate (its status ignored) and fmi3FreeInstance."""
-    try:
-        slave.terminate()
-    except FMICallException:
-        pass
-    slave.freeInstance()
 
 
 if __name__ == "__main__":

@@ -11,7 +11,6 @@ normally (no os._exit): a crash at exit shows as a non-zero exit status.
 from __future__ import annotations
 
 import ctypes
-import math
 import sys
 from pathlib import Path
 
@@ -19,6 +18,8 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE,
                        fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2FMUstate)
+
+from fmi_states import COMMANDS, WITHOUT_INSTANCE, FmuStates, end_instance
 
 
 def _log(env, name, status, category, message):
@@ -44,9 +45,7 @@ def main(argv) -> int:
     cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
     cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
     live = False
-    state = stale = None
-    buf = b""
-    bogus = fmi2FMUstate(ctypes.addressof(ctypes.c_int(0)))
+    states = FmuStates(2, fmi2FMUstate)
     for line in sys.stdin:
         tok = line.split()
         if not tok:
@@ -69,15 +68,14 @@ def main(argv) -> int:
                 s = 0 if comp else 3
             elif cmd == "case":                 # the next case of a batch, in a
                 if live:                            # freshly loaded library as fmpy
-                    _end(slave)                     # loads one per FMU
+                    end_instance(slave)                     # loads one per FMU
                 elif loaded:
                     slave.freeLibrary()
                 slave, loaded, live = load(), True, False
-                state = stale = None
-                buf = b""
+                states.reset()
                 values = f" {args[0]}" if args else ""
                 print(f"--- case{values}", file=sys.stderr, flush=True)
-            elif not live and cmd not in ("mangle", "load"):
+            elif not live and cmd not in WITHOUT_INSTANCE:
                 s = -1
             elif cmd == "setup":
                 slave.setupExperiment(startTime=_num(args[0]))
@@ -108,53 +106,8 @@ def main(argv) -> int:
                 vals = get(vrs)
                 values = "".join(f" {float(v)!r}" if cmd == "getr" else f" {int(v)}"
                                  for v in vals)
-            elif cmd == "gets":
-                state = slave.getFMUstate() if state is None else _get_into(slave, state)
-            elif cmd == "sets":
-                slave.setFMUstate(state if state is not None else fmi2FMUstate())
-            elif cmd == "frees":
-                stale = fmi2FMUstate(state.value if state is not None else None)
-                slave.freeFMUstate(state if state is not None else fmi2FMUstate())
-                state = None
-            elif cmd == "frees_stale":
-                slave.freeFMUstate(fmi2FMUstate(stale.value if stale is not None else None))
-            elif cmd == "sets_bogus":
-                slave.setFMUstate(bogus)
-            elif cmd == "frees_bogus":
-                slave.freeFMUstate(fmi2FMUstate(bogus.value))
-            elif cmd == "ser":
-                buf = slave.serializeFMUstate(state if state is not None else fmi2FMUstate())
-            elif cmd == "deser":
-                state = slave.deSerializeFMUstate(buf, state)
-            elif cmd == "mangle":
-                how = args[0]
-                if how == "flip" and buf:
-                    b = bytearray(buf)
-                    b[len(b) // 2] ^= 1
-                    buf = bytes(b)
-                elif how == "truncate":
-                    buf = buf[:len(buf) // 2]
-                elif how == "empty":
-                    buf = b""
-                elif how == "grow":
-                    buf = buf + bytes(8)
-                elif how == "garbage":
-                    buf = bytes(((k * 2654435761) >> 13) & 0xFF for k in range(4096))
-                elif how in ("forge_f64", "forge_i32"):   # a value written at a byte
-                    import struct                          # offset, checksum fixed
-                    b = bytearray(buf)
-                    off, fmt = int(args[1]), "<d" if how == "forge_f64" else "<i"
-                    b[off:off + struct.calcsize(fmt)] = struct.pack(
-                        fmt, float(args[2]) if how == "forge_f64" else int(args[2]))
-                    h = 0xcbf29ce484222325
-                    for x in b[:-8]:
-                        h = ((h ^ x) * 0x100000001b3) & 0xFFFFFFFFFFFFFFFF
-                    b[-8:] = struct.pack("<Q", h)
-                    buf = bytes(b)
-            elif cmd == "save":
-                Path(args[0]).write_bytes(buf)
-            elif cmd == "load":
-                buf = Path(args[0]).read_bytes()
+            elif cmd in COMMANDS:
+                states.run(slave, cmd, args)
             elif cmd == "rstatus":
                 t = ctypes.c_double()
                 r = slave.fmi2GetRealStatus(slave.component, 2, ctypes.byref(t))
@@ -168,23 +121,8 @@ def main(argv) -> int:
             s = int(exc.status)
         print(f"{cmd} {s}{values}", flush=True)
     if live:
-        _end(slave)
+        end_instance(slave)
     return 0
-
-
-def _end(slave):
-    """fmi2Terminate (its status ignored) and fmi2FreeInstance."""
-    try:
-        slave.terminate()
-    except FMICallException:
-        pass
-    slave.freeInstance()
-
-
-def _get_into(slave, state):
-    """fmi2GetFMUstate into an existing state (FMI 2.0 allows reuse)."""
-    slave.fmi2GetFMUstate(slave.component, ctypes.byref(state))
-    return state
 
 
 if __name__ == "__main__":
