@@ -33,13 +33,7 @@
 #include <string.h>
 
 #include "fmi3Functions.h"
-
-static double num(const char *s) {
-    if (!strcmp(s, "nan")) return NAN;
-    if (!strcmp(s, "inf")) return INFINITY;
-    if (!strcmp(s, "-inf")) return -INFINITY;
-    return strtod(s, NULL);
-}
+#include "host_buffer.h"
 
 /* FMI 3.0's message is plain text (not a format) */
 static void log_message(fmi3InstanceEnvironment env, fmi3Status status, fmi3String category,
@@ -81,8 +75,7 @@ int main(int argc, char **argv) {
     fmi3Instance c = NULL;
     fmi3FMUState state = NULL, stale = NULL;
     int bogus = 0;
-    char *buf = NULL;
-    size_t nbuf = 0;
+    Buffer b = {NULL, 0};            /* the serialized state (host_buffer.h) */
     double start = 0.0, last = 0.0;
     char line[4096];
     while (fgets(line, sizeof line, stdin)) {
@@ -113,9 +106,9 @@ int main(int argc, char **argv) {
                 c = NULL;
             }
             state = stale = NULL;
-            free(buf);
-            buf = NULL;
-            nbuf = 0;
+            free(b.data);
+            b.data = NULL;
+            b.n = 0;
             start = 0.0;
             snprintf(values, sizeof values, " %s", n > 1 ? argv2[1] : "");
             fprintf(stderr, "--- case%s\n", values);
@@ -204,56 +197,15 @@ int main(int argc, char **argv) {
             size_t size = 0;
             s = fmi3SerializedFMUStateSize(c, state, &size);
             if (s == fmi3OK) {
-                free(buf);
-                buf = malloc(size ? size : 1);
-                nbuf = size;
-                s = fmi3SerializeFMUState(c, state, (fmi3Byte *)buf, nbuf);
+                free(b.data);
+                b.data = malloc(size ? size : 1);
+                b.n = size;
+                s = fmi3SerializeFMUState(c, state, (fmi3Byte *)b.data, b.n);
             }
         } else if (!strcmp(cmd, "deser")) {
-            s = fmi3DeserializeFMUState(c, (const fmi3Byte *)buf, nbuf, &state);
-        } else if (!strcmp(cmd, "mangle")) {
-            const char *how = argv2[1];
-            if (!strcmp(how, "flip") && nbuf) buf[nbuf / 2] ^= 0x01;
-            else if (!strcmp(how, "truncate")) nbuf /= 2;
-            else if (!strcmp(how, "empty")) nbuf = 0;
-            else if (!strcmp(how, "grow")) { buf = realloc(buf, nbuf + 8); memset(buf + nbuf, 0, 8); nbuf += 8; }
-            else if ((!strcmp(how, "forge_f64") || !strcmp(how, "forge_i32")) && n > 3
-                     && nbuf >= 8) {
-                size_t off = (size_t)strtoul(argv2[2], NULL, 10);
-                if (how[6] == 'f' && off + 8 <= nbuf - 8) {
-                    double x = num(argv2[3]);
-                    memcpy(buf + off, &x, 8);
-                } else if (how[6] == 'i' && off + 4 <= nbuf - 8) {
-                    int x = atoi(argv2[3]);
-                    memcpy(buf + off, &x, 4);
-                }
-                unsigned long long h = 0xcbf29ce484222325ULL;
-                for (size_t k = 0; k < nbuf - 8; k++) {
-                    h ^= (unsigned char)buf[k];
-                    h *= 0x100000001b3ULL;
-                }
-                memcpy(buf + nbuf - 8, &h, 8);
-            } else if (!strcmp(how, "garbage")) {
-                free(buf);
-                nbuf = 4096;
-                buf = malloc(nbuf);
-                for (size_t k = 0; k < nbuf; k++) buf[k] = (char)(k * 2654435761u >> 13);
-            }
-            s = 0;
-        } else if (!strcmp(cmd, "save") || !strcmp(cmd, "load")) {
-            FILE *f = fopen(argv2[1], cmd[0] == 's' ? "wb" : "rb");
-            s = f ? 0 : 3;
-            if (f && cmd[0] == 's') {
-                fwrite(buf, 1, nbuf, f);
-            } else if (f) {
-                fseek(f, 0, SEEK_END);
-                nbuf = (size_t)ftell(f);
-                fseek(f, 0, SEEK_SET);
-                free(buf);
-                buf = malloc(nbuf ? nbuf : 1);
-                if (fread(buf, 1, nbuf, f) != nbuf) s = 3;
-            }
-            if (f) fclose(f);
+            s = fmi3DeserializeFMUState(c, (const fmi3Byte *)b.data, b.n, &state);
+        } else if (is_buffer_command(cmd)) {
+            s = buffer_command(&b, n, argv2);
         } else if (!strcmp(cmd, "rstatus")) {
             s = 0;
             sprintf(values, " %.17g", last);
@@ -287,7 +239,7 @@ int main(int argc, char **argv) {
         printf("%s %d%s\n", cmd, s, values);
         fflush(stdout);
     }
-    free(buf);
+    free(b.data);
     if (c) {
         fmi3Terminate(c);
         fmi3FreeInstance(c);
