@@ -16,6 +16,7 @@ from __future__ import annotations
 import csv
 import hashlib
 import itertools
+import logging
 import os
 import tempfile
 import time
@@ -268,8 +269,10 @@ def run_sweep(case: str, grid: Dict[str, List[str]], plant_fmu, controller_fmu,
                                  f"within {connect_timeout:g} s ({why}); check the address "
                                  "or raise --connect-timeout") from None
         else:
+            # the workers' own warnings off (errors stay): on Ctrl-C each cancelled task
+            # logged one, beside the sweep's one error line
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=":0")
+                                   dashboard_address=":0", silence_logs=logging.ERROR)
             client = Client(cluster)
     except KeyboardInterrupt:
         if cluster is not None:

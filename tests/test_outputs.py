@@ -349,20 +349,32 @@ def test_unreachable_scheduler_is_one_line_after_the_connect_timeout(tmp_path, f
 
 
 @pytest.mark.integration
-def test_ctrl_c_during_a_sweep_keeps_the_finished_runs(tmp_path, fmu_dir):
-    """A serial sweep interrupted after its first progress line: one error line, exit
-    status 130, the finished runs in sweep.csv and summary.json saying how many of how
-    many, completed false.  60 runs: long enough (about 20 s uninterrupted) that the
-    first progress line, after 2 s, comes well before the end (8 runs ended before the
-    second line once a run took 0.3 s)."""
+@pytest.mark.parametrize("mode", ["--serial", "dask"])
+def test_ctrl_c_during_a_sweep_keeps_the_finished_runs(tmp_path, fmu_dir, mode):
+    """A sweep interrupted after its first "runs done" line, serially or on 2 dask
+    workers with its batches: one error line and nothing else after it (dask's workers
+    logged a warning per cancelled task), exit status 130, the finished runs in
+    sweep.csv in grid order and summary.json saying how many of how many, completed
+    false.  60 runs: long enough (about 20 s uninterrupted) that the first progress
+    line comes well before the end (8 runs ended before the second line once a run took
+    0.3 s)."""
+    if mode == "dask":
+        pytest.importorskip("distributed")
     n = 60
-    k_e = ",".join(str(40 + i) for i in range(n))
-    p = _cli(["sweep", "case2", "--serial", "--grid", f"plant.k_e={k_e}", "--t-end", "40",
-              "--out", "sw"], tmp_path, fmu_dir)
+    k_e = [str(40 + i) for i in range(n)]
+    p = _cli(["sweep", "case2", *([mode] if mode == "--serial" else []), "--grid",
+              f"plant.k_e={','.join(k_e)}", "--t-end", "40", "--out", "sw"], tmp_path,
+             fmu_dir)
     code, err = _interrupt_when(p, "runs done")
     assert code == 130, err
-    assert "interrupted (Ctrl-C) after" in err and "Traceback" not in err, err
+    after = [ln for ln in err.split("runs done", 1)[1].splitlines()[1:] if ln.strip()]
+    other = [ln for ln in after if not ln.startswith("sweep case2: ")]   # progress aside
+    assert len(other) == 1 and other[0].startswith(
+        "error: sweep case2 interrupted (Ctrl-C) after"), err
+    assert "Traceback" not in err, err
     s = json.loads((tmp_path / "sw" / "summary.json").read_text())
     assert s["completed"] is False and s["interrupted"] is True and s["runs_total"] == n
     rows = list(csv.DictReader(io.StringIO((tmp_path / "sw" / "sweep.csv").read_text())))
     assert 1 <= len(rows) == s["runs"] < n
+    got = [r["plant.k_e"] for r in rows]
+    assert got == sorted(got, key=k_e.index) and len(set(got)) == len(got)
