@@ -119,10 +119,8 @@ def robust_radius(ctrl: CompositeController, h_int: float = 1e-3,
     point with the preset gains (:func:`at_preset_point`, h_int = 1 ms) the value of
     :data:`ROBUST_AT_PRESETS` unless ``stored`` is false (tests/test_robust.py holds the
     two equal)."""
-    scheme = at_preset_point(ctrl.arm.params, ctrl.params) \
-        if stored and h_int == 1e-3 else None
-    if scheme is not None and all(np.array_equal(a, b) for a, b in
-                                  zip((ctrl.K1, ctrl.K2), DESIGNED_GAINS[scheme])):
+    scheme = _stored_point(ctrl, h_int) if stored else None
+    if scheme is not None:
         return ROBUST_AT_PRESETS[scheme]
     return float(max(model_error_radius(ctrl, perturbed_arm(ctrl.arm.params, f),
                                         h_int=h_int).max()
@@ -145,10 +143,8 @@ def robust_task(ctrl: CompositeController, h_int: float = 1e-3,
     from ..closedloop import simulate_closed_loop
     from ..model import FlexibleArm
 
-    scheme = at_preset_point(ctrl.arm.params, ctrl.params) \
-        if stored and h_int == 1e-3 else None
-    if scheme is not None and all(np.array_equal(a, b) for a, b in
-                                  zip((ctrl.K1, ctrl.K2), DESIGNED_GAINS[scheme])):
+    scheme = _stored_point(ctrl, h_int) if stored else None
+    if scheme is not None:
         return ROBUST_TASK_AT_PRESETS[scheme]
     tr = ctrl.params.trajectory
     t_end = max(tr.t_move, tr.t_force) + ROBUST_TASK_TAIL
@@ -183,6 +179,18 @@ def at_preset_point(arm_params: ArmParams, prm: ControllerParams) -> Optional[in
     return None
 
 
+def _stored_point(ctrl: CompositeController, h_int: float) -> Optional[int]:
+    """The scheme whose stored checks (PRESET_CHECKS, ROBUST_AT_PRESETS,
+    ROBUST_TASK_AT_PRESETS) are ``ctrl``'s: at its preset point (:func:`at_preset_point`)
+    with the preset gains (DESIGNED_GAINS), linearized and run with h_int = 1 ms; else
+    None."""
+    scheme = at_preset_point(ctrl.arm.params, ctrl.params) if h_int == 1e-3 else None
+    if scheme is not None and all(np.array_equal(a, b) for a, b in
+                                  zip((ctrl.K1, ctrl.K2), DESIGNED_GAINS[scheme])):
+        return scheme
+    return None
+
+
 def task_check(arm, prm: ControllerParams, stored: bool = True) -> Optional[str]:
     """:func:`task_validity` of the task on the plane the controller assumes
     (:func:`nominal_plant`); at a preset point the stored result unless ``stored`` is
@@ -199,14 +207,11 @@ def self_checks(ctrl: CompositeController, h_int: float = 1e-3,
     the preset gains, h_int = 1 ms) the values stored in
     :data:`flexarm.presets.PRESET_CHECKS` (about 60 ms saved) unless ``stored`` is
     false; tests/test_design.py holds the two equal."""
-    scheme = at_preset_point(ctrl.arm.params, ctrl.params) \
-        if stored and h_int == 1e-3 else None
+    scheme = _stored_point(ctrl, h_int) if stored else None
     if scheme is not None:
-        K1, K2 = DESIGNED_GAINS[scheme]
-        if np.array_equal(ctrl.K1, K1) and np.array_equal(ctrl.K2, K2):
-            c = PRESET_CHECKS[scheme]
-            return SelfChecks(np.array(c["rho_goal"]), np.array(c["rho_slow"]),
-                              np.array(c["k_e"]))
+        c = PRESET_CHECKS[scheme]
+        return SelfChecks(np.array(c["rho_goal"]), np.array(c["rho_slow"]),
+                          np.array(c["k_e"]))
     rho_s, kes = slow_goal_radius(ctrl, h_int=h_int)
     return SelfChecks(goal_spectral_radius(ctrl, h_int), rho_s, kes)
 
