@@ -181,7 +181,7 @@ def test_the_task_check_sees_what_the_margin_cannot():
     ctrl = CompositeController(arm, case_params(2, k_It=2.0, K1=_K_IT2[0], K2=_K_IT2[1]))
     assert robust_radius(ctrl) < 1.0
     lost = robust_task(ctrl)
-    assert lost is not None and lost.startswith("rho_1 -10 %, rho_2 +10 %: t = 4.0"), lost
+    assert lost is not None and str(lost).startswith("rho_1 -10 %, rho_2 +10 %: t = 4.0"), lost
     r, _ = _run(2, CORNERS["rho_1 -10 %, rho_2 +10 %"], k_It=2.0, K1=_K_IT2[0], K2=_K_IT2[1])
     assert r.error is not None                      # the CLI's run on that plant: lost too
     for case in (1, 2):

@@ -119,9 +119,9 @@ class CompositeController(Slave):
                                           # loop it runs (docs/robustness.md, "A wrong model")
         self["robust_task"] = task is None
         if task is not None and why is None and rho.max() <= 1.0:   # else said below/above
-            if task.startswith(MODEL_ITSELF):
+            if task.plant == MODEL_ITSELF:
                 self.log(f"the task, run at initialization on this controller's own model, "
-                         f"is lost: {task[len(MODEL_ITSELF) + 2:]} (stable at the goal, "
+                         f"is lost: {task.why} (stable at the goal, "
                          f"rho_goal {rho.max():.4f}: the motion loses it)", WARNING)
             else:
                 self.log(f"the task, run at initialization on the plants of rho_robust "

@@ -92,9 +92,9 @@ def load(directory, key: str, m: int) -> Optional[Tuple[np.ndarray, np.ndarray, 
 
 def load_checks(directory, key: str) -> Optional[dict]:
     """{'rho_goal': (3,), 'rho_slow': (n,), 'k_e': (n,) [N/m], 'rho_robust': float,
-    'robust_task': str or None} of the checks entry ``key`` in ``directory``, or None
-    when there is none or it cannot be read as one (the checks are then computed
-    again)."""
+    'robust_task': (plant, why) strings or None} of the checks entry ``key`` in
+    ``directory``, or None when there is none or it cannot be read as one (the checks
+    are then computed again)."""
     try:
         data = json.loads(_path(directory, key).read_text())
         out = {k: np.array(data[k], dtype=float) for k in ("rho_goal", "rho_slow", "k_e")}
@@ -103,21 +103,24 @@ def load_checks(directory, key: str) -> Optional[dict]:
         ok = (data["key"] == key and out["rho_goal"].shape == (3,)
               and out["rho_slow"].ndim == 1 and out["rho_slow"].shape == out["k_e"].shape
               and all(np.all(np.isfinite(v)) for v in out.values())
-              and (task is None or isinstance(task, str)))
-        out["robust_task"] = task
+              and (task is None or (isinstance(task, list) and len(task) == 2
+                                    and all(isinstance(s, str) for s in task))))
+        out["robust_task"] = None if task is None else tuple(task)
     except (OSError, ValueError, KeyError, TypeError):
         return None
     return out if ok else None
 
 
 def store_checks(directory, key: str, rho_goal, rho_slow, k_e, rho_robust,
-                 robust_task: Optional[str] = None) -> bool:
-    """Write the checks entry ``key`` into ``directory`` as :func:`store` does."""
+                 robust_task: Optional[Tuple[str, str]] = None) -> bool:
+    """Write the checks entry ``key`` into ``directory`` as :func:`store` does
+    (``robust_task``: the lost run's plant and why, or None)."""
     return _write(directory, key, {"key": key, "rho_goal": np.asarray(rho_goal, float).tolist(),
                                    "rho_slow": np.asarray(rho_slow, float).tolist(),
                                    "k_e": np.asarray(k_e, float).tolist(),
                                    "rho_robust": float(rho_robust),
-                                   "robust_task": robust_task})
+                                   "robust_task": None if robust_task is None
+                                   else list(robust_task)})
 
 
 def store(directory, key: str, K1, K2, rho) -> bool:

@@ -21,7 +21,7 @@ __all__ = ["goal_spectral_radius", "slow_goal_radius", "instability_cause", "Sel
            "self_checks", "task_check", "at_preset_point", "MODEL_ERROR", "CORNERS",
            "UNCERTAINTY_SET", "ROBUST_AT_PRESETS", "perturbed_arm", "draw_model_errors", "model_error_radius",
            "robust_radius", "ROBUST_TASK_TAIL", "ROBUST_TASK_AT_PRESETS", "MODEL_ITSELF",
-           "robust_task",
+           "LostRun", "robust_task",
            "checks_for"]
 
 #: The model error the controller is declared to tolerate: each arm parameter of the
@@ -57,12 +57,24 @@ UNCERTAINTY_SET: Dict[str, Dict[str, float]] = {
 #: saved at every default initialization); tests/test_robust.py recomputes them.
 ROBUST_AT_PRESETS = {1: 0.9967575213455099, 2: 0.9906702205056378}
 
-#: :func:`robust_task` at each scheme's preset point with the presets' gains: every run
-#: of the task on UNCERTAINTY_SET's plants goes through (tests/test_robust.py recomputes)
-ROBUST_TASK_AT_PRESETS: Dict[int, Optional[str]] = {1: None, 2: None}
-
 #: how :func:`robust_task` names the controller's own, unperturbed model
 MODEL_ITSELF = "the model itself"
+
+
+class LostRun(NamedTuple):
+    """A run of :func:`robust_task` that did not go through: on ``plant``
+    (:data:`MODEL_ITSELF` or a key of :data:`UNCERTAINTY_SET`), stopped by ``why`` (the
+    run's error, or why it could not start); printed as "plant: why"."""
+    plant: str
+    why: str
+
+    def __str__(self) -> str:
+        return f"{self.plant}: {self.why}"
+
+
+#: :func:`robust_task` at each scheme's preset point with the presets' gains: every run
+#: of the task on UNCERTAINTY_SET's plants goes through (tests/test_robust.py recomputes)
+ROBUST_TASK_AT_PRESETS: Dict[int, Optional[LostRun]] = {1: None, 2: None}
 
 
 def perturbed_arm(params: ArmParams, factors: Dict[str, float]) -> ArmParams:
@@ -128,15 +140,15 @@ def robust_radius(ctrl: CompositeController, h_int: float = 1e-3,
 
 
 def robust_task(ctrl: CompositeController, h_int: float = 1e-3,
-                 stored: bool = True) -> Optional[str]:
+                 stored: bool = True) -> Optional[LostRun]:
     """The task run in process (:func:`flexarm.closedloop.simulate_closed_loop`) on the
     controller's own model and then on each plant of :data:`UNCERTAINTY_SET` (its arm
     perturbed), on the plane it assumes (:func:`nominal_plant`), from each plant's own
     static start, for max(t_move, t_force) + :data:`ROBUST_TASK_TAIL` s, plant steps of
-    ``h_int`` [s]: None when every run goes through, else what stopped the first that
-    did not, named by its plant (``"the model itself: ..."`` or ``"rho_1 -10 %, rho_2
-    +10 %: t = 4.055 s: ..."``); a run that cannot start (no static equilibrium, a
-    singular step) is one that did not.  What :func:`robust_radius` cannot see: a loop
+    ``h_int`` [s]: None when every run goes through, else the first that did not
+    (:class:`LostRun`: its plant and what stopped it, e.g. ``"rho_1 -10 %, rho_2 +10 %:
+    t = 4.055 s: ..."``); a run that cannot start (no static equilibrium, a singular
+    step) is one that did not.  What :func:`robust_radius` cannot see: a loop
     stable at every equilibrium of the path (linearized) can still be lost during the
     motion.  About 0.02-0.05 s a plant with the compiled loop.  At a preset point with
     the preset gains :data:`ROBUST_TASK_AT_PRESETS` unless ``stored`` is false."""
@@ -156,7 +168,7 @@ def robust_task(ctrl: CompositeController, h_int: float = 1e-3,
         except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
             error = f"the run could not start: {exc}"
         if error is not None:
-            return f"{name}: {error}"
+            return LostRun(name, error)
     return None
 
 
@@ -304,8 +316,9 @@ def checks_for(ctrl: CompositeController, cache_dir=None, h_int: float = 1e-3):
         ctrl.arm.params, ctrl.params, ctrl.K1, ctrl.K2, h_int)
     hit = None if key is None else cache.load_checks(cache_dir, key)
     if hit is not None:
+        lost = hit["robust_task"]
         return (SelfChecks(hit["rho_goal"], hit["rho_slow"], hit["k_e"]), hit["rho_robust"],
-                hit["robust_task"])
+                None if lost is None else LostRun(*lost))
     checks, rho_r = self_checks(ctrl, h_int), robust_radius(ctrl, h_int)
     task = robust_task(ctrl, h_int)
     if key is not None:
