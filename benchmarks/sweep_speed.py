@@ -65,10 +65,9 @@ def _measure(args, plant: str, ctrl: str, base: str) -> int:
             raise SystemExit(f"{len(bad)} runs failed: {bad[0]['error']}")
         over = [(r["wall_time"] - r["loop_time"]) / r["loop_time"] for r in rows]
         loop = statistics.median(r["loop_time"] for r in rows)
-        if "batch" in timing:
-            mode = f"{mode} ({timing['batch']} runs a task)"
-        result[mode.split(" (")[0]] = timing
-        print(f"{mode:8s}: start {timing['startup']:6.2f} s, {len(rows)} runs "
+        result[mode] = timing
+        label = f"{mode} ({timing['batch']} runs a task)" if "batch" in timing else mode
+        print(f"{label:8s}: start {timing['startup']:6.2f} s, {len(rows)} runs "
               f"{timing['runs']:6.2f} s; per run: loop {loop * 1e3:5.0f} ms, overhead "
               f"median {statistics.median(over) * 100:4.0f} %, first {over[0] * 100:4.0f} %,"
               f" largest {max(over) * 100:4.0f} % of the loop")
