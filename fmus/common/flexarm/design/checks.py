@@ -305,13 +305,13 @@ def instability_cause(prm: ControllerParams) -> str:
 
 def checks_for(ctrl: CompositeController, cache_dir=None, h_int: float = 1e-3):
     """(:func:`self_checks`, :func:`robust_radius`, :func:`robust_task`) of ``ctrl``,
-    kept in the folder
-    ``cache_dir`` (None: no cache) by :func:`flexarm.design.cache.checks_key`: a second
-    initialization with the same controller (another run, a sweep's next point on
-    another worker) computes nothing.  At a preset point the stored values, as before."""
+    kept in the folder ``cache_dir`` (None: no cache) by
+    :func:`flexarm.design.cache.checks_key`: a second initialization with the same
+    controller (another run, a sweep's next point on another worker) computes nothing.
+    Where the stored values apply (:func:`_stored_point`) those, nothing kept."""
     from . import cache
 
-    stored = at_preset_point(ctrl.arm.params, ctrl.params) is not None and h_int == 1e-3
+    stored = _stored_point(ctrl, h_int) is not None
     key = None if cache_dir is None or stored else cache.checks_key(
         ctrl.arm.params, ctrl.params, ctrl.K1, ctrl.K2, h_int)
     hit = None if key is None else cache.load_checks(cache_dir, key)
