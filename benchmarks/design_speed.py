@@ -2,12 +2,14 @@
 thread (as flexarm.design runs it); the cache; the designed gains on undamped third
 modes; and 20-s runs with designed gains on a plant with three undamped modes per link.
 
-    python benchmarks/design_speed.py [--cases NAME,...] [--no-before] [--run]
+    python benchmarks/design_speed.py [--cases NAME,...] [--no-before] [--parts] [--run]
 
 Per change (told to the controller): the wall time of the quick design with
 flexarm.design.QUICK_BEFORE (L-BFGS-B, 4 x 250 evaluations, each delay linearized on
 its own) and with QUICK (BFGS, 3 x 60 iterations, shared linearization, batched
-objective, the undamped 3-mode points); the worst radius of each over the quick
+objective, the undamped 3-mode points, the objective on each loop's acting part and on
+flexarm.design.design_threads() threads; ``--parts``: also on whole loops on one
+thread, as until then, and on acting parts on one thread); the worst radius of each over the quick
 design's own points (39 in scheme 1, 57 in scheme 2: the same set for both); the worst
 radius with one undamped mode more per link in the plant over the task's nine path
 points on k_e_nominal, the torque at once / 1 ms late / one sample late
@@ -66,16 +68,23 @@ def third_modes(arm_params, prm, K1, K2):
     return [float(max(r for r, t in zip(rho, tags) if t[1].delay == d)) for d in (0, 1, nsub)]
 
 
+#: --parts: the quick design as before the acting parts and threads (whole loops, one
+#: thread: bit for bit DESIGN_VERSION 3 until then), with the acting parts on one
+#: thread, and as QUICK runs it (acting parts, design_threads())
+PARTS = (("whole loops, 1 thread", QUICK._replace(reduced=False, chunk=0), 1),
+         ("acting parts, 1 thread", QUICK, 1))
+
+
 @one_blas_thread
-def compare(name, before: bool, iterations=()):
+def compare(name, before: bool, iterations=(), parts=False):
     ap, prm = CASES[name]
     arm = FlexibleArm(ap)
     rows = []
-    fewer = tuple((f"{n} iterations", QUICK._replace(iterations=n)) for n in iterations)
-    for label, st in ((("before", QUICK_BEFORE),) if before else ()) + (("after", QUICK),) \
-            + fewer:
+    fewer = tuple((f"{n} iterations", QUICK._replace(iterations=n), None) for n in iterations)
+    for label, st, threads in ((("before", QUICK_BEFORE, 1),) if before else ()) \
+            + (PARTS if parts else ()) + (("after", QUICK, None),) + fewer:
         t0 = time.perf_counter()
-        K1, K2, rho = quick_design(arm, prm, settings=st)
+        K1, K2, rho = quick_design(arm, prm, settings=st, threads=threads)
         dt = time.perf_counter() - t0
         rows.append((label, dt, K1, K2))
     # the same point set for both: the quick design's own (without the 3-mode points)
@@ -125,6 +134,9 @@ def main(argv=None) -> int:
     ap.add_argument("--cases", default=",".join(CASES))
     ap.add_argument("--no-before", action="store_true", help="skip QUICK_BEFORE")
     ap.add_argument("--run", action="store_true", help="the 20-s runs (s1_goal, s1_k_P=50)")
+    ap.add_argument("--parts", action="store_true",
+                    help="also the design on whole loops and on one thread (the speed-up "
+                         "of the acting parts and of the threads)")
     ap.add_argument("--iterations", default="", metavar="N,...",
                     help="also the design with N BFGS iterations a stage (QUICK has "
                          f"{QUICK.iterations}): what fewer cost in quality")
@@ -138,7 +150,7 @@ def main(argv=None) -> int:
     print("|---|---|---|---|---|")
     for n in names:
         compare(n, not args.no_before,
-                tuple(int(v) for v in args.iterations.split(",") if v.strip()))
+                tuple(int(v) for v in args.iterations.split(",") if v.strip()), args.parts)
     cached(names[0])
     if args.run:
         for n in ("s1_goal", "s1_k_P=50"):

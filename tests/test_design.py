@@ -442,6 +442,68 @@ def test_batched_objective_is_the_per_matrix_one(mats):
         np.testing.assert_allclose(g2, g1, rtol=1e-10, atol=1e-12)
 
 
+@pytest.mark.parametrize("case", [1, 2])
+def test_acting_part_has_the_loops_eigenvalues(mats, case):
+    """The part of a loop the gains act on (acting_part) and the eigenvalues fixed on the
+    rest are the whole loop's, at random gains, with the same derivatives in K: the
+    objective on the reduced stack equals the per-matrix one (value and gradient).  The
+    rest is the washout filters' repeated pole exp(-T_s/tau_w): 6 states in scheme 1,
+    7 or 8 in scheme 2 (at these points, the torque at once)."""
+    from flexarm.design import acting_part
+    from flexarm.design.optimize import _lse, _stack
+
+    M = mats[case]
+    prm = case_params(case)
+    rng = np.random.default_rng(3)
+    for L in M:
+        P = acting_part(L)
+        assert P.fixed.size == L.A0.shape[0] - P.A0.shape[0] in {1: (6,), 2: (7, 8)}[case]
+        np.testing.assert_allclose(P.fixed, np.exp(-prm.T_s / prm.tau_w), rtol=1e-7)  # a cluster
+        for K in rng.normal(0.0, 0.5, (3, 2, 8)):
+            whole = np.sort(np.abs(np.linalg.eigvals(L.A0 + L.B_u @ K @ L.C)))
+            part = np.sort(np.concatenate([
+                np.abs(np.linalg.eigvals(P.A0 + P.B_u @ K @ P.C)), P.fixed]))
+            np.testing.assert_allclose(part, whole, rtol=0, atol=1e-8)  # the cluster: 2e-9
+            assert abs(part[-1] - whole[-1]) < 1e-11 * whole[-1]
+    K = np.hstack(DESIGNED_GAINS[case]).ravel()
+    lead = np.linspace(0.0, 0.01, len(M))
+    for beta in (100.0, 3000.0):
+        f1, g1 = _lse(K, M, beta, 1e-5, 4, lead)
+        f2, g2 = _lse(K, _stack(M, reduce=True, chunk=4), beta, 1e-5, 4, lead)
+        assert abs(f1 - f2) < 1e-11
+        np.testing.assert_allclose(g2, g1, rtol=1e-7, atol=1e-9 * np.abs(g1).max())
+
+
+def test_acting_part_keeps_the_loop_when_a_reduction_is_wrong(mats, monkeypatch):
+    """A reduction that drops a part the gains do act on (here: rank decisions far too
+    coarse) changes the eigenvalues, and acting_part then returns the whole loop."""
+    from flexarm.design import optimize
+
+    L = mats[1][0]
+    monkeypatch.setattr(optimize, "_REDUCE_TOL", 0.3)
+    assert optimize._reachable(L.A0, L.B_u).shape[1] < L.A0.shape[0] - 6   # too coarse
+    P = optimize.acting_part(L)
+    assert P.fixed.size == 0
+    for x, y in zip(P[:3], L[:3]):
+        assert x is y
+
+
+def test_quick_design_threads_change_nothing():
+    """The quick design's objective on one thread or on two gives the same gains, bit
+    for bit (fixed groups; the threads only share them)."""
+    from flexarm import ArmParams, FlexibleArm
+    from flexarm.design import quick_design
+    from flexarm.design.optimize import QUICK
+
+    arm = FlexibleArm(ArmParams())
+    prm = case_params(1, k_P=60.0)
+    quick = QUICK._replace(betas=(1000.0, 3000.0), iterations=8)   # short: the same path
+    one = quick_design(arm, prm, settings=quick, threads=1)
+    two = quick_design(arm, prm, settings=quick, threads=2)
+    for a, b in zip(one, two):
+        np.testing.assert_array_equal(a, b)
+
+
 @pytest.mark.parametrize("scheme", [1, 2])
 def test_auto_uses_the_presets_at_their_point_only(arm, scheme):
     """fast_gains = "auto" (the controller FMU's default): the presets, bit for bit and

@@ -24,9 +24,9 @@ from .cli import main
 from .linearize import (GAIN_MARGIN, QUICK_PATH_START, LoopMatrices, RigidEquivalent,
                         loop_matrices, robust_matrices, slow_system_eigenvalues,
                         unmodelled_matrices)
-from .optimize import (QUICK, QUICK_BEFORE, QUICK_ZERO_FALLBACK, QuickSettings, _lse,
-                       design_for, design_structured_gains, nominal_lead, quick_design,
-                       spectral_radius)
+from .optimize import (QUICK, QUICK_BEFORE, QUICK_ZERO_FALLBACK, ActingPart, QuickSettings,
+                       _lse, acting_part, design_for, design_structured_gains,
+                       design_threads, nominal_lead, quick_design, spectral_radius)
 from .points import (BEYOND_REACH, K_E_SET, DesignPoint, goal_point, nominal_plant,
                      path_equilibria, task_validity)
 
@@ -37,4 +37,5 @@ __all__ = ["DesignPoint", "LoopMatrices", "loop_matrices", "spectral_radius",
            "goal_point", "BEYOND_REACH", "QUICK_PATH_START", "QUICK_ZERO_FALLBACK",
            "goal_spectral_radius", "instability_cause", "nominal_plant", "quick_design",
            "RigidEquivalent", "main", "SelfChecks", "self_checks", "task_check",
-           "at_preset_point", "QuickSettings", "QUICK", "QUICK_BEFORE"]
+           "at_preset_point", "QuickSettings", "QUICK", "QUICK_BEFORE", "ActingPart",
+           "acting_part", "design_threads"]

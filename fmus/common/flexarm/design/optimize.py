@@ -13,8 +13,11 @@ the gain size); :func:`quick_design` is its few-seconds variant for one controll
 """
 from __future__ import annotations
 
+import contextlib
 import functools
+import os
 import threading
+from concurrent.futures import ThreadPoolExecutor
 from typing import NamedTuple, Sequence
 
 import numpy as np
@@ -29,7 +32,8 @@ from .linearize import LoopMatrices, robust_matrices, unmodelled_matrices
 from .points import K_E_SET
 
 __all__ = ["spectral_radius", "design_structured_gains", "nominal_lead", "quick_design",
-           "design_for", "QUICK_ZERO_FALLBACK", "QuickSettings", "QUICK", "QUICK_BEFORE"]
+           "design_for", "QUICK_ZERO_FALLBACK", "QuickSettings", "QUICK", "QUICK_BEFORE",
+           "acting_part", "ActingPart", "design_threads"]
 
 #: whether a quick design that ends unstable from the warm start runs again from zero
 #: gains, per scheme.  Measured (python -m flexarm.design --scheme N --quick --set
@@ -61,27 +65,135 @@ def one_blas_thread(fn):
     return wrapper
 
 
+def design_threads() -> int:
+    """Threads of a quick design's objective: the cores this process may use, at most
+    4 (numpy's eig releases the GIL: on the idle 2-core machine a design was 1.2-1.5
+    times faster than on one thread, on a loaded one no faster;
+    ``benchmarks/design_speed.py --parts``)."""
+    try:
+        n = len(os.sched_getaffinity(0))
+    except AttributeError:                      # not on Linux
+        n = os.cpu_count() or 1
+    return max(1, min(n, 4))
+
+
 def spectral_radius(mats: Sequence[LoopMatrices], K1, K2) -> np.ndarray:
-    """Spectral radius of the sampled loop with gains K1, K2 (2, m) at each equilibrium."""
+    """Spectral radius of the sampled loop with gains K1, K2 (2, m) at each equilibrium
+    (``mats``: (len,); batched per size, the same values as one matrix at a time)."""
     K = np.hstack([np.asarray(K1, float), np.asarray(K2, float)])
-    return np.array([np.abs(np.linalg.eigvals(M.A0 + M.B_u @ K @ M.C)).max() for M in mats])
+    rho = np.empty(len(mats))
+    for n in {M.A0.shape[0] for M in mats}:
+        ix = [j for j, M in enumerate(mats) if M.A0.shape[0] == n]
+        A = np.array([mats[j].A0 + mats[j].B_u @ K @ mats[j].C for j in ix])
+        rho[ix] = np.abs(np.linalg.eigvals(A)).max(axis=1)
+    return rho
 
 
-class _Stack(tuple):
-    """Loop matrices grouped by size for batched LAPACK calls: (index (g,), A0 (g, N, N),
-    B_u (g, N, 2), C (g, 2m, N)) per size N (the delayed points have two states more)."""
+#: rank decisions of :func:`_reachable`, relative to the matrices' 2-norms
+_REDUCE_TOL = 1e-10
+#: :func:`acting_part` keeps a reduction only when it reproduces every eigenvalue
+#: modulus of the whole loop to this (relative to the largest), at K = 0 and at one
+#: fixed K of random entries
+_REDUCE_CHECK = 1e-8
 
 
-def _stack(mats) -> _Stack:
-    """:class:`_Stack` of ``mats`` (a list of :class:`LoopMatrices`, or already stacked)."""
+def _reachable(A, B, tol=None):
+    """Orthonormal basis (N, r) of the reachable subspace of (A (N, N), B (N, k)): the
+    smallest A-invariant subspace that contains range(B), by block Krylov steps, each
+    orthogonalized twice against the basis so far and its rank decided by singular
+    values above ``tol`` (default :data:`_REDUCE_TOL`) times |A|, |B|."""
+    tol = _REDUCE_TOL if tol is None else tol
+    cut = tol * max(np.linalg.norm(A, 2), np.linalg.norm(B, 2), 1e-300)
+    Q, new = np.zeros((A.shape[0], 0)), B
+    while new.shape[1] and Q.shape[1] < A.shape[0]:
+        for _ in range(2):
+            new = new - Q @ (Q.T @ new)
+        U, s, _ = np.linalg.svd(new, full_matrices=False)
+        U = U[:, s > cut]
+        if not U.shape[1]:
+            break
+        Q, new = np.hstack([Q, U]), A @ U
+    return Q
+
+
+class ActingPart(NamedTuple):
+    """The part of a loop the fast gains act on (:func:`acting_part`): A0 (r, r),
+    B_u (r, 2), C (2m, r), and the moduli of the loop's other eigenvalues, which no
+    gains move (fixed (N - r,))."""
+    A0: np.ndarray
+    B_u: np.ndarray
+    C: np.ndarray
+    fixed: np.ndarray
+
+
+def _split(Q):
+    """Orthonormal Q (N, r) and a complement P (N, N - r)."""
+    full = np.linalg.qr(Q, mode="complete")[0]
+    return full[:, :Q.shape[1]], full[:, Q.shape[1]:]
+
+
+def acting_part(M: LoopMatrices) -> ActingPart:
+    """The controllable and observable part of a loop matrix's A0 + B_u K C (Kalman's
+    decomposition with orthogonal bases): A0 + B_u K C leaves the reachable subspace of
+    (A0, B_u) invariant, and within it the unobservable subspace of C, whatever K; so
+    the eigenvalues of the loop are those of the part's A0 + B_u K C and, fixed, those of
+    A0 on the rest, and the part's eigenvectors give the same derivatives in K.  On
+    this model the rest is the washout filters' repeated pole (6 of the 20-27 states in
+    scheme 1, 7-8 of 22-29 in scheme 2), and the objective's eigendecompositions take
+    about 1.4 times less time.  The loop itself (nothing fixed) when the reduction does not
+    reproduce the loop's eigenvalue moduli to :data:`_REDUCE_CHECK` at K = 0 and at
+    one fixed K."""
+    A, B, C = M.A0, M.B_u, M.C
+    whole = ActingPart(A, B, C, np.zeros(0))
+    Qc, Pc = _split(_reachable(A, B))
+    A1, B1, C1 = Qc.T @ A @ Qc, Qc.T @ B, C @ Qc
+    Qo, Po = _split(_reachable(A1.T, C1.T))
+    fixed = np.abs(np.concatenate([np.linalg.eigvals(Pc.T @ A @ Pc),
+                                   np.linalg.eigvals(Po.T @ A1 @ Po)]))
+    part = ActingPart(Qo.T @ A1 @ Qo, Qo.T @ B1, C1 @ Qo, fixed)
+    if not fixed.size:
+        return whole
+    check = np.random.default_rng(0).normal(0.0, 0.3, (B.shape[1], C.shape[0]))
+    for K in (np.zeros_like(check), check):
+        full = np.sort(np.abs(np.linalg.eigvals(A + B @ K @ C)))
+        red = np.sort(np.concatenate([
+            np.abs(np.linalg.eigvals(part.A0 + part.B_u @ K @ part.C)), fixed]))
+        if np.abs(full - red).max() > _REDUCE_CHECK * max(full[-1], 1.0):
+            return whole
+    return part
+
+
+class _Stack(NamedTuple):
+    """Loop matrices for batched LAPACK calls: ``groups``, per size N, (index (g,),
+    A0 (g, N, N), B_u (g, N, 2), C (g, 2m, N)) (the delayed points have two states
+    more; with :func:`acting_part` the sizes of the acting parts); the moduli of the
+    eigenvalues no gains move (``fixed`` (nf,)) and their points (``fixed_ix`` (nf,))."""
+    groups: tuple
+    fixed_ix: np.ndarray
+    fixed: np.ndarray
+
+
+def _stack(mats, reduce: bool = False, chunk: int | None = None) -> _Stack:
+    """:class:`_Stack` of ``mats`` (a list of :class:`LoopMatrices` or :class:`ActingPart`,
+    or already stacked); ``reduce``: of the loops' :func:`acting_part` (the same
+    objective to round-off); ``chunk``: at most that many matrices a group, so that
+    threads share the work (:func:`_lse`'s ``pool``; the groups, and so the sums, do
+    not depend on the number of threads)."""
     if isinstance(mats, _Stack):
         return mats
+    parts = [M if isinstance(M, ActingPart) else acting_part(M) if reduce
+             else ActingPart(*M[:3], np.zeros(0)) for M in mats]
     groups = {}
-    for j, M in enumerate(mats):
+    for j, M in enumerate(parts):
         groups.setdefault(M.A0.shape[0], []).append(j)
-    return _Stack((np.array(ix), np.array([mats[j].A0 for j in ix]),
-                   np.array([mats[j].B_u for j in ix]), np.array([mats[j].C for j in ix]))
-                  for ix in groups.values())
+    size = chunk or len(parts)
+    chunks = [ix[i:i + size] for ix in groups.values() for i in range(0, len(ix), size)]
+    return _Stack(tuple((np.array(ix), np.array([parts[j].A0 for j in ix]),
+                         np.array([parts[j].B_u for j in ix]),
+                         np.array([parts[j].C for j in ix])) for ix in chunks),
+                  np.concatenate([np.full(M.fixed.size, j) for j, M in enumerate(parts)]
+                                 + [np.zeros(0, int)]).astype(int),
+                  np.concatenate([M.fixed for M in parts] + [np.zeros(0)]))
 
 
 def _lse_each(K, Kv, mats, beta, mu, m, lead):
@@ -102,23 +214,36 @@ def _lse_each(K, Kv, mats, beta, mu, m, lead):
     return top + np.log(total) / beta + mu * Kv @ Kv, g.ravel() / total + 2 * mu * Kv
 
 
-def _lse(Kv, mats, beta, mu, m, lead):
+def _eig_group(group, K):
+    """Eigenvalues w (g, N) of one :class:`_Stack` group's loops with gains K, and
+    WB (g, N, 2), CV (g, 2m, N): d lambda_i / dK = WB[i] (x) CV[:, i]."""
+    ix, A0, B, C = group
+    w, V = np.linalg.eig(A0 + B @ K @ C)
+    WB = np.linalg.solve(V, B.astype(complex))   # rows: left eigenvectors times B
+    return w, WB, C @ V
+
+
+def _lse(Kv, mats, beta, mu, m, lead, pool=None):
     """Smooth maximum (log-sum-exp, sharpness beta) of |lambda| + lead[j] over every
     eigenvalue of every loop matrix j, plus mu |K|^2, and its gradient in K (flattened
-    2 x 2m).  ``mats``: their :func:`_stack` (batched), or a list of
-    :class:`LoopMatrices` (one matrix at a time: :data:`QUICK_BEFORE`)."""
+    2 x 2m).  ``mats``: their :func:`_stack` (batched; the eigenvalues in its ``fixed``
+    count in the maximum with no gradient), or a list of
+    :class:`LoopMatrices` (one matrix at a time: :data:`QUICK_BEFORE`).  ``pool``: an
+    optional executor whose threads take the stack's groups (LAPACK releases the GIL;
+    the same result as without)."""
     K = Kv.reshape(2, 2 * m)
     lead = np.asarray(lead, float)
     if not isinstance(mats, _Stack):
         return _lse_each(K, Kv, mats, beta, mu, m, lead)
     parts = []
-    for ix, A0, B, C in mats:
-        w, V = np.linalg.eig(A0 + B @ K @ C)
-        WB = np.linalg.solve(V, B.astype(complex))   # rows: left eigenvectors times B
+    each = functools.partial(_eig_group, K=K)
+    for (ix, *_), (w, WB, CV) in zip(mats.groups, (pool.map if pool else map)(each,
+                                                                             mats.groups)):
         mod = np.maximum(np.abs(w), 1e-300)
-        parts.append((w, mod, mod + lead[ix][:, None], WB, C @ V))
-    top = max(p[2].max() for p in parts)
-    total, g = 0.0, np.zeros((2, 2 * m))
+        parts.append((w, mod, mod + lead[ix][:, None], WB, CV))
+    fixed = mats.fixed + lead[mats.fixed_ix]          # eigenvalues no gain moves
+    top = max(max(p[2].max() for p in parts), fixed.max(initial=-np.inf))
+    total, g = np.exp(beta * (fixed - top)).sum(), np.zeros((2, 2 * m))
     for w, mod, a, WB, CV in parts:          # d lambda_i / dK = WB[i] (x) CV[:, i]
         e = np.exp(beta * (a - top))
         total += e.sum()
@@ -241,6 +366,12 @@ class QuickSettings(NamedTuple):
     late_allowance: float = 0.012
     #: the last stage holds the unmodelled points at once and 1 ms late below this radius
     hold: float = 0.999
+    #: with ``shared``, the objective's eigenvalues are taken on each loop's
+    #: :func:`acting_part` (the same objective to round-off, half the time of eig)
+    reduced: bool = True
+    #: with ``shared``, the points are evaluated in groups of at most this many
+    #: matrices, which threads share (:func:`quick_design`'s ``threads``)
+    chunk: int = 12
 
 
 #: the quick design's settings: full BFGS (16 gains) reaches the radius of
@@ -251,12 +382,13 @@ QUICK = QuickSettings()
 #: delay linearized on its own, one matrix at a time): benchmarks/design_speed.py's
 #: "before"
 QUICK_BEFORE = QuickSettings("L-BFGS-B", (100.0, 300.0, 1000.0, 3000.0), 250,
-                             (30.0, 100.0, 300.0, 1000.0), False, ())
+                             (30.0, 100.0, 300.0, 1000.0), False, (), reduced=False)
 
 
 @one_blas_thread
 def quick_design(arm, prm: ControllerParams, K0=None, progress=None,
-                 k_e_set=K_E_SET, lead: float = 0.0, settings: QuickSettings = QUICK):
+                 k_e_set=K_E_SET, lead: float = 0.0, settings: QuickSettings = QUICK,
+                 threads: int | None = None):
     """Fast gains for the controller parameters ``prm`` on ``arm`` in a few seconds:
     the structured design of :func:`design_structured_gains` over the task's design
     points on the :func:`flexarm.design.nominal_plant` and the goal (and, per
@@ -275,7 +407,9 @@ def quick_design(arm, prm: ControllerParams, K0=None, progress=None,
     both point sets, the others minimized while these are held below
     ``settings.hold`` (at once, 1 ms late) and 1 + ``late_allowance`` (one sample late);
     below those levels they do not act; when that leaves the others unstable (>= 1), the
-    last stage is run over the others alone instead.  Deterministic.  Returns (K1, K2, rho per
+    last stage is run over the others alone instead.  ``threads``: the objective's
+    eigendecompositions run on this many threads (default :func:`design_threads`); the
+    gains do not depend on it.  Deterministic.  Returns (K1, K2, rho per
     design point of :func:`robust_matrices`); the start is kept when the optimization
     does not improve on it."""
 
@@ -290,28 +424,39 @@ def quick_design(arm, prm: ControllerParams, K0=None, progress=None,
         else {"maxiter": 1000, "maxfun": settings.iterations}
     note = f" (with the nominal lead {lead:g})" if lead else ""
 
-    def continuation(label, K, betas, mats, offsets, best):
-        objective = _stack(mats) if settings.shared else mats
-        for i, beta in enumerate(betas, 1):
-            K = minimize(_lse, K, args=(objective, beta, 1e-5, m, offsets), jac=True,
-                         method=settings.method, options=limit).x
-            Kr = K.reshape(2, 2 * m)
-            r = (spectral_radius(mats, Kr[:, :m], Kr[:, m:]) + offsets).max()
-            if r < best[0]:
-                best[:] = r, (Kr[:, :m].copy(), Kr[:, m:].copy())
-            if progress is not None:
-                progress(f"quick design ({label}), stage {i}/{len(betas)}: worst spectral "
-                         f"radius {best[0]:.5f}{note}")
+    def acting(mats):            # what the objective evaluates, per point
+        return [acting_part(M) for M in mats] if settings.shared and settings.reduced \
+            else mats
+
+    def continuation(label, K, betas, mats, offsets, best, parts):
+        objective = _stack(parts, chunk=settings.chunk) if settings.shared else mats
+        n = design_threads() if threads is None else threads
+        with (ThreadPoolExecutor(n, thread_name_prefix="flexarm-design")
+              if n > 1 and settings.shared else contextlib.nullcontext()) as pool:
+            for i, beta in enumerate(betas, 1):
+                K = minimize(_lse, K, args=(objective, beta, 1e-5, m, offsets, pool),
+                             jac=True, method=settings.method, options=limit).x
+                report(label, i, betas, K, mats, offsets, best)
+
+    def report(label, i, betas, K, mats, offsets, best):    # keep the best, say so
+        Kr = K.reshape(2, 2 * m)
+        r = (spectral_radius(mats, Kr[:, :m], Kr[:, m:]) + offsets).max()
+        if r < best[0]:
+            best[:] = r, (Kr[:, :m].copy(), Kr[:, m:].copy())
+        if progress is not None:
+            progress(f"quick design ({label}), stage {i}/{len(betas)}: worst spectral "
+                     f"radius {best[0]:.5f}{note}")
 
     offsets = nominal_lead(prm, tags, lead)
     nsub = substeps(prm.T_s, 1e-3)
     delays = tuple(dict.fromkeys(min(d, nsub) for d in settings.unmodelled_delays))
     first = settings.betas[:-1] if delays else settings.betas
     best = [(spectral_radius(mats, *K0) + offsets).max(), K0]
-    continuation("warm start", np.hstack(K0).ravel(), first, mats, offsets, best)
+    parts = acting(mats)
+    continuation("warm start", np.hstack(K0).ravel(), first, mats, offsets, best, parts)
     if spectral_radius(mats, *best[1]).max() >= 1.0 and QUICK_ZERO_FALLBACK[prm.scheme]:
         continuation("from zero gains", np.zeros(4 * m), settings.fallback_betas, mats,
-                     offsets, best)
+                     offsets, best, parts)
     if delays:     # the last stage also holds the undamped unmodelled modes below levels
         more, more_tags = unmodelled_matrices(arm, prm, (prm.k_e_nominal,), delays,
                                               progress=progress)
@@ -322,12 +467,12 @@ def quick_design(arm, prm: ControllerParams, K0=None, progress=None,
         off_u = np.concatenate([offsets, -np.maximum(level - r_nom, 0.0)])
         again = [(spectral_radius(union, *best[1]) + off_u).max(), best[1]]
         continuation("holding the undamped modes", np.hstack(best[1]).ravel(),
-                     settings.betas[-1:], union, off_u, again)
+                     settings.betas[-1:], union, off_u, again, parts + acting(more))
         if (spectral_radius(mats, *again[1]) + offsets).max() < 1.0:
             best = again
         else:        # not at the price of the task's own stability: the others alone
             continuation("the undamped modes not held", np.hstack(best[1]).ravel(),
-                         settings.betas[-1:], mats, offsets, best)
+                         settings.betas[-1:], mats, offsets, best, parts)
         if progress is not None:
             rho_u = spectral_radius(more, *best[1])
             progress(f"quick design: with one undamped mode more per link, worst spectral "
