@@ -593,3 +593,40 @@ def test_python_kernel_gives_the_c_kernels_results(host_binary, extracted, run_f
     assert not np.array_equal(vals["python"], vals["c"])     # numpy did run: not the C bits
     print(f"FLEXARM_KERNEL=python: {secs['python']:.2f} s, C kernel {secs['c']:.2f} s; "
           f"largest difference {np.abs(vals['python'] - vals['c']).max():.1e}")
+
+
+def test_plant_after_reset_starts_where_a_new_instance_does(plant_fmu):
+    """fmi2Reset, new values, initialization: x(0) is, bit for bit, what a new instance
+    computes from the same values: when only the plane changed (the last static
+    equilibrium is used again, also after a step moved the state), when p_start changed
+    (solved again) and for an explicit start."""
+    from orchestrator.master import open_fmu
+
+    names = ["theta[1]", "theta[2]", "delta[1]", "delta[2]", "delta[3]", "delta[4]"]
+    cases = [{"k_e": 50.0}, {"k_e": 200.0}, {"k_e": 200.0, "p_start[2]": -0.5},
+             {"static_start": False}, {"k_e": 30.0}]
+
+    def start(fmu, values):
+        fmu.set(values)
+        fmu.initialize(0.0)
+        x0 = fmu.get(names)
+        fmu.slave.doStep(0.0, 0.005)           # a run moves the state, not the next x(0)
+        return x0
+
+    log: list = []
+    fmu = open_fmu(plant_fmu, "plant", log)
+    try:
+        got = [start(fmu, cases[0])]
+        for values in cases[1:]:
+            fmu.reset()
+            got.append(start(fmu, values))
+    finally:
+        fmu.free()
+    for values, g in zip(cases, got):
+        fresh = open_fmu(plant_fmu, "plant", log)
+        try:
+            assert start(fresh, values) == g, values
+        finally:
+            fresh.free()
+    assert got[1] == got[0] == got[4]          # the plane does not move the static start
+    assert got[2] != got[1] and got[3] != got[1]

@@ -122,9 +122,16 @@ def controller(values: Values) -> CompositeController:
     return controller_for(arm, prm)
 
 
+#: the plant's values :func:`plant_initial_state` reads (besides the arm's)
+INITIAL_STATE_VALUES = ("static_start", "p_start[1]", "p_start[2]", "theta_start[1]",
+                        "theta_start[2]", "delta_start[1]", "delta_start[2]",
+                        "delta_start[3]", "delta_start[4]")
+
+
 def plant_initial_state(plant: Plant, values: Values) -> np.ndarray:
     """x(0) (2n,): the static equilibrium at p_start, or theta_start, delta_start at rest
-    (modes beyond the second of each link at zero)."""
+    (modes beyond the second of each link at zero); it depends on ``plant.arm`` and on
+    the values :data:`INITIAL_STATE_VALUES` only (not on the plane)."""
     if values["static_start"]:
         return initial_plant_state(plant, _vec(values, "p_start", 2))
     m = plant.arm.params.link1.n_modes
