@@ -192,20 +192,22 @@ def _worker_sim(plant_fmu, controller_fmu, plant_set, ctrl_set, cache=None):
     return sim
 
 
+#: the length [s] of :func:`warm_up`'s run: two controller samples of the cases
+WARM_UP_T = 0.01
+
+
 def warm_up(case: str, plant_fmu, controller_fmu, fast_control: bool = True,
             cache: Optional[dict] = None, fixed: Optional[Dict[str, str]] = None) -> bool:
     """Load and initialize this worker's FMU pair (or ``cache``'s) at the case's own
-    parameters (with ``fixed``), before any run: the process's first FMU load (its own
-    copy of flexarm, numpy and scipy) then belongs to the sweep's start, not to its first
-    run.  Never raises: False when the pair could not be made (the runs then say why)."""
-    from .scenarios import scenario_with
-
-    try:
-        plant_set, ctrl_set = scenario_with(case, dict(fixed or {}), fast_control)
-        _worker_sim(_path(plant_fmu), _path(controller_fmu), plant_set, ctrl_set, cache)
-        return True
-    except Exception:                                     # noqa: BLE001 (said by the runs)
-        return False
+    parameters (with ``fixed``) and make one run of :data:`WARM_UP_T` s through
+    :func:`run_one`, before any run: the process's first FMU load (its own copy of
+    flexarm, numpy and scipy) and the first validation, loop and summary then belong to
+    the sweep's start, not to its first run (on a dask worker that run took 1.1-1.5
+    loops more than the others, serially 0.6).  Never raises: False when the pair could
+    not be made (the runs then say why)."""
+    row = run_one(case, {}, plant_fmu, controller_fmu, WARM_UP_T, fast_control, cache,
+                  fixed)
+    return row["loop_time"] is not None
 
 
 def run_sweep(case: str, grid: Dict[str, List[str]], plant_fmu, controller_fmu,
