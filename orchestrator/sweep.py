@@ -290,11 +290,18 @@ def run_sweep(case: str, grid: Dict[str, List[str]], plant_fmu, controller_fmu,
                        for w in client.scheduler_info()["workers"]])
         timing["startup"] = time.perf_counter() - t0
         t1 = time.perf_counter()
-        size = batch_size(len(combos), len(client.scheduler_info()["workers"]), batch)
+        names = list(client.scheduler_info()["workers"])
+        size = batch_size(len(combos), len(names), batch)
         chunks = [combos[i:i + size] for i in range(0, len(combos), size)]
         timing["batch"] = size
+        # the tasks dealt out to the workers in turn, so each gets its share by
+        # construction (a preference: a lost worker leaves its tasks to the others).
+        # Left to itself the scheduler once gave both tasks of a 2-task sweep to one
+        # worker (2 workers / serial 1.09; not seen again in two more runs)
         futures = [client.submit(run_batch, case, chunk, *shipped, t_end, fast_control,
-                                 fixed=fixed, pure=False) for chunk in chunks]
+                                 fixed=fixed, pure=False, workers=[names[i % len(names)]],
+                                 allow_other_workers=True)
+                   for i, chunk in enumerate(chunks)]
         runs_in = {fut.key: len(chunk) for fut, chunk in zip(futures, chunks)}
         done = 0
         for fut in as_completed(futures):

@@ -126,3 +126,22 @@ def test_batched_tasks_give_the_serial_rows_in_grid_order(plant_fmu, controller_
     assert sorted(seen) == [(2, 5), (5, 5)] or sorted(seen) == [(3, 5), (5, 5)]
     assert batch_size(16, 2) == 2 and batch_size(5, 2) == 1 and batch_size(100, 3) == 9
     assert batch_size(16, 2, 5) == 5
+
+
+def test_the_tasks_are_dealt_to_every_worker(plant_fmu, controller_fmu):
+    """A sweep of two tasks on two workers runs one on each: the tasks are dealt to the
+    workers in turn (all dealt to the first worker, this fails)."""
+    import logging
+
+    from distributed import Client, LocalCluster, get_task_stream
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                      dashboard_address=":0", silence_logs=logging.ERROR) as cluster, \
+            Client(cluster) as client:
+        with get_task_stream(client) as ts:
+            rows = run_sweep("case2", {"plant.k_e": ["30", "50", "100", "200"]}, plant_fmu,
+                             controller_fmu, t_end=1.0, scheduler=cluster.scheduler_address,
+                             batch=2)
+        ran = [r["worker"] for r in ts.data if r["key"].startswith("run_batch")]
+    assert [r["error"] for r in rows] == [""] * 4
+    assert len(ran) == 2 and len(set(ran)) == 2, ran
