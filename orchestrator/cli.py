@@ -322,6 +322,16 @@ def _write_run(args, res, pv, cv, published, folder, run_id):
     return summary, files
 
 
+def _check_disturbances(args) -> None:
+    """--disturbance items that the run cannot apply, refused before anything is built:
+    times off the plant step, a start at or after the run's end."""
+    for d in args.disturbance:
+        d.steps(args.h_plant)
+        if d.t >= args.t_end:
+            raise ValueError(f"--disturbance {d.spec()}: it starts at or after the run's end "
+                             f"(--t-end {args.t_end:g} s)")
+
+
 def cmd_run(args) -> int:
     from .outputs import Interrupt, OutputFolder, new_run_id
 
@@ -330,11 +340,7 @@ def cmd_run(args) -> int:
     published: dict = {}
     folder = OutputFolder(out_text)
     folder.check()                                       # before anything runs
-    for d in args.disturbance:                           # refused before anything is built
-        d.steps(args.h_plant)
-        if d.t >= args.t_end:
-            raise ValueError(f"--disturbance {d.spec()}: it starts at or after the run's end "
-                             f"(--t-end {args.t_end:g} s)")
+    _check_disturbances(args)
     prepared = _prepare(args, not args.no_fast_control)
     with Interrupt() as intr, folder:
         res, pv, cv, _ = _cosim(args, not args.no_fast_control, published, intr, prepared)
@@ -374,14 +380,16 @@ def cmd_run(args) -> int:
 def cmd_compare(args) -> int:
     from .reference import inprocess_models, run_high_accuracy, run_inprocess
 
+    _check_disturbances(args)
     res, pv, _, used = _cosim(args)
     plant, ctrl, x0 = inprocess_models(pv, used)        # the FMU's gains: no new design
     h_int = float(pv["h_int"])
     if abs(h_int - args.h_plant) > 1e-15:
         print("note: the in-process loop uses the plant's h_int; the co-simulation "
               f"steps the plant at {args.h_plant} s", file=sys.stderr)
-    ref = run_inprocess(plant, ctrl, x0, args.t_end, h_int)
-    acc = run_high_accuracy(plant, ctrl, x0, args.t_end)
+    ref = run_inprocess(plant, ctrl, x0, args.t_end, h_int, args.disturbance)
+    acc = run_high_accuracy(plant, ctrl, x0, args.t_end, disturbance=args.disturbance,
+                            h_int=args.h_plant)
     # the co-simulation records at T_s (the master's default output interval), like ref
     f_co, p_co = res.vector("plant.f", 2), res.vector("plant.p", 2)
     n = min(len(f_co), len(ref.f), len(acc.f))
@@ -688,6 +696,13 @@ def build_parser() -> argparse.ArgumentParser:
                             f"{sys.version.split()[0]})")
     sub = ap.add_subparsers(dest="command", parser_class=_Parser)
 
+    def disturbance(p):
+        p.add_argument("--disturbance", action="append", default=[], type=_tip_force,
+                       metavar="pulse:t=T,dt=DT,fx=FX,fy=FY|step:t=T,fx=FX,fy=FY",
+                       help="external force on the tip [N, base frame] from t [s], for "
+                       "dt [s] or for good (the plant's input f_ext; times multiples of "
+                       "the plant step); repeatable")
+
     def common(p, case=True):
         if case:
             p.add_argument("case", nargs="?", default="case1", choices=("case1", "case2"))
@@ -713,14 +728,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--output-interval", type=_positive(float), default=None,
                    help="recording interval [s], a multiple of the plant step (default "
                    "the controller's T_s)")
-    p.add_argument("--disturbance", action="append", default=[], type=_tip_force,
-                   metavar="pulse:t=T,dt=DT,fx=FX,fy=FY|step:t=T,fx=FX,fy=FY",
-                   help="external force on the tip [N, base frame] from t [s], for dt [s] "
-                   "or for good (the plant's input f_ext; times multiples of the plant "
-                   "step); repeatable")
+    disturbance(p)
     p.set_defaults(func=cmd_run)
     p = sub.add_parser("compare", help="co-simulation vs in-process vs high accuracy")
     common(p)
+    disturbance(p)
     p.set_defaults(func=cmd_compare)
     p = sub.add_parser("bench", help="time case 1 three ways")
     common(p, case=False)

@@ -7,11 +7,13 @@ conversion the FMUs use.
 """
 from __future__ import annotations
 
-from typing import Dict
+from typing import Dict, Sequence
 
+import numpy as np
 from scipy.integrate import solve_ivp
 
-from flexarm.closedloop import ClosedLoopResult, simulate_closed_loop
+from flexarm.closedloop import (ClosedLoopResult, TipForce, sample_steps,
+                                simulate_closed_loop, tip_force_schedule)
 
 from flexarm_fmi import convert
 
@@ -38,21 +40,42 @@ def build_inprocess(plant_over: Dict, ctrl_over: Dict, controller: bool = True):
     return (*inprocess_models(pv, cv, controller), pv, cv)
 
 
-def run_inprocess(plant, ctrl, x0, t_end: float, h_int: float) -> ClosedLoopResult:
-    """The loop of the FMU co-simulation, with the plant's fixed-step RK4 at h_int."""
-    return simulate_closed_loop(plant, ctrl, t_end, h_int=h_int, x0=x0)
+def run_inprocess(plant, ctrl, x0, t_end: float, h_int: float,
+                  disturbance: Sequence[TipForce] = ()) -> ClosedLoopResult:
+    """The loop of the FMU co-simulation, with the plant's fixed-step RK4 at h_int and
+    the external tip forces ``disturbance`` on its steps (as the master applies them)."""
+    return simulate_closed_loop(plant, ctrl, t_end, h_int=h_int, x0=x0,
+                                disturbance=disturbance)
 
 
-def run_high_accuracy(plant, ctrl, x0, t_end: float, rtol: float = 1e-10) -> ClosedLoopResult:
+def run_high_accuracy(plant, ctrl, x0, t_end: float, rtol: float = 1e-10,
+                      disturbance: Sequence[TipForce] = (),
+                      h_int: float = 1e-3) -> ClosedLoopResult:
     """The same sampled loop with the plant integrated by DOP853 at rtol (atol rtol/100)
-    over each sample, the control held."""
+    over each sample, the control held; the external tip forces ``disturbance`` held
+    over the plant steps of h_int [s] they act on (:func:`tip_force_schedule`), each
+    stretch of one force integrated on its own, so that a pulse's edges are not
+    smoothed over."""
     T_s = ctrl.params.T_s
+    nsub, h = sample_steps(T_s, h_int)
+    F = tip_force_schedule(disturbance, h, (int(round(t_end / T_s)) + 1) * nsub) \
+        if disturbance else None
+    k = [0]                                          # the sample being integrated
 
     def advance(x, tau):
-        sol = solve_ivp(lambda t, y: plant.derivative(y, tau), (0.0, T_s), x,
-                        method="DOP853", rtol=rtol, atol=rtol * 1e-2)
-        if not sol.success:
-            raise FloatingPointError(sol.message)
-        return sol.y[:, -1]
+        if F is None:
+            stretches = [(0.0, T_s, None)]
+        else:                      # the plant steps of this sample, equal forces joined
+            Fk = F[k[0] * nsub:(k[0] + 1) * nsub]
+            cut = [0] + [j for j in range(1, nsub) if np.any(Fk[j] != Fk[j - 1])] + [nsub]
+            stretches = [(a * h, b * h, Fk[a]) for a, b in zip(cut, cut[1:])]
+        k[0] += 1
+        for t0, t1, f_ext in stretches:
+            sol = solve_ivp(lambda t, y: plant.derivative(y, tau, f_ext), (t0, t1), x,
+                            method="DOP853", rtol=rtol, atol=rtol * 1e-2)
+            if not sol.success:
+                raise FloatingPointError(sol.message)
+            x = sol.y[:, -1]
+        return x
 
     return simulate_closed_loop(plant, ctrl, t_end, h_int=T_s, x0=x0, advance=advance)

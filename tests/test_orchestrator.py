@@ -104,6 +104,37 @@ def test_default_integrator_against_high_accuracy_reference(case1_runs):
     assert df < 1e-3 and dp < 1e-5
 
 
+def test_high_accuracy_reference_takes_the_disturbance():
+    """run_high_accuracy with a tip-force pulse: the RK4 loop's values to its accuracy
+    (the pulse's edges integrated on their own), and far from the run without it."""
+    from flexarm.closedloop import TipForce
+
+    plant, ctrl, x0, pv, _ = build_inprocess(*scenario("case2"))
+    pulse = (TipForce(1.0, (0.0, 2.0), 0.052),)        # ends inside a sample
+    ref = run_inprocess(plant, ctrl, x0, 1.5, pv["h_int"], pulse)
+    acc = run_high_accuracy(plant, ctrl, x0, 1.5, disturbance=pulse)
+    calm = run_high_accuracy(plant, ctrl, x0, 1.5)
+    assert ref.error is None and acc.error is None
+    assert np.abs(ref.f - acc.f).max() < 1e-3 and np.abs(ref.p - acc.p).max() < 1e-5
+    assert np.abs(calm.p - acc.p).max() > 1e-4
+
+
+def test_cli_compare_with_a_disturbance(tmp_path, fmu_dir):
+    """compare --disturbance: the pulse in all three runs (the co-simulation and the
+    in-process loop the same bits); one off the plant step is refused with one line."""
+    res = _cli(["compare", "case2", "--t-end", "1.5", "--disturbance",
+                "pulse:t=1,dt=0.052,fx=0,fy=2"], tmp_path, fmu_dir)
+    assert res.returncode == 0, res.stderr
+    lines = {ln.split("  force")[0].strip(): ln.split() for ln in res.stdout.splitlines()
+             if "force" in ln}
+    co, acc = lines["FMU co-simulation vs in-process"], lines["FMU co-simulation vs high accuracy"]
+    assert float(co[co.index("force") + 1]) == 0.0 and float(co[co.index("tip") + 1]) == 0.0
+    assert float(acc[acc.index("force") + 1]) < 1e-3 and float(acc[acc.index("tip") + 1]) < 1e-5
+    bad = _cli(["compare", "case2", "--t-end", "1.5", "--disturbance",
+                "pulse:t=1.0005,dt=0.05,fx=0,fy=2"], tmp_path, fmu_dir)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
+
+
 def test_cli_case1_outputs_and_physics(tmp_path, fmu_dir):
     res = _cli(["run", "case1", "--out", "c1"], tmp_path, fmu_dir)
     assert res.returncode == 0, res.stderr
