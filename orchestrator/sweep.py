@@ -192,8 +192,9 @@ def _worker_sim(plant_fmu, controller_fmu, plant_set, ctrl_set, cache=None):
     return sim
 
 
-#: the length [s] of :func:`warm_up`'s run: two controller samples of the cases
-WARM_UP_T = 0.01
+#: the length [s] of :func:`warm_up`'s run: ten samples of the cases' T_s = 5 ms, two at
+#: T_s = 25 ms
+WARM_UP_T = 0.05
 
 
 def warm_up(case: str, plant_fmu, controller_fmu, fast_control: bool = True,
@@ -202,9 +203,10 @@ def warm_up(case: str, plant_fmu, controller_fmu, fast_control: bool = True,
     parameters (with ``fixed``) and make one run of :data:`WARM_UP_T` s through
     :func:`run_one`, before any run: the process's first FMU load (its own copy of
     flexarm, numpy and scipy) and the first validation, loop and summary then belong to
-    the sweep's start, not to its first run (on a dask worker that run took 1.1-1.5
-    loops more than the others, serially 0.6).  Never raises: False when the pair could
-    not be made (the runs then say why)."""
+    the sweep's start, not to its first run (on a dask worker the first run's overhead
+    fell from 1.1-1.5 loops to 0.6-1.2 in benchmarks/sweep_speed.py; what remains is the first run of each new
+    controller parameter set, which reads its design and checks from the disk cache).
+    Never raises: False when the pair could not be made (the runs then say why)."""
     row = run_one(case, {}, plant_fmu, controller_fmu, WARM_UP_T, fast_control, cache,
                   fixed)
     return row["loop_time"] is not None
@@ -238,6 +240,8 @@ def run_sweep(case: str, grid: Dict[str, List[str]], plant_fmu, controller_fmu,
         rows = []
         try:
             warm_up(case, plant_fmu, controller_fmu, fast_control, cache, fixed)
+            if stop is not None and stop():         # the warm-up saw the interrupt
+                raise KeyboardInterrupt
             timing["startup"] = time.perf_counter() - t0
             t0 = time.perf_counter()
             for c in combos:
@@ -287,10 +291,11 @@ def run_sweep(case: str, grid: Dict[str, List[str]], plant_fmu, controller_fmu,
         # every worker loads its FMU pair first, all at once (see warm_up)
         client.gather([client.submit(warm_up, case, *shipped, fast_control, fixed=fixed,
                                      workers=[w], allow_other_workers=False, pure=False)
-                       for w in client.scheduler_info()["workers"]])
+                       for w in client.nthreads()])
         timing["startup"] = time.perf_counter() - t0
         t1 = time.perf_counter()
-        names = list(client.scheduler_info()["workers"])
+        # every worker (scheduler_info() lists at most 5 in some dask releases)
+        names = list(client.nthreads())
         size = batch_size(len(combos), len(names), batch)
         chunks = [combos[i:i + size] for i in range(0, len(combos), size)]
         timing["batch"] = size
@@ -299,8 +304,9 @@ def run_sweep(case: str, grid: Dict[str, List[str]], plant_fmu, controller_fmu,
         # Left to itself the scheduler once gave both tasks of a 2-task sweep to one
         # worker (2 workers / serial 1.09; not seen again in two more runs)
         futures = [client.submit(run_batch, case, chunk, *shipped, t_end, fast_control,
-                                 fixed=fixed, pure=False, workers=[names[i % len(names)]],
-                                 allow_other_workers=True)
+                                 fixed=fixed, pure=False,
+                                 workers=[names[i % len(names)]] if names else None,
+                                 allow_other_workers=bool(names))
                    for i, chunk in enumerate(chunks)]
         runs_in = {fut.key: len(chunk) for fut, chunk in zip(futures, chunks)}
         done = 0

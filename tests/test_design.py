@@ -447,8 +447,9 @@ def test_acting_part_has_the_loops_eigenvalues(mats, case):
     """The part of a loop the gains act on (acting_part) and the eigenvalues fixed on the
     rest are the whole loop's, at random gains, with the same derivatives in K: the
     objective on the reduced stack equals the per-matrix one (value and gradient).  The
-    rest is the washout filters' repeated pole exp(-T_s/tau_w): 6 states in scheme 1,
-    7 or 8 in scheme 2 (at these points, the torque at once)."""
+    rest is the poles of the controller's first-order filters, exp(-T_s/tau_w) and
+    exp(-T_s/tau_v) (both 0.9512 at the presets): 6 states in scheme 1, 7 or 8 in
+    scheme 2 (at these points, the torque at once)."""
     from flexarm.design import acting_part
     from flexarm.design.optimize import _lse, _stack
 
@@ -458,12 +459,12 @@ def test_acting_part_has_the_loops_eigenvalues(mats, case):
     for L in M:
         P = acting_part(L)
         assert P.fixed.size == L.A0.shape[0] - P.A0.shape[0] in {1: (6,), 2: (7, 8)}[case]
-        np.testing.assert_allclose(P.fixed, np.exp(-prm.T_s / prm.tau_w), rtol=1e-7)  # a cluster
+        np.testing.assert_allclose(P.fixed, np.exp(-prm.T_s / prm.tau_w), rtol=1e-8)  # a cluster
         for K in rng.normal(0.0, 0.5, (3, 2, 8)):
             whole = np.sort(np.abs(np.linalg.eigvals(L.A0 + L.B_u @ K @ L.C)))
             part = np.sort(np.concatenate([
                 np.abs(np.linalg.eigvals(P.A0 + P.B_u @ K @ P.C)), P.fixed]))
-            np.testing.assert_allclose(part, whole, rtol=0, atol=1e-8)  # the cluster: 2e-9
+            np.testing.assert_allclose(part, whole, rtol=0, atol=1e-8)  # the cluster: 3e-9
             assert abs(part[-1] - whole[-1]) < 1e-11 * whole[-1]
     K = np.hstack(DESIGNED_GAINS[case]).ravel()
     lead = np.linspace(0.0, 0.01, len(M))
@@ -472,6 +473,24 @@ def test_acting_part_has_the_loops_eigenvalues(mats, case):
         f2, g2 = _lse(K, _stack(M, reduce=True, chunk=4), beta, 1e-5, 4, lead)
         assert abs(f1 - f2) < 1e-11
         np.testing.assert_allclose(g2, g1, rtol=1e-7, atol=1e-9 * np.abs(g1).max())
+
+
+@pytest.mark.parametrize("scheme, change", [(1, {}), (2, {}), (2, {"tau_w": 0.3}),
+                                            (2, {"tau_v": 1.0})])
+def test_acting_part_reduces_every_quick_design_point(arm, scheme, change):
+    """Over the quick design's points and the undamped third-mode points: no point falls
+    back to the whole loop (a lost speed-up would show here), and what is fixed is the
+    filters' poles, also when tau_w or tau_v differ from each other."""
+    from flexarm.design import acting_part, robust_matrices, unmodelled_matrices
+
+    prm = case_params(scheme, **change)
+    mats, _ = robust_matrices(arm, prm, quick=True)
+    more, _ = unmodelled_matrices(arm, prm, (prm.k_e_nominal,), (0, 1, 5))
+    poles = np.exp(-prm.T_s / np.array([prm.tau_w, prm.tau_v]))
+    for L in mats + more:
+        P = acting_part(L, DESIGNED_GAINS[scheme])
+        assert P.fixed.size > 0
+        assert np.abs(P.fixed[:, None] - poles[None, :]).min(axis=1).max() < 1e-8
 
 
 def test_acting_part_keeps_the_loop_when_a_reduction_is_wrong(mats, monkeypatch):
@@ -677,3 +696,21 @@ def test_controller_fmu_designs_itself_without_the_cli(fmu_dir, design_cache):
             assert "designing" not in text and [K[k] for k in names] == presets
     assert [designed[k] for k in names] != presets and \
         list((design_cache / "designs").glob("*.json"))        # designs/ in $FLEXARM_CACHE
+
+
+def test_design_threads_from_the_environment(monkeypatch):
+    """$FLEXARM_DESIGN_THREADS sets the design's threads; a value that is not 1-64 is a
+    ValueError naming the variable, before anything is designed."""
+    from flexarm import ArmParams, FlexibleArm
+    from flexarm.design import design_threads, quick_design
+
+    monkeypatch.setenv("FLEXARM_DESIGN_THREADS", "1")
+    assert design_threads() == 1
+    monkeypatch.setenv("FLEXARM_DESIGN_THREADS", "3")
+    assert design_threads() == 3
+    for bad in ("0", "-2", "two", "100"):
+        monkeypatch.setenv("FLEXARM_DESIGN_THREADS", bad)
+        with pytest.raises(ValueError, match="FLEXARM_DESIGN_THREADS"):
+            quick_design(FlexibleArm(ArmParams()), case_params(1, k_P=60.0))
+    monkeypatch.delenv("FLEXARM_DESIGN_THREADS")
+    assert 1 <= design_threads() <= 4

@@ -598,13 +598,13 @@ def test_python_kernel_gives_the_c_kernels_results(host_binary, extracted, run_f
 def test_plant_after_reset_starts_where_a_new_instance_does(plant_fmu):
     """fmi2Reset, new values, initialization: x(0) is, bit for bit, what a new instance
     computes from the same values: when only the plane changed (the last static
-    equilibrium is used again, also after a step moved the state), when p_start changed
-    (solved again) and for an explicit start."""
+    equilibrium is used again, also after a step moved the state), when p_start or the
+    payload changed (solved again) and for an explicit start."""
     from orchestrator.master import open_fmu
 
     names = ["theta[1]", "theta[2]", "delta[1]", "delta[2]", "delta[3]", "delta[4]"]
     cases = [{"k_e": 50.0}, {"k_e": 200.0}, {"k_e": 200.0, "p_start[2]": -0.5},
-             {"static_start": False}, {"k_e": 30.0}]
+             {"static_start": False}, {"k_e": 30.0}, {"m_p": 0.2}]
 
     def start(fmu, values):
         fmu.set(values)
@@ -629,4 +629,4 @@ def test_plant_after_reset_starts_where_a_new_instance_does(plant_fmu):
         finally:
             fresh.free()
     assert got[1] == got[0] == got[4]          # the plane does not move the static start
-    assert got[2] != got[1] and got[3] != got[1]
+    assert got[2] != got[1] and got[3] != got[1] and got[5] != got[4]

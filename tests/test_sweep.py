@@ -128,20 +128,54 @@ def test_batched_tasks_give_the_serial_rows_in_grid_order(plant_fmu, controller_
     assert batch_size(16, 2, 5) == 5
 
 
-def test_the_tasks_are_dealt_to_every_worker(plant_fmu, controller_fmu):
-    """A sweep of two tasks on two workers runs one on each: the tasks are dealt to the
-    workers in turn (all dealt to the first worker, this fails)."""
+def test_the_tasks_are_dealt_to_every_worker(plant_fmu, controller_fmu, monkeypatch):
+    """A sweep of four tasks on two workers: the tasks are dealt to the workers in turn
+    (each submitted with the next worker as its preference, others allowed), and each
+    worker runs two."""
     import logging
 
+    import distributed
     from distributed import Client, LocalCluster, get_task_stream
 
+    asked = []
+    submit = distributed.Client.submit
+
+    def recording(self, fn, *args, **kwargs):
+        if getattr(fn, "__name__", "") == "run_batch":
+            asked.append((kwargs.get("workers"), kwargs.get("allow_other_workers")))
+        return submit(self, fn, *args, **kwargs)
+
+    monkeypatch.setattr(distributed.Client, "submit", recording)
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                       dashboard_address=":0", silence_logs=logging.ERROR) as cluster, \
             Client(cluster) as client:
+        names = list(client.nthreads())
         with get_task_stream(client) as ts:
             rows = run_sweep("case2", {"plant.k_e": ["30", "50", "100", "200"]}, plant_fmu,
                              controller_fmu, t_end=1.0, scheduler=cluster.scheduler_address,
-                             batch=2)
+                             batch=1)
         ran = [r["worker"] for r in ts.data if r["key"].startswith("run_batch")]
     assert [r["error"] for r in rows] == [""] * 4
-    assert len(ran) == 2 and len(set(ran)) == 2, ran
+    assert asked == [([names[i % 2]], True) for i in range(4)]
+    assert sorted(ran.count(w) for w in set(ran)) == [2, 2], ran
+
+
+def test_warm_up_makes_a_short_run_and_says_whether_the_pair_works(plant_fmu,
+                                                                   controller_fmu):
+    """warm_up: True when the FMU pair runs the case (and the pair stays for the runs),
+    False when it cannot be made (a value out of range), without raising."""
+    from orchestrator.sweep import run_one, warm_up
+
+    cache: dict = {}
+    try:
+        assert warm_up("case2", plant_fmu, controller_fmu, cache=cache)
+        assert len(cache) == 1
+        sim = next(iter(cache.values()))
+        row = run_one("case2", {"plant.k_e": "60"}, plant_fmu, controller_fmu, 1.0,
+                      cache=cache)                       # the runs use that pair
+        assert row["error"] == "" and list(cache.values()) == [sim]
+        assert not warm_up("case2", plant_fmu, controller_fmu, cache={},
+                           fixed={"plant.k_e": "-1"})
+    finally:
+        for s in cache.values():
+            s.free()

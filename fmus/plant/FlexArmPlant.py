@@ -95,7 +95,7 @@ class FlexArmPlant(Slave):
         """x(0) (:func:`convert.plant_initial_state`); the last initialization's again, bit
         for bit, when the arm and the start values are the same. A sweep over the plane
         or the controller then re-initializes without solving the static equilibrium
-        again: the plant's initialization took 1.2 ms instead of 2.4 ms
+        again: the plant's initialization took 1.1 ms instead of 2.4 ms
         (``benchmarks/sweep_speed.py --phases``)."""
         values = self.values()
         key = (self.plant.arm.params,) + tuple(values[n]

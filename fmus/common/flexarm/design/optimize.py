@@ -48,6 +48,16 @@ QUICK_ZERO_FALLBACK = {1: True, 2: False}
 _BLAS_SETTING = threading.RLock()
 
 
+def _one_blas_thread_here() -> None:
+    """In a design thread: BLAS limited to one thread there too (an OpenMP-based BLAS
+    keeps the limit per thread; threadpoolctl, when installed)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        return
+    threadpool_limits(limits=1, user_api="blas")
+
+
 def one_blas_thread(fn):
     """Run ``fn`` with BLAS limited to one thread (threadpoolctl, when installed): the
     design's matrices are small, and on a loaded machine BLAS threads waiting on each
@@ -65,11 +75,24 @@ def one_blas_thread(fn):
     return wrapper
 
 
+#: the environment variable that sets :func:`design_threads`
+DESIGN_THREADS_ENV = "FLEXARM_DESIGN_THREADS"
+
+
 def design_threads() -> int:
     """Threads of a quick design's objective: the cores this process may use, at most
     4 (numpy's eig releases the GIL: on the idle 2-core machine a design was 1.2-1.5
     times faster than on one thread, on a loaded one no faster;
-    ``benchmarks/design_speed.py --parts``)."""
+    ``benchmarks/design_speed.py --parts``).  ``$FLEXARM_DESIGN_THREADS`` (1-64) sets
+    it instead, e.g. 1 for a host that wants no threads of an FMU's, or for dask
+    workers that share the cores; another value is a ValueError naming it."""
+    env = os.environ.get(DESIGN_THREADS_ENV, "").strip()
+    if env:
+        n = int(env) if env.isdigit() else 0
+        if not 1 <= n <= 64:
+            raise ValueError(f"{DESIGN_THREADS_ENV} = {env!r}: expected a whole number of "
+                             "threads from 1 to 64")
+        return n
     try:
         n = len(os.sched_getaffinity(0))
     except AttributeError:                      # not on Linux
@@ -89,22 +112,26 @@ def spectral_radius(mats: Sequence[LoopMatrices], K1, K2) -> np.ndarray:
     return rho
 
 
-#: rank decisions of :func:`_reachable`, relative to the matrices' 2-norms
+#: rank decisions of :func:`_reachable`: singular values below this (relative) end a step
 _REDUCE_TOL = 1e-10
 #: :func:`acting_part` keeps a reduction only when it reproduces every eigenvalue
-#: modulus of the whole loop to this (relative to the largest), at K = 0 and at one
-#: fixed K of random entries
-_REDUCE_CHECK = 1e-8
+#: modulus of the whole loop to this (relative to the largest, at least 1) at K = 0, at
+#: the check gains and at one fixed K of random entries: a part the gains act on, left
+#: out, moves its eigenvalues far more; the fixed poles, a cluster computed in another
+#: basis, are within 1e-8
+_REDUCE_CHECK = 1e-7
 
 
 def _reachable(A, B, tol=None):
     """Orthonormal basis (N, r) of the reachable subspace of (A (N, N), B (N, k)): the
-    smallest A-invariant subspace that contains range(B), by block Krylov steps, each
-    orthogonalized twice against the basis so far and its rank decided by singular
-    values above ``tol`` (default :data:`_REDUCE_TOL`) times |A|, |B|."""
+    smallest A-invariant subspace that contains range(B), by block Krylov steps from B's
+    columns scaled to unit length, each step orthogonalized twice against the basis so
+    far and its rank decided by singular values above ``tol`` (default
+    :data:`_REDUCE_TOL`), times |A| after the first (the columns A U have norm at most
+    |A|): the decisions do not depend on the scale of B."""
     tol = _REDUCE_TOL if tol is None else tol
-    cut = tol * max(np.linalg.norm(A, 2), np.linalg.norm(B, 2), 1e-300)
-    Q, new = np.zeros((A.shape[0], 0)), B
+    norms = np.linalg.norm(B, axis=0)
+    Q, new, cut = np.zeros((A.shape[0], 0)), B[:, norms > 0] / norms[norms > 0], tol
     while new.shape[1] and Q.shape[1] < A.shape[0]:
         for _ in range(2):
             new = new - Q @ (Q.T @ new)
@@ -112,14 +139,14 @@ def _reachable(A, B, tol=None):
         U = U[:, s > cut]
         if not U.shape[1]:
             break
-        Q, new = np.hstack([Q, U]), A @ U
+        Q, new, cut = np.hstack([Q, U]), A @ U, tol * max(np.linalg.norm(A, 2), 1e-300)
     return Q
 
 
 class ActingPart(NamedTuple):
     """The part of a loop the fast gains act on (:func:`acting_part`): A0 (r, r),
-    B_u (r, 2), C (2m, r), and the moduli of the loop's other eigenvalues, which no
-    gains move (fixed (N - r,))."""
+    B_u (r, 2), C (2m, r) in its own basis, and the moduli of the loop's other
+    eigenvalues, which no gains move (fixed (N - r,))."""
     A0: np.ndarray
     B_u: np.ndarray
     C: np.ndarray
@@ -132,29 +159,38 @@ def _split(Q):
     return full[:, :Q.shape[1]], full[:, Q.shape[1]:]
 
 
-def acting_part(M: LoopMatrices) -> ActingPart:
+def acting_part(M: LoopMatrices, check=None) -> ActingPart:
     """The controllable and observable part of a loop matrix's A0 + B_u K C (Kalman's
-    decomposition with orthogonal bases): A0 + B_u K C leaves the reachable subspace of
-    (A0, B_u) invariant, and within it the unobservable subspace of C, whatever K; so
-    the eigenvalues of the loop are those of the part's A0 + B_u K C and, fixed, those of
-    A0 on the rest, and the part's eigenvectors give the same derivatives in K.  On
-    this model the rest is the washout filters' repeated pole (6 of the 20-27 states in
-    scheme 1, 7-8 of 22-29 in scheme 2), and the objective's eigendecompositions take
-    about 1.4 times less time.  The loop itself (nothing fixed) when the reduction does not
-    reproduce the loop's eigenvalue moduli to :data:`_REDUCE_CHECK` at K = 0 and at
-    one fixed K."""
+    decomposition with orthogonal bases, after balancing A0 by an exact diagonal
+    similarity): A0 + B_u K C leaves the reachable subspace of (A0, B_u) invariant, and
+    within it the unobservable subspace of C, whatever K; so the eigenvalues of the loop
+    are those of the part's A0 + B_u K C and, fixed, those of A0 on the rest, and the
+    part's eigenvectors give the same derivatives in K.  On this model the rest is the
+    poles of the controller's first-order filters, the washout (exp(-T_s/tau_w)) and the
+    velocity low-pass (exp(-T_s/tau_v)): 6 of the 20-27 states in scheme 1, 7-8 of 22-29
+    in scheme 2 at the presets' tau_w = tau_v = 0.1 s; the objective's
+    eigendecompositions then take about 1.5 times less time.  The loop itself (nothing
+    fixed) when the reduction does not reproduce the loop's eigenvalue moduli to
+    :data:`_REDUCE_CHECK` at K = 0, at the gains ``check`` ((K1, K2), e.g. a design's
+    warm start) and at one fixed K."""
     A, B, C = M.A0, M.B_u, M.C
     whole = ActingPart(A, B, C, np.zeros(0))
-    Qc, Pc = _split(_reachable(A, B))
-    A1, B1, C1 = Qc.T @ A @ Qc, Qc.T @ B, C @ Qc
+    from scipy.linalg import matrix_balance            # here: importing flexarm stays light
+    Ab, (scale, _) = matrix_balance(A, permute=False, separate=True)   # powers of 2
+    Bb, Cb = B / scale[:, None], C * scale[None, :]
+    Qc, Pc = _split(_reachable(Ab, Bb))
+    A1, B1, C1 = Qc.T @ Ab @ Qc, Qc.T @ Bb, Cb @ Qc
     Qo, Po = _split(_reachable(A1.T, C1.T))
-    fixed = np.abs(np.concatenate([np.linalg.eigvals(Pc.T @ A @ Pc),
+    fixed = np.abs(np.concatenate([np.linalg.eigvals(Pc.T @ Ab @ Pc),
                                    np.linalg.eigvals(Po.T @ A1 @ Po)]))
     part = ActingPart(Qo.T @ A1 @ Qo, Qo.T @ B1, C1 @ Qo, fixed)
     if not fixed.size:
         return whole
-    check = np.random.default_rng(0).normal(0.0, 0.3, (B.shape[1], C.shape[0]))
-    for K in (np.zeros_like(check), check):
+    rand = np.random.default_rng(0).normal(0.0, 0.3, (B.shape[1], C.shape[0]))
+    gains = [np.zeros_like(rand), rand]
+    if check is not None and np.shape(np.hstack(check)) == rand.shape:
+        gains.append(np.hstack(check))
+    for K in gains:
         full = np.sort(np.abs(np.linalg.eigvals(A + B @ K @ C)))
         red = np.sort(np.concatenate([
             np.abs(np.linalg.eigvals(part.A0 + part.B_u @ K @ part.C)), fixed]))
@@ -367,10 +403,12 @@ class QuickSettings(NamedTuple):
     #: the last stage holds the unmodelled points at once and 1 ms late below this radius
     hold: float = 0.999
     #: with ``shared``, the objective's eigenvalues are taken on each loop's
-    #: :func:`acting_part` (the same objective to round-off, half the time of eig)
+    #: :func:`acting_part` (the same objective to round-off; its eigendecompositions
+    #: about 1.5 times faster)
     reduced: bool = True
     #: with ``shared``, the points are evaluated in groups of at most this many
-    #: matrices, which threads share (:func:`quick_design`'s ``threads``)
+    #: matrices, which threads share (:func:`quick_design`'s ``threads``; 0: one group
+    #: per matrix size)
     chunk: int = 12
 
 
@@ -413,6 +451,7 @@ def quick_design(arm, prm: ControllerParams, K0=None, progress=None,
     design point of :func:`robust_matrices`); the start is kept when the optimization
     does not improve on it."""
 
+    n_threads = design_threads() if threads is None else max(1, int(threads))
     mats, tags = robust_matrices(arm, prm, k_e_set, quick=True, progress=progress,
                                  shared=settings.shared)
     m = arm.n_delta
@@ -425,13 +464,14 @@ def quick_design(arm, prm: ControllerParams, K0=None, progress=None,
     note = f" (with the nominal lead {lead:g})" if lead else ""
 
     def acting(mats):            # what the objective evaluates, per point
-        return [acting_part(M) for M in mats] if settings.shared and settings.reduced \
+        return [acting_part(M, K0) for M in mats] if settings.shared and settings.reduced \
             else mats
 
     def continuation(label, K, betas, mats, offsets, best, parts):
         objective = _stack(parts, chunk=settings.chunk) if settings.shared else mats
-        n = design_threads() if threads is None else threads
-        with (ThreadPoolExecutor(n, thread_name_prefix="flexarm-design")
+        n = n_threads
+        with (ThreadPoolExecutor(n, thread_name_prefix="flexarm-design",
+                                 initializer=_one_blas_thread_here)
               if n > 1 and settings.shared else contextlib.nullcontext()) as pool:
             for i, beta in enumerate(betas, 1):
                 K = minimize(_lse, K, args=(objective, beta, 1e-5, m, offsets, pool),
