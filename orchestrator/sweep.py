@@ -277,8 +277,13 @@ def run_sweep(case: str, grid: Dict[str, List[str]], plant_fmu, controller_fmu,
         else:
             # the workers' own warnings off (errors stay): on Ctrl-C each cancelled task
             # logged one, beside the sweep's one error line
+            # one worker per core: a controller that designs its gains there does it on
+            # one thread (flexarm.design.design_threads), unless the user says otherwise
+            env = {} if "FLEXARM_DESIGN_THREADS" in os.environ else \
+                {"FLEXARM_DESIGN_THREADS": "1"}
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=":0", silence_logs=logging.ERROR)
+                                   dashboard_address=":0", silence_logs=logging.ERROR,
+                                   env=env)
             client = Client(cluster)
     except KeyboardInterrupt:
         if cluster is not None:

@@ -714,3 +714,29 @@ def test_design_threads_from_the_environment(monkeypatch):
             quick_design(FlexibleArm(ArmParams()), case_params(1, k_P=60.0))
     monkeypatch.delenv("FLEXARM_DESIGN_THREADS")
     assert 1 <= design_threads() <= 4
+
+
+def test_cpu_quota_of_a_container(tmp_path, monkeypatch):
+    """cpu_quota reads a container's CPU limit (cgroup v2 cpu.max, v1 cfs quota over
+    period; none: None), and design_threads stays within it."""
+    from flexarm.design import optimize
+
+    def root(files):
+        d = tmp_path / str(len(list(tmp_path.iterdir())))
+        for name, text in files.items():
+            (d / name).parent.mkdir(parents=True, exist_ok=True)
+            (d / name).write_text(text)
+        return str(d)
+
+    assert optimize.cpu_quota(root({"cpu.max": "max 100000\n"})) is None
+    assert optimize.cpu_quota(root({"cpu.max": "150000 100000\n"})) == 1.5
+    assert optimize.cpu_quota(root({"cpu/cpu.cfs_quota_us": "-1\n",
+                                    "cpu/cpu.cfs_period_us": "100000\n"})) is None
+    assert optimize.cpu_quota(root({"cpu/cpu.cfs_quota_us": "50000\n",
+                                    "cpu/cpu.cfs_period_us": "100000\n"})) == 0.5
+    assert optimize.cpu_quota(root({})) is None
+    monkeypatch.delenv("FLEXARM_DESIGN_THREADS", raising=False)
+    monkeypatch.setattr(optimize, "cpu_quota", lambda: 0.5)
+    assert optimize.design_threads() == 1
+    monkeypatch.setattr(optimize, "cpu_quota", lambda: 1.5)
+    assert optimize.design_threads() <= 2

@@ -179,3 +179,32 @@ def test_warm_up_makes_a_short_run_and_says_whether_the_pair_works(plant_fmu,
     finally:
         for s in cache.values():
             s.free()
+
+
+def _design_threads_env():
+    return os.environ.get("FLEXARM_DESIGN_THREADS")
+
+
+def test_local_workers_design_on_one_thread(plant_fmu, controller_fmu, monkeypatch):
+    """The sweep's own local cluster has one worker per core, so its workers get
+    FLEXARM_DESIGN_THREADS=1 (a design there does not start threads of its own); a value
+    the user set is left to them."""
+    import distributed
+
+    seen = []
+    local = distributed.LocalCluster
+
+    def recording(*args, **kwargs):
+        cluster = local(*args, **kwargs)
+        with distributed.Client(cluster) as c:
+            got = c.run(_design_threads_env)      # read in each worker's own environment
+            seen.append(sorted(set(got.values()), key=str))
+        return cluster
+
+    monkeypatch.setattr(distributed, "LocalCluster", recording)
+    grid = {"plant.k_e": ["50"]}
+    monkeypatch.delenv("FLEXARM_DESIGN_THREADS", raising=False)
+    run_sweep("case2", grid, plant_fmu, controller_fmu, t_end=0.5, workers=2)
+    monkeypatch.setenv("FLEXARM_DESIGN_THREADS", "2")
+    run_sweep("case2", grid, plant_fmu, controller_fmu, t_end=0.5, workers=2)
+    assert seen == [["1"], ["2"]]

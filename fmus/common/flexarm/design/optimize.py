@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import math
 import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
@@ -33,7 +34,7 @@ from .points import K_E_SET
 
 __all__ = ["spectral_radius", "design_structured_gains", "nominal_lead", "quick_design",
            "design_for", "QUICK_ZERO_FALLBACK", "QuickSettings", "QUICK", "QUICK_BEFORE",
-           "acting_part", "ActingPart", "design_threads"]
+           "acting_part", "ActingPart", "design_threads", "cpu_quota"]
 
 #: whether a quick design that ends unstable from the warm start runs again from zero
 #: gains, per scheme.  Measured (python -m flexarm.design --scheme N --quick --set
@@ -79,13 +80,39 @@ def one_blas_thread(fn):
 DESIGN_THREADS_ENV = "FLEXARM_DESIGN_THREADS"
 
 
+def cpu_quota(root: str = "/sys/fs/cgroup") -> float | None:
+    """The CPU time this process's cgroup may use, in cores (a container's CPU limit:
+    cgroup v2 ``cpu.max``, or v1 ``cpu/cpu.cfs_quota_us`` over ``cpu.cfs_period_us``,
+    of the root cgroup as mounted in the container); None without a limit or where
+    neither can be read."""
+    for quota, period in ((("cpu.max",), None), (("cpu", "cpu.cfs_quota_us"),
+                                                 ("cpu", "cpu.cfs_period_us"))):
+        try:
+            text = open(os.path.join(root, *quota)).read().split()
+            if period is None:
+                q, p = text[0], text[1]
+            else:
+                q, p = text[0], open(os.path.join(root, *period)).read().split()[0]
+        except (OSError, IndexError):
+            continue
+        if q in ("max", "-1"):
+            return None
+        try:
+            cores = int(q) / int(p)
+        except (ValueError, ZeroDivisionError):
+            return None
+        return cores if cores > 0 else None
+    return None
+
+
 def design_threads() -> int:
-    """Threads of a quick design's objective: the cores this process may use, at most
-    4 (numpy's eig releases the GIL: on the idle 2-core machine a design was 1.2-1.5
-    times faster than on one thread, on a loaded one no faster;
-    ``benchmarks/design_speed.py --parts``).  ``$FLEXARM_DESIGN_THREADS`` (1-64) sets
-    it instead, e.g. 1 for a host that wants no threads of an FMU's, or for dask
-    workers that share the cores; another value is a ValueError naming it."""
+    """Threads of a quick design's objective: the cores this process may use (its CPU
+    affinity, and a container's CPU limit, :func:`cpu_quota`), at most 4 (numpy's eig
+    releases the GIL: on the idle 2-core machine a design was 1.2-1.5 times faster than
+    on one thread, on a loaded one no faster; ``benchmarks/design_speed.py --parts``).
+    ``$FLEXARM_DESIGN_THREADS`` (1-64) sets it instead, e.g. 1 for a host that wants no
+    threads of an FMU's (the sweep's own local dask workers, one per core, get 1);
+    another value is a ValueError naming it."""
     env = os.environ.get(DESIGN_THREADS_ENV, "").strip()
     if env:
         n = int(env) if env.isdigit() else 0
@@ -97,6 +124,9 @@ def design_threads() -> int:
         n = len(os.sched_getaffinity(0))
     except AttributeError:                      # not on Linux
         n = os.cpu_count() or 1
+    quota = cpu_quota()
+    if quota is not None:
+        n = min(n, math.ceil(quota))
     return max(1, min(n, 4))
 
 
