@@ -9,8 +9,8 @@ flexarm.design.QUICK_BEFORE (L-BFGS-B, 4 x 250 evaluations, each delay linearize
 its own) and with QUICK (BFGS, 3 x 60 iterations, shared linearization, batched
 objective, the undamped 3-mode points, the objective on each loop's acting part and on
 flexarm.design.design_threads() threads; ``--parts``: also on whole loops on one
-thread, as until then, and on acting parts on one thread); the worst radius of each over the quick
-design's own points (39 in scheme 1, 57 in scheme 2: the same set for both); the worst
+thread, as until then, and on acting parts on one thread); the worst radius of each
+over the quick design's own points (39 in scheme 1, 57 in scheme 2: the same set for both); the worst
 radius with one undamped mode more per link in the plant over the task's nine path
 points on k_e_nominal, the torque at once / 1 ms late / one sample late
 (flexarm.design.unmodelled_matrices), for both and for the presets; and the time of

@@ -204,8 +204,9 @@ def warm_up(case: str, plant_fmu, controller_fmu, fast_control: bool = True,
     :func:`run_one`, before any run: the process's first FMU load (its own copy of
     flexarm, numpy and scipy) and the first validation, loop and summary then belong to
     the sweep's start, not to its first run (on a dask worker the first run's overhead
-    fell from 1.1-1.5 loops to 0.6-1.2 in benchmarks/sweep_speed.py; what remains is the first run of each new
-    controller parameter set, which reads its design and checks from the disk cache).
+    fell from 1.1-1.5 loops to 0.6-1.2 in benchmarks/sweep_speed.py; what remains is
+    the first run of each new controller parameter set, which reads its design and
+    checks from the disk cache).
     Never raises: False when the pair could not be made (the runs then say why)."""
     row = run_one(case, {}, plant_fmu, controller_fmu, WARM_UP_T, fast_control, cache,
                   fixed)

@@ -19,6 +19,7 @@ import math
 import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 from typing import NamedTuple, Sequence
 
 import numpy as np
@@ -85,20 +86,18 @@ def cpu_quota(root: str = "/sys/fs/cgroup") -> float | None:
     cgroup v2 ``cpu.max``, or v1 ``cpu/cpu.cfs_quota_us`` over ``cpu.cfs_period_us``,
     of the root cgroup as mounted in the container); None without a limit or where
     neither can be read."""
-    for quota, period in ((("cpu.max",), None), (("cpu", "cpu.cfs_quota_us"),
-                                                 ("cpu", "cpu.cfs_period_us"))):
+    def words(*path):
+        return Path(root, *path).read_text().split()
+
+    for read in (lambda: words("cpu.max")[:2],                                    # v2
+                 lambda: words("cpu", "cpu.cfs_quota_us")[:1]
+                 + words("cpu", "cpu.cfs_period_us")[:1]):                       # v1
         try:
-            text = open(os.path.join(root, *quota)).read().split()
-            if period is None:
-                q, p = text[0], text[1]
-            else:
-                q, p = text[0], open(os.path.join(root, *period)).read().split()[0]
-        except (OSError, IndexError):
+            q, p = read()
+        except (OSError, ValueError):          # not there, or not two words
             continue
-        if q in ("max", "-1"):
-            return None
         try:
-            cores = int(q) / int(p)
+            cores = int(q) / int(p)            # "max" / -1: no limit
         except (ValueError, ZeroDivisionError):
             return None
         return cores if cores > 0 else None
@@ -499,10 +498,9 @@ def quick_design(arm, prm: ControllerParams, K0=None, progress=None,
 
     def continuation(label, K, betas, mats, offsets, best, parts):
         objective = _stack(parts, chunk=settings.chunk) if settings.shared else mats
-        n = n_threads
-        with (ThreadPoolExecutor(n, thread_name_prefix="flexarm-design",
+        with (ThreadPoolExecutor(n_threads, thread_name_prefix="flexarm-design",
                                  initializer=_one_blas_thread_here)
-              if n > 1 and settings.shared else contextlib.nullcontext()) as pool:
+              if n_threads > 1 and settings.shared else contextlib.nullcontext()) as pool:
             for i, beta in enumerate(betas, 1):
                 K = minimize(_lse, K, args=(objective, beta, 1e-5, m, offsets, pool),
                              jac=True, method=settings.method, options=limit).x
