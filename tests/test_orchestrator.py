@@ -288,3 +288,17 @@ def test_cli_designs_gains_when_the_arm_changes(tmp_path, fmu_dir):
     assert res.returncode == 0, res.stderr
     s = json.loads((tmp_path / "g" / "summary.json").read_text())
     assert s["parameters"]["controller"]["fast_gains"] == 0 and s["completed"]
+
+
+def test_a_bad_design_thread_count_fails_the_controllers_initialization(tmp_path, fmu_dir,
+                                                                       monkeypatch):
+    """FLEXARM_DESIGN_THREADS that is not 1-64, in the environment of a run whose
+    controller designs its gains (k_P off the presets, an empty cache): the FMU's
+    initialization fails with one line naming the variable, exit status 2."""
+    monkeypatch.setenv("FLEXARM_DESIGN_THREADS", "zero")
+    monkeypatch.setenv("FLEXARM_CACHE", str(tmp_path / "cache"))
+    res = _cli(["run", "case1", "--set", "controller.k_P=60", "--t-end", "1", "--out",
+                "o"], tmp_path, fmu_dir)
+    assert res.returncode == 2, res.stderr
+    errors = [ln for ln in res.stderr.splitlines() if ln.startswith("error:")]
+    assert len(errors) == 1 and "FLEXARM_DESIGN_THREADS = 'zero'" in errors[0], res.stderr
